@@ -1,0 +1,76 @@
+# scenebench: every user-facing verb. Each target installs what it needs first.
+SHELL := /bin/bash
+PYTHON ?= python3
+VENV ?= .venv
+TORCH ?= torch==2.13.0
+PROFILE ?= quick
+DATA ?= synthetic
+SCANNET_ROOT ?=
+SEEDS ?=
+DEVICES ?=
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+RUN_ARGS = --profile $(PROFILE) --data $(DATA) $(if $(SCANNET_ROOT),--scannet-root $(SCANNET_ROOT)) \
+           $(if $(SEEDS),--seeds $(SEEDS)) $(if $(DEVICES),--devices $(DEVICES))
+
+.PHONY: help install test data table1 table2 sparsity-curve crop-curve class-removal figures \
+        all-results bench ui lint clean
+
+help:  ## list every target
+	@grep -E '^[a-zA-Z0-9_-]+:.*## ' $(MAKEFILE_LIST) | sed -E 's/:.*## /\t/' | awk -F'\t' '{printf "  make %-16s %s\n", $$1, $$2}'
+	@echo "  variables: PROFILE=smoke|quick|paper (default quick) DATA=synthetic|scannet SCANNET_ROOT=... SEEDS=0,1,2 DEVICES=1 TORCH=torch==2.13.0"
+
+install: $(STAMP)  ## create .venv with torch ($(TORCH)), the package and the system library open3d needs
+
+$(STAMP): pyproject.toml
+	@bash .ci/ensure-libusb.sh
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q "$(TORCH)"
+	$(PY) -m pip install -q -e ".[dev]"
+	@touch $(STAMP)
+
+test: install  ## run the test suite (fast tests and the slow smoke-profile end-to-end tests)
+	$(PY) -m pytest -q
+
+data: install  ## write the embedded synthetic ScanNet-format dataset and its cache for PROFILE
+	$(VENV)/bin/scenebench data $(RUN_ARGS)
+
+table1: install  ## Table 1: every method on the validation split (CSV, Markdown, LaTeX)
+	$(VENV)/bin/scenebench run table1 $(RUN_ARGS)
+	$(VENV)/bin/scenebench report table1 $(RUN_ARGS)
+
+table2: install  ## Table 2: per-class recall and IoU of the best model
+	$(VENV)/bin/scenebench run table2 $(RUN_ARGS)
+	$(VENV)/bin/scenebench report table2 $(RUN_ARGS)
+
+sparsity-curve: install  ## accuracy vs number of input points (PointNet++, ResNet14)
+	$(VENV)/bin/scenebench run sparsity-curve $(RUN_ARGS)
+	$(VENV)/bin/scenebench report sparsity-curve $(RUN_ARGS)
+
+crop-curve: install  ## accuracy vs crop ratio of the evaluation scenes
+	$(VENV)/bin/scenebench run crop-curve $(RUN_ARGS)
+	$(VENV)/bin/scenebench report crop-curve $(RUN_ARGS)
+
+class-removal: install  ## change of recall when one object class is removed
+	$(VENV)/bin/scenebench run class-removal $(RUN_ARGS)
+	$(VENV)/bin/scenebench report class-removal $(RUN_ARGS)
+
+figures: install  ## the paper's figures (confusion matrix, hard samples, distributions, examples)
+	$(VENV)/bin/scenebench run figures $(RUN_ARGS)
+	$(VENV)/bin/scenebench report figures $(RUN_ARGS)
+
+all-results: table1 table2 sparsity-curve crop-curve class-removal figures  ## every table and figure
+
+bench: install  ## performance benchmarks -> results/bench/
+	$(PY) -m benchmark.bench
+
+ui: install  ## MLflow UI for the store (127.0.0.1 only)
+	$(VENV)/bin/mlflow ui --host 127.0.0.1 --port $${PORT:-5000} \
+	  --backend-store-uri $${MLFLOW_TRACKING_URI:-sqlite:///mlflow.db}
+
+lint: install  ## ruff
+	$(VENV)/bin/ruff check benchmark models datamodules tests
+
+clean:  ## remove the virtual environment and caches (keeps mlflow.db and results/)
+	rm -rf $(VENV) .pytest_cache
