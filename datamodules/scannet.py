@@ -104,13 +104,21 @@ def read_meta(path: Path) -> dict[str, str]:
     return meta
 
 
+_FACE_LIST_LEN = {"face": {"vertex_indices": 3, "vertex_index": 3}}
+
+
 def _read_vertices(path: Path, names: tuple[str, ...]) -> dict[str, np.ndarray]:
     from plyfile import PlyData
 
     if not path.is_file():
         raise ScanError(f"{path}: missing file")
     try:
-        ply = PlyData.read(str(path))
+        try:
+            # Memory-maps the file; without known face-list lengths plyfile parses the ~300k
+            # faces of a ScanNet mesh one by one in Python (over 1 s per file).
+            ply = PlyData.read(str(path), known_list_len=_FACE_LIST_LEN)
+        except Exception:  # e.g. faces that are not all triangles: the slow, general parser
+            ply = PlyData.read(str(path), mmap=False)
         vertex = ply["vertex"]
         data = vertex.data
     except Exception as e:  # plyfile raises many types for malformed files

@@ -1,0 +1,25 @@
+# paper: the paper's settings (REFERENCE.md section 7), for GPUs: 4096 FPS points, 2 cm voxels,
+# batch 16, 300 epochs, Adam 1e-3 (cosine for PointNet and DGCNN, in their model configs).
+# The embedded dataset at ScanNet's size and density (1513 labelled scans, ~150k points each).
+profile: paper
+synth: {scans: 1513, seed: 0, scale: 1.0}
+seed_everything: 0
+trainer:
+  max_epochs: 300
+  accelerator: auto
+  devices: 1
+  enable_progress_bar: true
+data:
+  data_root: data/paper
+  split: rooms
+  num_points: 4096
+  voxel_size: 0.02
+  batch_size: 16
+  num_workers: 4
+  augment:
+    rotation: true
+    scale: {low: 0.8, high: 1.25}
+    translation: {max_shift: 0.2}
+    jitter: {sigma: 0.01, clip: 0.05}
+    dropout: {ratio: 0.125}
+    cutout: {min_frac: 0.1, max_frac: 0.3, p: 0.5}

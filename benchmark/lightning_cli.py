@@ -1,0 +1,126 @@
+"""The LightningCLI behind ``scenebench fit|validate|test|predict``.
+
+Around Lightning's own CLI it adds what a benchmark run needs: a stable run folder per
+(config hash, seed) holding the checkpoints and the MLflow run id, so that an interrupted
+``fit`` resumes from ``last.ckpt`` into the same MLflow run; the MLflow logger with the
+provenance tags; the resolved config as params and as ``config.yaml``.
+"""
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import torch
+from lightning.pytorch.callbacks import ModelCheckpoint
+from lightning.pytorch.cli import LightningCLI
+
+from benchmark.provenance import (BestLastTracker, EpochSeeder, ScenebenchLogger, config_hash, data_fingerprint,
+                                  environment_tags, flatten, git_state, tracking_uri)
+from datamodules.datamodule import ScanNetDataModule
+from models.lit import SceneClassifier
+
+# Keys that say how or where a run executes, not what it computes: left out of the config hash.
+_RUN_KEYS = ("experiment", "row", "profile", "run_root", "ckpt_path", "config", "seed_everything", "synth")
+_TRAINER_RUN_KEYS = ("logger", "callbacks", "default_root_dir", "enable_progress_bar", "devices",
+                     "num_nodes", "accelerator", "strategy", "enable_model_summary")
+_DATA_RUN_KEYS = ("num_workers", "prepare_workers", "cache_dir")
+
+
+class SceneCLI(LightningCLI):
+    def add_arguments_to_parser(self, parser) -> None:
+        parser.add_argument("--experiment", type=str, default="scenebench", help="MLflow experiment name")
+        parser.add_argument("--row", type=str, default="", help="table row this run belongs to")
+        parser.add_argument("--profile", type=str, default="custom", help="smoke, quick or paper")
+        parser.add_argument("--run_root", type=str, default="runs",
+                            help="folder of the run folders (checkpoints, MLflow run id)")
+        parser.add_argument("--synth", type=dict, default={},
+                            help="embedded dataset of the profile: scans, seed, scale (used by `scenebench data`)")
+        parser.link_arguments("seed_everything", "data.seed")
+
+    # --- identity of a run ---------------------------------------------------------------------
+    def _plain_config(self) -> dict:
+        cfg = self.config[self.subcommand] if self.subcommand else self.config
+        return json.loads(json.dumps(cfg.as_dict(), default=str))
+
+    def run_identity(self) -> tuple[str, int, dict]:
+        cfg = self._plain_config()
+        seed = int(cfg.get("seed_everything") or 0)
+        core = {k: v for k, v in cfg.items() if k not in _RUN_KEYS}
+        core["trainer"] = {k: v for k, v in (core.get("trainer") or {}).items() if k not in _TRAINER_RUN_KEYS}
+        core["data"] = {k: v for k, v in (core.get("data") or {}).items() if k not in _DATA_RUN_KEYS and k != "seed"}
+        return config_hash(core), seed, cfg
+
+    def run_dir(self) -> Path:
+        h, seed, cfg = self.run_identity()
+        return Path(cfg.get("run_root") or "runs") / (cfg.get("experiment") or "scenebench") / f"{h}-s{seed}"
+
+    # --- trainer with logger, checkpoints and provenance ---------------------------------------
+    def _instantiate_trainer(self, config: dict, callbacks: list):
+        h, seed, cfg = self.run_identity()
+        run_dir = self.run_dir()
+        if self.subcommand == "fit" and (run_dir / "finished").exists():
+            # A finished run asked for again by a plain `fit` starts afresh (`scenebench run` skips it).
+            for p in run_dir.glob("*"):
+                p.unlink()
+        run_dir.mkdir(parents=True, exist_ok=True)
+        run_id_file = run_dir / "mlflow_run_id"
+        run_id = run_id_file.read_text().strip() if run_id_file.exists() and self.subcommand == "fit" else None
+        logger = ScenebenchLogger(experiment_name=cfg.get("experiment") or "scenebench",
+                                  run_name=cfg.get("row") or None, tracking_uri=tracking_uri(),
+                                  log_model=True, run_id=run_id)
+        config["logger"] = logger
+        config["default_root_dir"] = str(run_dir)
+        config.setdefault("callbacks", [])
+        if config["callbacks"] is None:
+            config["callbacks"] = []
+        config["callbacks"] += [
+            ModelCheckpoint(dirpath=run_dir, filename="best", monitor="val/acc", mode="max", save_last=True,
+                            auto_insert_metric_name=False, enable_version_counter=False),
+            BestLastTracker(), EpochSeeder(seed)]
+        trainer = super()._instantiate_trainer(config, callbacks)
+        self._provenance = (h, seed, cfg, run_dir, logger)
+        return trainer
+
+    def _record_provenance(self) -> None:
+        h, seed, cfg, run_dir, logger = self._provenance
+        import yaml
+
+        commit, dirty = git_state()
+        dm = self.datamodule
+        tags = {"experiment": cfg.get("experiment"), "row": cfg.get("row") or "", "profile": cfg.get("profile"),
+                "seed": seed, "config_hash": h, "git_commit": commit, "git_dirty": dirty,
+                "data_fingerprint": data_fingerprint(dm.cache_dir) if dm is not None else "none",
+                "data_root": str(dm.data_root) if dm is not None else "", "stage": self.subcommand,
+                "run_dir": str(run_dir), "params_m": f"{sum(p.numel() for p in self.model.parameters()) / 1e6:.4f}",
+                **environment_tags()}
+        logger.set_tags(tags)
+        logger.log_config(flatten({k: v for k, v in cfg.items() if k != "config"}),
+                          yaml.safe_dump(cfg, sort_keys=False))
+        (run_dir / "mlflow_run_id").write_text(logger.run_id)
+
+    def before_fit(self) -> None:
+        self.datamodule.prepare_data()  # fail before the run exists when the data is missing
+        self._record_provenance()
+        last = self.run_dir() / "last.ckpt"
+        if last.exists() and self.config_init[self.subcommand].get("ckpt_path") is None:
+            self.config_init[self.subcommand]["ckpt_path"] = str(last)
+
+    def after_fit(self) -> None:
+        if self.trainer.is_global_zero:
+            (self.run_dir() / "finished").write_text(self.trainer.logger.run_id)
+
+    def before_validate(self) -> None:
+        self._record_provenance()
+
+    before_test = before_validate
+
+
+def run_lightning_cli(args: list[str]) -> SceneCLI:
+    torch.set_float32_matmul_precision("high")
+    os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")
+    return SceneCLI(SceneClassifier, ScanNetDataModule, subclass_mode_model=True, args=args,
+                    save_config_callback=None, seed_everything_default=0,
+                    trainer_defaults={"deterministic": "warn", "use_distributed_sampler": False,
+                                      "enable_model_summary": False, "log_every_n_steps": 1},
+                    auto_configure_optimizers=False, parser_kwargs={"parser_mode": "yaml"})

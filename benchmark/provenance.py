@@ -1,0 +1,190 @@
+"""What every run records in MLflow: resolved config, tags, best/last metrics, predictions.
+
+Tracking store: ``MLFLOW_TRACKING_URI`` or ``sqlite:///mlflow.db`` in the working directory
+(MLflow's own default). Each run is tagged so that ``scenebench run`` can find it again by
+config hash and seed.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import platform
+import subprocess
+import tempfile
+from pathlib import Path
+
+import lightning
+import numpy as np
+import torch
+from lightning.pytorch import Callback
+from lightning.pytorch.loggers import MLFlowLogger
+from lightning.pytorch.utilities import rank_zero_only
+
+from datamodules.scannet import NUM_SCENE_TYPES
+
+DEFAULT_TRACKING_URI = "sqlite:///mlflow.db"
+
+
+def tracking_uri() -> str:
+    return os.environ.get("MLFLOW_TRACKING_URI") or DEFAULT_TRACKING_URI
+
+
+def config_hash(config: dict) -> str:
+    """Hash of what determines a run's numbers (the seed is tagged separately)."""
+    blob = json.dumps(config, sort_keys=True, default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def flatten(d: dict, prefix: str = "") -> dict[str, str]:
+    out: dict[str, str] = {}
+    for k, v in d.items():
+        key = f"{prefix}.{k}" if prefix else str(k)
+        if isinstance(v, dict):
+            out.update(flatten(v, key))
+        else:
+            out[key] = json.dumps(v, default=str) if not isinstance(v, str) else v
+    return out
+
+
+def git_state(repo: Path | None = None) -> tuple[str, bool]:
+    repo = repo or Path(__file__).resolve().parents[1]
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=repo, capture_output=True, text=True,
+                                timeout=10).stdout.strip()
+        dirty = bool(subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=repo,
+                                    capture_output=True, text=True, timeout=10).stdout.strip())
+    except (OSError, subprocess.SubprocessError):
+        return "unknown", False
+    return commit or "unknown", dirty
+
+
+def data_fingerprint(cache_dir: Path) -> str:
+    """Hash of the cache manifest: format version, parameters and every source file's size."""
+    manifest = Path(cache_dir) / "manifest.json"
+    if not manifest.is_file():
+        return "none"
+    m = json.loads(manifest.read_text())
+    m.pop("created", None)
+    return hashlib.sha256(json.dumps(m, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def environment_tags() -> dict[str, str]:
+    return {"torch_version": torch.__version__, "lightning_version": lightning.__version__,
+            "numpy_version": np.__version__, "python_version": platform.python_version(),
+            "device": torch.cuda.get_device_name(0) if torch.cuda.is_available() else f"cpu ({platform.machine()})",
+            "torch_threads": str(torch.get_num_threads())}
+
+
+class ScenebenchLogger(MLFlowLogger):
+    """MLFlowLogger whose params are the CLI's resolved config (logged once, by the CLI)
+    instead of Lightning's partial hparams dump."""
+
+    def log_hyperparams(self, params) -> None:  # Lightning's automatic call: ignored on purpose
+        return
+
+    @rank_zero_only
+    def log_config(self, flat: dict[str, str], config_yaml: str) -> None:
+        run = self.experiment.get_run(self.run_id)
+        todo = {k: v[:6000] for k, v in flat.items() if k not in run.data.params}
+        items = list(todo.items())
+        from mlflow.entities import Param
+        for i in range(0, len(items), 100):
+            self.experiment.log_batch(self.run_id, params=[Param(k, v) for k, v in items[i:i + 100]])
+        self.log_text("config.yaml", config_yaml)
+
+    @rank_zero_only
+    def set_tags(self, tags: dict[str, str]) -> None:
+        for k, v in tags.items():
+            self.experiment.set_tag(self.run_id, k, str(v))
+
+    @rank_zero_only
+    def log_text(self, name: str, text: str) -> None:
+        self.experiment.log_text(self.run_id, text, name)
+
+    @rank_zero_only
+    def log_file(self, path: Path, artifact_path: str | None = None) -> None:
+        self.experiment.log_artifact(self.run_id, str(path), artifact_path)
+
+
+def predictions_frame(rows: list):
+    """rows of (scene_id, target ScanNet id, probs[21]) -> the contract's predictions.csv frame."""
+    import pandas as pd
+
+    probs = np.array([r[2] for r in rows], dtype=np.float64).reshape(len(rows), NUM_SCENE_TYPES)
+    df = pd.DataFrame({"scene_id": [r[0] for r in rows], "target": [int(r[1]) for r in rows],
+                       "prediction": probs.argmax(1) + 1 if len(rows) else []})
+    for j in range(NUM_SCENE_TYPES):
+        df[f"prob_{j + 1}"] = probs[:, j].round(6)
+    return df
+
+
+class BestLastTracker(Callback):
+    """Paper protocol (best validation accuracy over epochs) and held-out protocol (last epoch).
+
+    Logs ``best/*`` each epoch and ``last/*`` at the end; keeps the predictions of the best and
+    the last epoch and writes them as ``predictions.csv`` / ``predictions_last.csv`` with the
+    confusion matrices. Its state survives a resume through the checkpoint.
+    """
+
+    def __init__(self, monitor: str = "val/acc"):
+        self.monitor = monitor
+        self.best = {"value": -1.0, "epoch": -1, "metrics": {}, "rows": [], "confusion": None}
+
+    def state_dict(self) -> dict:
+        return {"best": self.best}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.best = state["best"]
+
+    def on_validation_epoch_end(self, trainer, pl_module) -> None:
+        if trainer.sanity_checking or self.monitor not in trainer.callback_metrics:
+            return
+        value = float(trainer.callback_metrics[self.monitor])
+        metrics = {k: float(v) for k, v in trainer.callback_metrics.items()
+                   if k.startswith("val/") and torch.is_tensor(v) and v.ndim == 0}
+        if value > self.best["value"]:
+            cm = getattr(pl_module, "last_confusion", None)
+            self.best = {"value": value, "epoch": trainer.current_epoch, "metrics": metrics,
+                         "rows": pl_module.last_predictions.get("val", []),
+                         "confusion": cm.tolist() if cm is not None else None}
+        pl_module.log("best/epoch", float(self.best["epoch"]), rank_zero_only=True)
+        for k, v in self.best["metrics"].items():
+            pl_module.log("best/" + k[4:], v, rank_zero_only=True)
+
+    @rank_zero_only
+    def on_fit_end(self, trainer, pl_module) -> None:
+        logger = trainer.logger
+        if not isinstance(logger, ScenebenchLogger):
+            return
+        last = {k: float(v) for k, v in trainer.callback_metrics.items()
+                if k.startswith("val/") and torch.is_tensor(v) and v.ndim == 0}
+        logger.log_metrics({"last/" + k[4:]: v for k, v in last.items()}, step=trainer.global_step)
+        write_predictions(logger, self.best["rows"], self.best["confusion"], "predictions.csv", "confusion.png")
+        cm = getattr(pl_module, "last_confusion", None)
+        write_predictions(logger, pl_module.last_predictions.get("val", []),
+                          cm.tolist() if cm is not None else None, "predictions_last.csv", "confusion_last.png")
+
+
+def write_predictions(logger: ScenebenchLogger, rows: list, confusion, csv_name: str, png_name: str) -> None:
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / csv_name
+        predictions_frame(rows).to_csv(path, index=False)
+        logger.log_file(path)
+        if confusion is not None:
+            from models.metrics import plot_confusion
+
+            png = Path(tmp) / png_name
+            plot_confusion(np.asarray(confusion), png)
+            logger.log_file(png)
+
+
+class EpochSeeder(Callback):
+    """Reseed torch at every epoch from (seed, epoch): model-side randomness (dropout) of an
+    epoch then does not depend on what ran before it, so a resumed run equals a straight one."""
+
+    def __init__(self, seed: int):
+        self.seed = seed
+
+    def on_train_epoch_start(self, trainer, pl_module) -> None:
+        torch.manual_seed(self.seed * 100003 + trainer.current_epoch * 7919 + trainer.global_rank)

@@ -1,0 +1,138 @@
+"""The suite's own verbs beside Lightning's: synth, prepare, data, run, report, classify.
+
+Each takes its argv list and returns an exit status; expected faults raise the error types
+that ``benchmark.cli.main`` turns into one line.
+"""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import yaml
+
+
+def _parser(prog: str, doc: str) -> argparse.ArgumentParser:
+    return argparse.ArgumentParser(prog=f"scenebench {prog}", description=doc)
+
+
+def synth(argv: list[str]) -> int:
+    from datamodules.synthetic import generate
+
+    p = _parser("synth", "write the embedded ScanNet-format synthetic dataset")
+    p.add_argument("--out", required=True, type=Path, help="dataset root (scans/ is created in it)")
+    p.add_argument("--scans", type=int, default=1513, help="number of scans")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--scale", type=float, default=1.0, help="point-count multiplier (1.0 = ScanNet-like)")
+    p.add_argument("--workers", type=int, default=2)
+    a = p.parse_args(argv)
+    ids = generate(a.out, a.scans, seed=a.seed, scale=a.scale, workers=a.workers)
+    print(f"wrote {len(ids)} scans to {a.out / 'scans'}")
+    return 0
+
+
+def prepare(argv: list[str]) -> int:
+    from datamodules.prepare import prepare as run_prepare
+
+    p = _parser("prepare", "ScanNet-format scans -> scenebench cache (atomic, resumable, fingerprinted)")
+    p.add_argument("--scans", required=True, type=Path, help="folder of sceneXXXX_YY folders")
+    p.add_argument("--out", required=True, type=Path, help="cache folder")
+    p.add_argument("--workers", type=int, default=2)
+    a = p.parse_args(argv)
+    if not a.scans.is_dir():
+        from benchmark.cli import UsageError
+
+        raise UsageError(f"{a.scans}: no such scans folder")
+    result = run_prepare(a.scans, a.out, workers=a.workers)
+    failed = _failed(result)
+    for sid, err in failed.items():
+        print(f"scenebench: skipped {sid}: {err}")
+    return 1 if failed else 0
+
+
+def _failed(result) -> dict[str, str]:
+    if isinstance(result, dict) and "failed" in result:
+        return dict(result["failed"])
+    return {}
+
+
+def profile_settings(profile: str) -> dict:
+    from benchmark.cli import profile_config
+
+    return yaml.safe_load(profile_config(profile).read_text()) or {}
+
+
+def ensure_data(profile: str, data: str = "synthetic", scannet_root: str | None = None, workers: int = 2) -> Path:
+    """The profile's dataset root, generated (synthetic) and prepared when missing or stale."""
+    from datamodules.prepare import prepare as run_prepare
+
+    cfg = profile_settings(profile)
+    if data == "scannet":
+        if not scannet_root:
+            from benchmark.cli import UsageError
+
+            raise UsageError("DATA=scannet needs SCANNET_ROOT=<folder holding scans/>")
+        root = Path(scannet_root)
+    else:
+        root = Path(cfg["data"]["data_root"])
+        s = cfg.get("synth") or {}
+        done = root / "scans" / ".complete"
+        want = f"{s.get('scans')} {s.get('seed', 0)} {s.get('scale', 1.0)}"
+        if not done.exists() or done.read_text() != want:
+            from datamodules.synthetic import generate
+
+            generate(root, int(s["scans"]), seed=int(s.get("seed", 0)), scale=float(s.get("scale", 1.0)),
+                     workers=workers)
+            done.write_text(want)
+    run_prepare(root / "scans", root / "cache", workers=workers)
+    return root
+
+
+def data(argv: list[str]) -> int:
+    p = _parser("data", "make the profile's dataset and cache")
+    _common(p)
+    a = p.parse_args(argv)
+    root = ensure_data(a.profile, a.data, a.scannet_root)
+    print(f"data ready: {root}")
+    return 0
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--profile", default="quick")
+    p.add_argument("--data", default="synthetic", choices=("synthetic", "scannet"))
+    p.add_argument("--scannet-root", default=None)
+    p.add_argument("--seeds", default=None, help="comma-separated seeds (default: the profile's)")
+    p.add_argument("--devices", default=None)
+
+
+def run(argv: list[str]) -> int:
+    from benchmark.experiments import run_experiment
+
+    p = _parser("run", "train and evaluate every run of an experiment that is not finished yet")
+    p.add_argument("experiment")
+    _common(p)
+    a = p.parse_args(argv)
+    return run_experiment(a.experiment, a.profile, data=a.data, scannet_root=a.scannet_root,
+                          seeds=a.seeds, devices=a.devices)
+
+
+def report(argv: list[str]) -> int:
+    from benchmark.report import build_report
+
+    p = _parser("report", "rebuild an experiment's tables and figures from MLflow alone")
+    p.add_argument("experiment")
+    _common(p)
+    p.add_argument("--out", default="results")
+    a = p.parse_args(argv)
+    return build_report(a.experiment, a.profile, out=Path(a.out), data=a.data)
+
+
+def classify(argv: list[str]) -> int:
+    from benchmark.classify import classify_scan
+
+    p = _parser("classify", "scene type and top-3 probabilities of one scan")
+    p.add_argument("scan", type=Path, help="a .ply (with or without ScanNet's .txt beside it) or a scan folder")
+    p.add_argument("--checkpoint", required=True, type=Path)
+    a = p.parse_args(argv)
+    for line in classify_scan(a.scan, a.checkpoint):
+        print(line)
+    return 0

@@ -1,0 +1,243 @@
+"""ScanNetDataModule: split + cache -> seeded, augmented train / val / test loaders.
+
+Every scene draw is seeded by (seed, epoch, scene index), not by worker or process, so a run is
+reproducible whatever ``num_workers`` or the number of DDP processes, and a resumed run sees
+exactly the data an uninterrupted one would have seen.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import lightning as L
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Dataset, Sampler
+
+from datamodules.batch import collate
+from datamodules.scannet import IGNORE
+from datamodules.splits import make_split, shared_space_count
+from datamodules.transforms import build_augmentation
+
+
+class DataError(ValueError):
+    """An expected fault in the data set-up (missing root, missing cache, bad split)."""
+
+
+def voxelize_random(xyz: np.ndarray, voxel_size: float, rng: np.random.Generator) -> np.ndarray:
+    """Indices of one random point per occupied voxel (the paper's voxelisation)."""
+    grid = np.floor(xyz / voxel_size).astype(np.int64)
+    grid -= grid.min(0)
+    dims = grid.max(0) + 1
+    key = (grid[:, 0] * dims[1] + grid[:, 1]) * dims[2] + grid[:, 2]
+    perm = rng.permutation(len(xyz))  # the first point of each voxel after a shuffle is a random one
+    _, first = np.unique(key[perm], return_index=True)
+    return np.sort(perm[first])
+
+
+def crop_corner(xyz: np.ndarray, ratio: float) -> np.ndarray:
+    """Mask of an axis-aligned box spanning ``ratio`` of the xy extent, anchored at the min corner
+    (REFERENCE.md section 7: the crop study keeps full height)."""
+    lo, hi = xyz[:, :2].min(0), xyz[:, :2].max(0)
+    return ((xyz[:, :2] <= lo + ratio * (hi - lo)).all(1))
+
+
+class EpochSampler(Sampler):
+    """Yields (epoch, index) pairs; shuffles by (seed, epoch) and shards over DDP ranks.
+
+    Sharding hands rank r the indices r, r + W, ... of the epoch's order with no padding, so
+    validation sees every scene exactly once over all processes.
+    """
+
+    def __init__(self, n: int, shuffle: bool, seed: int):
+        self.n, self.shuffle, self.seed, self.epoch = n, shuffle, seed, 0
+
+    def set_epoch(self, epoch: int) -> None:  # Lightning calls this at the start of every epoch
+        self.epoch = epoch
+
+    def _shard(self) -> tuple[int, int]:
+        if torch.distributed.is_available() and torch.distributed.is_initialized():
+            return torch.distributed.get_rank(), torch.distributed.get_world_size()
+        return 0, 1
+
+    def __iter__(self):
+        order = np.arange(self.n)
+        if self.shuffle:
+            order = np.random.default_rng([self.seed, self.epoch]).permutation(self.n)
+        rank, world = self._shard()
+        return iter([(self.epoch, int(i)) for i in order[rank::world]])
+
+    def __len__(self) -> int:
+        rank, world = self._shard()
+        return len(range(rank, self.n, world))
+
+
+class SceneDataset(Dataset):
+    def __init__(self, scene_ids: list[str], cache_dir: Path, *, num_points: int | None,
+                 voxel_size: float | None, use_color: bool, augment: dict | None, seed: int,
+                 train: bool, crop_ratio: float = 1.0, remove_class: int | None = None):
+        from datamodules.prepare import load_cached
+
+        self.scene_ids, self.cache_dir = list(scene_ids), Path(cache_dir)
+        self.num_points, self.voxel_size, self.use_color = num_points, voxel_size, use_color
+        self.transform = build_augmentation(augment if train else None)
+        self.seed, self.train = seed, train
+        self.crop_ratio, self.remove_class = crop_ratio, remove_class
+        self._load = load_cached
+        # Point inputs only ever need a prefix of the cached FPS order: keep just that in memory.
+        self._prefix: list[dict] | None = None
+        if num_points is not None and voxel_size is None:
+            self._prefix = [self._read(i, prefix_only=True) for i in range(len(self.scene_ids))]
+
+    def _read(self, i: int, prefix_only: bool = False) -> dict:
+        d = self._load(self.cache_dir / f"{self.scene_ids[i]}.npz")
+        if prefix_only and len(d["fps"]) >= self.num_points:
+            idx = d["fps"][: self.num_points]
+            return {"xyz": d["xyz"][idx], "rgb": d["rgb"][idx], "sem": d["sem"][idx].astype(np.int64),
+                    "scene_type": int(d["scene_type"])}
+        return {"xyz": d["xyz"], "rgb": d["rgb"], "sem": d["sem"].astype(np.int64),
+                "scene_type": int(d["scene_type"]), "fps": d["fps"]}
+
+    def __len__(self) -> int:
+        return len(self.scene_ids)
+
+    def __getitem__(self, item) -> dict:
+        epoch, i = item if isinstance(item, tuple) else (0, item)
+        # Evaluation draws do not depend on the epoch: the same scene is the same input every time.
+        rng = np.random.default_rng([self.seed, epoch if self.train else 0, i, int(self.train)])
+        scene = self._prefix[i] if self._prefix is not None else self._read(i)
+        if self._prefix is None and self.num_points is not None and self.voxel_size is None:
+            scene = self._subsample(scene, rng)
+        scene = {k: scene[k] for k in ("xyz", "rgb", "sem", "scene_type")}
+        if not self.train:
+            scene = self._evaluation_edits(scene)
+        scene = self.transform(scene, rng)
+        if self.voxel_size is not None:
+            keep = voxelize_random(scene["xyz"], self.voxel_size, rng)
+            scene = {**scene, **{k: scene[k][keep] for k in ("xyz", "rgb", "sem")}}
+        feats = (scene["rgb"].astype(np.float32) / 255.0 - 0.5) if self.use_color \
+            else np.zeros((len(scene["xyz"]), 0), np.float32)
+        t = scene["scene_type"]
+        return {"xyz": scene["xyz"].astype(np.float32), "feats": feats, "sem": scene["sem"],
+                "label": t - 1 if t > 0 else IGNORE, "scene_id": self.scene_ids[i],
+                "voxel_size": self.voxel_size}
+
+    def _subsample(self, scene: dict, rng: np.random.Generator) -> dict:
+        """More points asked than the FPS order holds: all FPS points, then random others."""
+        n = len(scene["xyz"])
+        if self.num_points >= n:
+            idx = np.arange(n)
+        else:
+            rest = np.setdiff1d(np.arange(n), scene["fps"], assume_unique=False)
+            extra = rng.choice(rest, self.num_points - len(scene["fps"]), replace=False)
+            idx = np.concatenate([scene["fps"], extra])
+        return {k: (scene[k][idx] if k in ("xyz", "rgb", "sem") else scene[k]) for k in scene}
+
+    def _evaluation_edits(self, scene: dict) -> dict:
+        """The crop and class-removal studies edit only the evaluation scenes."""
+        mask = np.ones(len(scene["xyz"]), dtype=bool)
+        if self.crop_ratio < 1.0:
+            mask &= crop_corner(scene["xyz"], self.crop_ratio)
+        if self.remove_class is not None:
+            mask &= scene["sem"] != self.remove_class
+        if mask.all():
+            return scene
+        if not mask.any():
+            mask[0] = True
+        return {**scene, **{k: scene[k][mask] for k in ("xyz", "rgb", "sem")}}
+
+
+class ScanNetDataModule(L.LightningDataModule):
+    """ScanNet-format data (real or the embedded synthetic set) through the scenebench cache.
+
+    Args:
+        data_root: folder holding ``scans/`` (ScanNet layout).
+        cache_dir: prepared cache; default ``<data_root>/cache``. Built by ``prepare_data`` when stale.
+        split: ``rooms`` (room-disjoint, default), ``official`` or ``paper`` (leaks re-scans).
+        input: ``points`` (point networks: ``num_points`` as a prefix of the cached FPS order, None
+            = all points) or ``voxels`` (sparse networks: one random point per ``voxel_size`` voxel).
+            A profile sets both sizes; the model's config picks the input.
+        use_color: rgb features (rgb/255 - 0.5) beside xyz.
+        batch_size: global batch; divided by the number of processes under DDP.
+        augment: which augmentations and their arguments (see transforms.build_augmentation).
+        crop_ratio, remove_class: evaluation-scene edits of the crop and class-removal studies.
+    """
+
+    def __init__(self, data_root: str = "data/synthetic", cache_dir: str | None = None, split: str = "rooms",
+                 val_fraction: float = 0.3, split_seed: int = 0, input: str = "points",
+                 num_points: int | None = 4096,
+                 voxel_size: float | None = None, use_color: bool = False, batch_size: int = 16,
+                 num_workers: int = 0, augment: dict | None = None, seed: int = 0,
+                 crop_ratio: float = 1.0, remove_class: int | None = None, prepare_workers: int = 2,
+                 eval_split: str = "val"):
+        super().__init__()
+        if input not in ("points", "voxels"):
+            raise DataError(f"data.input must be 'points' or 'voxels', not {input!r}")
+        self.save_hyperparameters()
+        self.data_root = Path(data_root)
+        self.cache_dir = Path(cache_dir) if cache_dir else self.data_root / "cache"
+        self.splits: dict[str, list[str]] = {}
+        self.leakage = 0
+
+    # --- set-up -----------------------------------------------------------------------------
+    def prepare_data(self) -> None:
+        from datamodules.prepare import prepare
+
+        scans = self.data_root / "scans"
+        if not scans.is_dir():
+            raise DataError(f"{scans}: data root has no scans/ folder (run `make data` or set data.data_root)")
+        prepare(scans, self.cache_dir, workers=self.hparams.prepare_workers)
+
+    def available(self) -> dict[str, int]:
+        import json
+
+        manifest = self.cache_dir / "manifest.json"
+        if not manifest.is_file():
+            raise DataError(f"{manifest}: no cache manifest (run `scenebench prepare` or `make data`)")
+        try:
+            scans = json.loads(manifest.read_text())["scans"]
+        except (ValueError, KeyError) as e:
+            raise DataError(f"{manifest}: unreadable manifest ({e})") from None
+        return {sid: int(s["scene_type"]) for sid, s in scans.items() if s.get("status") == "ok"}
+
+    def setup(self, stage: str | None = None) -> None:
+        if self.splits:
+            return
+        hp = self.hparams
+        self.splits = make_split(hp.split, self.available(), seed=hp.split_seed, val_fraction=hp.val_fraction)
+        self.leakage = shared_space_count(self.splits["train"], self.splits["val"])
+
+    def _dataset(self, part: str, train: bool) -> SceneDataset:
+        hp = self.hparams
+        ids = self.splits[part]
+        if not ids:
+            raise DataError(f"split {hp.split}/{part} is empty for {self.cache_dir}")
+        voxels = hp.input == "voxels"
+        return SceneDataset(ids, self.cache_dir, num_points=None if voxels else hp.num_points,
+                            voxel_size=hp.voxel_size if voxels else None,
+                            use_color=hp.use_color, augment=hp.augment, seed=hp.seed, train=train,
+                            crop_ratio=1.0 if train else hp.crop_ratio,
+                            remove_class=None if train else hp.remove_class)
+
+    def _per_process_batch(self) -> int:
+        world = self.trainer.world_size if self.trainer is not None else 1
+        return max(1, math.ceil(self.hparams.batch_size / world))
+
+    def _loader(self, part: str, train: bool) -> DataLoader:
+        ds = self._dataset(part, train)
+        return DataLoader(ds, batch_size=self._per_process_batch(), sampler=EpochSampler(len(ds), train,
+                          self.hparams.seed), collate_fn=collate, num_workers=self.hparams.num_workers,
+                          drop_last=train and len(ds) > self.hparams.batch_size,
+                          persistent_workers=False)
+
+    def train_dataloader(self) -> DataLoader:
+        return self._loader("train", True)
+
+    def val_dataloader(self) -> DataLoader:
+        return self._loader(self.hparams.eval_split, False)
+
+    def test_dataloader(self) -> DataLoader:
+        return self._loader("test", False)
+
+    def predict_dataloader(self) -> DataLoader:
+        return self._loader(self.hparams.eval_split, False)

@@ -1,0 +1,108 @@
+"""Train / val / test splits: the official ScanNet v2 lists, the paper's lists, and ``rooms``.
+
+``paper`` re-splits official train+val *by scan*, so 350 of its 500 val scans are re-scans of a
+space that is also in train (REFERENCE.md section 1). ``rooms`` is our leakage-free split: all
+scans of one space (``sceneXXXX`` of ``sceneXXXX_YY``) land on one side, stratified by scene
+type, seeded, for any dataset root.
+"""
+from __future__ import annotations
+
+import re
+from collections import defaultdict
+from importlib.resources import files
+from pathlib import Path
+
+import numpy as np
+
+SPLIT_NAMES = ("official", "paper", "rooms")
+_LIST_FILES = {"official": "scannetv2_{}.txt", "paper": "paper_{}.txt"}
+_SCENE_ID = re.compile(r"^scene\d{4}_\d{2}$")
+
+
+class SplitError(ValueError):
+    pass
+
+
+def space_id(scene_id: str) -> str:
+    """``scene0042_01`` -> ``scene0042``: the room; its ``_01`` suffix is one re-scan."""
+    return scene_id.rsplit("_", 1)[0]
+
+
+def check_scene_id(scene_id: str, source: str) -> str:
+    # A split list is data from outside: an id like "../../etc" must never become a path.
+    if not _SCENE_ID.match(scene_id):
+        raise SplitError(f"{source}: invalid scene id {scene_id!r} (expected sceneXXXX_YY)")
+    return scene_id
+
+
+def read_list(path: Path | str) -> list[str]:
+    path = Path(path)
+    try:
+        lines = path.read_text().split()
+    except OSError as e:
+        raise SplitError(f"{path}: cannot read split list ({e.strerror or e})") from None
+    return [check_scene_id(s, str(path)) for s in lines]
+
+
+def shipped_list(split: str, part: str) -> list[str]:
+    name = _LIST_FILES[split].format(part)
+    res = files("datamodules") / "splits" / name
+    return [check_scene_id(s, name) for s in res.read_text().split()]
+
+
+def rooms_split(scene_types: dict[str, int], val_fraction: float = 0.3, seed: int = 0,
+                test_ids: list[str] | None = None) -> dict[str, list[str]]:
+    """Room-disjoint split of labelled scans, stratified by scene type.
+
+    Each space is assigned the scene type of its first scan; within each type, spaces are
+    shuffled with ``seed`` and the first ``round(val_fraction * n)`` (at least one when a type
+    has two or more spaces) go to val. Scans with scene type 0 (unknown) form the test part.
+    """
+    spaces: dict[str, list[str]] = defaultdict(list)
+    for sid in sorted(scene_types):
+        spaces[space_id(sid)].append(sid)
+    by_type: dict[int, list[str]] = defaultdict(list)
+    unlabelled: list[str] = []
+    for sp, scans in sorted(spaces.items()):
+        t = scene_types[scans[0]]
+        (by_type[t] if t else unlabelled).append(sp)
+    rng = np.random.default_rng(seed)
+    train, val = [], []
+    for t in sorted(by_type):
+        sps = list(by_type[t])
+        rng.shuffle(sps)
+        n_val = int(round(val_fraction * len(sps)))
+        if len(sps) >= 2:
+            n_val = min(max(n_val, 1), len(sps) - 1)
+        for i, sp in enumerate(sps):
+            (val if i < n_val else train).extend(spaces[sp])
+    test = sorted(test_ids) if test_ids is not None else sorted(s for sp in unlabelled for s in spaces[sp])
+    return {"train": sorted(train), "val": sorted(val), "test": test}
+
+
+def make_split(split: str, available: dict[str, int], seed: int = 0, val_fraction: float = 0.3,
+               strict: bool = True) -> dict[str, list[str]]:
+    """Scene ids per part. ``available`` maps every scene id present in the cache to its type.
+
+    For the list-based splits, ids that are listed but not available raise (``strict``) so a
+    missing scan is never silently skipped.
+    """
+    if split == "rooms":
+        return rooms_split(available, val_fraction=val_fraction, seed=seed)
+    if split not in _LIST_FILES:
+        raise SplitError(f"unknown split {split!r}; choose one of {', '.join(SPLIT_NAMES)}")
+    out = {}
+    for part in ("train", "val", "test"):
+        ids = shipped_list(split, part)
+        missing = [s for s in ids if s not in available]
+        if missing and strict and part != "test":
+            raise SplitError(f"split {split}/{part}: {len(missing)} listed scans are not in the data "
+                             f"(first: {missing[0]})")
+        out[part] = [s for s in ids if s in available]
+    return out
+
+
+def shared_space_count(train: list[str], val: list[str]) -> int:
+    """How many val scans are re-scans of a space that also occurs in train (leakage)."""
+    train_spaces = {space_id(s) for s in train}
+    return sum(space_id(s) in train_spaces for s in val)

@@ -1,0 +1,118 @@
+"""SceneClassifier: one LightningModule for every backbone.
+
+The backbone turns a :class:`SceneBatch` into global features, the head into 21 logits. Metrics
+accumulate over the whole evaluation set (across DDP processes) and the per-scene class
+probabilities of every validation epoch are kept, so callbacks can write ``predictions.csv``
+for the best and the last epoch.
+"""
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from lightning import LightningModule
+from torch import Tensor, nn
+
+from datamodules.batch import SceneBatch
+from datamodules.scannet import IGNORE, NUM_SCENE_TYPES
+from models.heads import MLPHead
+from models.metrics import SceneTypeMetrics
+
+
+def _gather_objects(obj):
+    if torch.distributed.is_available() and torch.distributed.is_initialized():
+        out = [None] * torch.distributed.get_world_size()
+        torch.distributed.all_gather_object(out, obj)
+        return [x for part in out for x in part]
+    return list(obj)
+
+
+class SceneClassifier(LightningModule):
+    """Args:
+        backbone: an nn.Module with ``out_dim`` mapping a batch to (B, out_dim) features.
+        head: keyword arguments of :class:`MLPHead` (hidden sizes, dropout, activation).
+        lr, weight_decay: Adam (the paper: Adam, lr 1e-3).
+        scheduler: ``cosine`` (annealed over max_epochs, the paper for PointNet and DGCNN) or ``none``.
+        label_smoothing: cross-entropy label smoothing (0 in the paper).
+    """
+
+    def __init__(self, backbone: nn.Module, head: dict | None = None, lr: float = 1e-3,
+                 weight_decay: float = 0.0, scheduler: str = "cosine", label_smoothing: float = 0.0):
+        super().__init__()
+        self.save_hyperparameters(ignore=["backbone"])
+        self.backbone = backbone
+        self.head = MLPHead(backbone.out_dim, num_classes=NUM_SCENE_TYPES, **(head or {}))
+        self.val_metrics = SceneTypeMetrics()
+        self.test_metrics = SceneTypeMetrics()
+        self._outputs: dict[str, list] = {"val": [], "test": []}
+        self.last_predictions: dict[str, list] = {}  # stage -> rows of the last finished epoch
+
+    def forward(self, batch: SceneBatch) -> Tensor:
+        return self.head(self.backbone(batch))
+
+    def num_parameters(self) -> int:
+        return sum(p.numel() for p in self.parameters())
+
+    def _loss(self, logits: Tensor, batch: SceneBatch) -> Tensor:
+        return F.cross_entropy(logits, batch.label, ignore_index=IGNORE,
+                               label_smoothing=self.hparams.label_smoothing)
+
+    def training_step(self, batch: SceneBatch, batch_idx: int) -> Tensor:
+        logits = self(batch)
+        loss = self._loss(logits, batch)
+        self.log("train/loss", loss, on_step=False, on_epoch=True, batch_size=batch.batch_size, sync_dist=True)
+        return loss
+
+    def _eval_step(self, batch: SceneBatch, stage: str) -> None:
+        logits = self(batch)
+        known = batch.label != IGNORE
+        if known.any():
+            self.log(f"{stage}/loss", self._loss(logits, batch), on_step=False, on_epoch=True,
+                     batch_size=int(known.sum()), sync_dist=True)
+            metrics = self.val_metrics if stage == "val" else self.test_metrics
+            metrics.update(logits[known].argmax(1), batch.label[known])
+        probs = logits.float().softmax(1).cpu()
+        for sid, t, p in zip(batch.scene_id, batch.label.tolist(), probs):
+            self._outputs[stage].append((sid, t + 1 if t != IGNORE else 0, p.tolist()))
+
+    def validation_step(self, batch: SceneBatch, batch_idx: int) -> None:
+        self._eval_step(batch, "val")
+
+    def test_step(self, batch: SceneBatch, batch_idx: int) -> None:
+        self._eval_step(batch, "test")
+
+    def predict_step(self, batch: SceneBatch, batch_idx: int) -> list:
+        probs = self(batch).float().softmax(1).cpu()
+        return [(sid, t + 1 if t != IGNORE else 0, p.tolist())
+                for sid, t, p in zip(batch.scene_id, batch.label.tolist(), probs)]
+
+    def _eval_epoch_end(self, stage: str) -> None:
+        metrics = self.val_metrics if stage == "val" else self.test_metrics
+        rows = sorted(_gather_objects(self._outputs[stage]))
+        self._outputs[stage] = []
+        if self.trainer.sanity_checking:
+            metrics.reset()
+            return
+        self.last_predictions[stage] = rows
+        if metrics.update_count:
+            values = metrics.compute()
+            metrics.reset()
+            for k, v in values.items():
+                if torch.is_tensor(v) and v.ndim == 0:
+                    self.log(f"{stage}/{k}", v, sync_dist=False, rank_zero_only=False)
+            self.last_confusion = values.get("confusion")
+
+    def on_validation_epoch_end(self) -> None:
+        self._eval_epoch_end("val")
+
+    def on_test_epoch_end(self) -> None:
+        self._eval_epoch_end("test")
+
+    def configure_optimizers(self):
+        params = [p for p in self.parameters() if p.requires_grad]
+        opt = torch.optim.Adam(params, lr=self.hparams.lr, weight_decay=self.hparams.weight_decay)
+        if self.hparams.scheduler == "none":
+            return opt
+        if self.hparams.scheduler != "cosine":
+            raise ValueError(f"unknown scheduler {self.hparams.scheduler!r} (cosine or none)")
+        epochs = max(1, self.trainer.max_epochs or 1)
+        return {"optimizer": opt, "lr_scheduler": torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=epochs)}
