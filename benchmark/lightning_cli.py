@@ -21,7 +21,7 @@ from datamodules.datamodule import ScanNetDataModule
 from models.lit import SceneClassifier
 
 # Keys that say how or where a run executes, not what it computes: left out of the config hash.
-_RUN_KEYS = ("experiment", "row", "profile", "run_root", "ckpt_path", "config", "seed_everything", "synth")
+_RUN_KEYS = ("experiment", "row", "profile", "run_root", "ckpt_path", "config", "seed_everything", "synth", "run_key")
 _TRAINER_RUN_KEYS = ("logger", "callbacks", "default_root_dir", "enable_progress_bar", "devices",
                      "num_nodes", "accelerator", "strategy", "enable_model_summary")
 _DATA_RUN_KEYS = ("num_workers", "prepare_workers", "cache_dir")
@@ -32,6 +32,8 @@ class SceneCLI(LightningCLI):
         parser.add_argument("--experiment", type=str, default="scenebench", help="MLflow experiment name")
         parser.add_argument("--row", type=str, default="", help="table row this run belongs to")
         parser.add_argument("--profile", type=str, default="custom", help="smoke, quick or paper")
+        parser.add_argument("--run_key", type=str, default="",
+                            help="identity given by `scenebench run` (hash of its configs, row and seed)")
         parser.add_argument("--run_root", type=str, default="runs",
                             help="folder of the run folders (checkpoints, MLflow run id)")
         parser.add_argument("--synth", type=dict, default={},
@@ -89,7 +91,7 @@ class SceneCLI(LightningCLI):
         commit, dirty = git_state()
         dm = self.datamodule
         tags = {"experiment": cfg.get("experiment"), "row": cfg.get("row") or "", "profile": cfg.get("profile"),
-                "seed": seed, "config_hash": h, "git_commit": commit, "git_dirty": dirty,
+                "seed": seed, "config_hash": h, "run_key": cfg.get("run_key") or h, "git_commit": commit, "git_dirty": dirty,
                 "data_fingerprint": data_fingerprint(dm.cache_dir) if dm is not None else "none",
                 "data_root": str(dm.data_root) if dm is not None else "", "stage": self.subcommand,
                 "run_dir": str(run_dir), "params_m": f"{sum(p.numel() for p in self.model.parameters()) / 1e6:.4f}",

@@ -1,0 +1,95 @@
+"""The sparse tensor (features on the sites of one stride) and voxelisation of a batch."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from datamodules.batch import SceneBatch
+from models.sparse.coords import CoordinateManager
+
+
+@dataclass
+class SparseTensor:
+    """Features (N, C) on the N sites ``manager.coords(stride)``, rows in site order."""
+
+    feats: Tensor
+    stride: int
+    manager: CoordinateManager
+
+    def __post_init__(self):
+        n = len(self.manager.coords(self.stride))
+        if self.feats.dim() != 2 or len(self.feats) != n:
+            raise ValueError(f"features {tuple(self.feats.shape)} do not match {n} sites at stride {self.stride}")
+
+    @property
+    def coords(self) -> Tensor:
+        """int64 (N, 4): [b, x, y, z], x y z multiples of the stride."""
+        return self.manager.coords(self.stride)
+
+    @property
+    def batch_index(self) -> Tensor:
+        return self.coords[:, 0]
+
+    @property
+    def batch_size(self) -> int:
+        return self.manager.batch_size
+
+    @property
+    def num_channels(self) -> int:
+        return self.feats.shape[1]
+
+    def replace(self, feats: Tensor) -> "SparseTensor":
+        """The same sites with other features (the output of a pointwise layer)."""
+        return SparseTensor(feats, self.stride, self.manager)
+
+    def dense(self, shape: tuple[int, int, int] | None = None) -> Tensor:
+        """(B, C, X, Y, Z) grid in units of the stride, origin at 0 (for tests and debugging)."""
+        c = self.coords
+        grid = torch.div(c[:, 1:], self.stride, rounding_mode="floor")
+        if len(c) and bool((grid < 0).any()):
+            raise ValueError("dense() needs non-negative coordinates")
+        if shape is None:
+            shape = tuple(int(v) + 1 for v in grid.max(0).values.tolist()) if len(c) else (1, 1, 1)
+        out = self.feats.new_zeros(self.batch_size, self.num_channels, *shape)
+        out[c[:, 0], :, grid[:, 0], grid[:, 1], grid[:, 2]] = self.feats
+        return out
+
+
+def voxelize(coords: Tensor, feats: Tensor, batch_size: int | None = None) -> tuple[SparseTensor, Tensor]:
+    """Sites of integer points ``coords`` (P, 4) = [b, i, j, k]; features averaged per voxel.
+
+    Returns the sparse tensor at stride 1 and ``inverse`` (P,): the row of each point's
+    voxel, so that per-voxel outputs map back to points as ``out[inverse]``.
+    """
+    coords = coords.to(torch.int64)
+    if batch_size is None:
+        batch_size = int(coords[:, 0].max()) + 1 if len(coords) else 0
+    probe = CoordinateManager(coords[:1] if len(coords) else coords, batch_size)
+    # Bounds come from all points, not the probe's single row.
+    manager = CoordinateManager.__new__(CoordinateManager)
+    del probe
+    manager_init(manager, coords, batch_size)
+    keys = manager.key(coords)
+    ukeys, inverse = torch.unique(keys, return_inverse=True)
+    n = len(ukeys)
+    counts = torch.zeros(n, dtype=feats.dtype, device=feats.device).index_add_(
+        0, inverse, torch.ones_like(inverse, dtype=feats.dtype))
+    vfeats = feats.new_zeros(n, feats.shape[1]).index_add_(0, inverse, feats) / counts[:, None]
+    manager.set_base(manager.decode(ukeys), ukeys)
+    return SparseTensor(vfeats, 1, manager), inverse
+
+
+def manager_init(manager: CoordinateManager, coords: Tensor, batch_size: int) -> None:
+    CoordinateManager.__init__(manager, coords, batch_size)
+
+
+def sparse_input(batch: SceneBatch, voxel_size: float | None = None) -> tuple[SparseTensor, Tensor]:
+    """A batch as a sparse tensor: ``batch.sparse()`` voxelised, plus the point -> voxel rows.
+
+    The batch's own ``voxel_size`` (set when the datamodule voxelised) wins over the model's,
+    so that the grid the data was thinned on is the grid the network sees.
+    """
+    coords, feats = batch.sparse(batch.voxel_size or voxel_size)
+    return voxelize(coords, feats, batch.batch_size)
