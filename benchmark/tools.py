@@ -42,17 +42,13 @@ def prepare(argv: list[str]) -> int:
         from benchmark.cli import UsageError
 
         raise UsageError(f"{a.scans}: no such scans folder")
-    result = run_prepare(a.scans, a.out, workers=a.workers)
-    failed = _failed(result)
-    for sid, err in failed.items():
-        print(f"scenebench: skipped {sid}: {err}")
-    return 1 if failed else 0
+    report = run_prepare(a.scans, a.out, workers=a.workers)
+    print(report.summary())
+    return 1 if _failed(report) else 0
 
 
-def _failed(result) -> dict[str, str]:
-    if isinstance(result, dict) and "failed" in result:
-        return dict(result["failed"])
-    return {}
+def _failed(report) -> dict[str, str]:
+    return dict(getattr(report, "failed", {}) or {})
 
 
 def profile_settings(profile: str) -> dict:

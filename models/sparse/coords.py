@@ -83,15 +83,20 @@ class CoordinateManager:
     finer sites (and the map) its down-sampling counterpart used.
     """
 
-    def __init__(self, coords: Tensor, batch_size: int):
-        """``coords``: int64 (N, 4) unique sites at stride 1, sorted by :meth:`key`."""
+    def __init__(self, points: Tensor, batch_size: int):
+        """``points``: int (P, 4) rows [b, x, y, z] at stride 1, duplicates allowed.
+
+        The sites at stride 1 are the distinct points in key order; ``point_rows`` (P,) is
+        the site row of each point.
+        """
+        points = points.to(torch.int64)
         self.batch_size = int(batch_size)
-        self.device = coords.device
-        if len(coords):
-            lo = coords[:, 1:].min(0).values
-            hi = coords[:, 1:].max(0).values
+        self.device = points.device
+        if len(points):
+            lo = points[:, 1:].min(0).values
+            hi = points[:, 1:].max(0).values
         else:
-            lo = hi = torch.zeros(3, dtype=torch.int64, device=coords.device)
+            lo = hi = torch.zeros(3, dtype=torch.int64, device=points.device)
         self.lo = lo - PAD
         self.radix = [int(v) for v in (hi - lo + 2 * PAD + 1).tolist()]
         span = max(self.batch_size, 1)
@@ -101,9 +106,10 @@ class CoordinateManager:
             raise ValueError(f"sparse batch too large for int64 keys (extent radix {self.radix})")
         self._weights = torch.tensor([self.radix[0] * self.radix[1] * self.radix[2],
                                       self.radix[1] * self.radix[2], self.radix[2], 1],
-                                     dtype=torch.int64, device=coords.device)
-        self._coords: dict[int, Tensor] = {1: coords}
-        self._keys: dict[int, Tensor] = {1: self.key(coords)}
+                                     dtype=torch.int64, device=points.device)
+        keys, self.point_rows = torch.unique(self.key(points), return_inverse=True)
+        self._keys: dict[int, Tensor] = {1: keys}
+        self._coords: dict[int, Tensor] = {1: self._decode(keys)}
         self._maps: dict[tuple, KernelMap] = {}
 
     # --- keys -------------------------------------------------------------------------------

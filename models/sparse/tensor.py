@@ -63,26 +63,15 @@ def voxelize(coords: Tensor, feats: Tensor, batch_size: int | None = None) -> tu
     Returns the sparse tensor at stride 1 and ``inverse`` (P,): the row of each point's
     voxel, so that per-voxel outputs map back to points as ``out[inverse]``.
     """
-    coords = coords.to(torch.int64)
     if batch_size is None:
         batch_size = int(coords[:, 0].max()) + 1 if len(coords) else 0
-    probe = CoordinateManager(coords[:1] if len(coords) else coords, batch_size)
-    # Bounds come from all points, not the probe's single row.
-    manager = CoordinateManager.__new__(CoordinateManager)
-    del probe
-    manager_init(manager, coords, batch_size)
-    keys = manager.key(coords)
-    ukeys, inverse = torch.unique(keys, return_inverse=True)
-    n = len(ukeys)
+    manager = CoordinateManager(coords, batch_size)
+    inverse = manager.point_rows
+    n = len(manager.coords(1))
     counts = torch.zeros(n, dtype=feats.dtype, device=feats.device).index_add_(
         0, inverse, torch.ones_like(inverse, dtype=feats.dtype))
     vfeats = feats.new_zeros(n, feats.shape[1]).index_add_(0, inverse, feats) / counts[:, None]
-    manager.set_base(manager.decode(ukeys), ukeys)
     return SparseTensor(vfeats, 1, manager), inverse
-
-
-def manager_init(manager: CoordinateManager, coords: Tensor, batch_size: int) -> None:
-    CoordinateManager.__init__(manager, coords, batch_size)
 
 
 def sparse_input(batch: SceneBatch, voxel_size: float | None = None) -> tuple[SparseTensor, Tensor]:

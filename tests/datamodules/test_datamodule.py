@@ -1,0 +1,90 @@
+import numpy as np
+import pytest
+import torch
+
+from datamodules.datamodule import DataError, EpochSampler, ScanNetDataModule, crop_corner, voxelize_random
+from datamodules.splits import shared_space_count
+
+AUG = {"rotation": True, "scale": True, "translation": True, "jitter": True, "dropout": True, "cutout": True}
+
+
+def _dm(root, **kw):
+    args = dict(data_root=str(root), split="rooms", num_points=256, batch_size=4, augment=AUG, seed=0)
+    args.update(kw)
+    dm = ScanNetDataModule(**args)
+    dm.setup()
+    return dm
+
+
+def test_rooms_split_has_no_leakage_and_covers_every_scan(tiny_dataset):
+    root, types = tiny_dataset
+    dm = _dm(root)
+    assert shared_space_count(dm.splits["train"], dm.splits["val"]) == 0 == dm.leakage
+    assert sorted(dm.splits["train"] + dm.splits["val"]) == sorted(types)
+
+
+def test_point_batches_are_fps_prefixes_and_eval_is_deterministic(tiny_dataset):
+    from datamodules.prepare import load_cached
+
+    root, _ = tiny_dataset
+    dm = _dm(root)
+    batch = next(iter(dm.val_dataloader()))
+    assert batch.xyz.shape == (4 * 256, 3) and batch.feats.shape == (4 * 256, 0)
+    sid = batch.scene_id[0]
+    d = load_cached(root / "cache" / f"{sid}.npz")
+    np.testing.assert_array_equal(batch.xyz[:256].numpy(), d["xyz"][d["fps"][:256]])
+    assert batch.label[0] == d["scene_type"] - 1
+    again = next(iter(dm.val_dataloader()))
+    torch.testing.assert_close(again.xyz, batch.xyz)
+
+
+def test_train_draws_depend_on_seed_and_epoch_only(tiny_dataset):
+    root, _ = tiny_dataset
+    a, b = _dm(root), _dm(root, num_workers=0)
+    la, lb = a.train_dataloader(), b.train_dataloader()
+    for loader, epoch in ((la, 1), (lb, 1)):
+        loader.sampler.set_epoch(epoch)
+    xa, xb = next(iter(la)), next(iter(lb))
+    torch.testing.assert_close(xa.xyz, xb.xyz)
+    la.sampler.set_epoch(2)
+    assert not torch.equal(next(iter(la)).xyz[:10], xa.xyz[:10])
+    # dropout of 12.5 % happened: fewer points than asked, per scene
+    assert int(xa.counts.max()) <= 256 - 32
+
+
+def test_voxel_input_one_point_per_voxel_and_colour_features(tiny_dataset):
+    root, _ = tiny_dataset
+    dm = _dm(root, input="voxels", voxel_size=0.2, use_color=True, augment=None)
+    batch = next(iter(dm.val_dataloader()))
+    assert batch.feats.shape[1] == 3 and float(batch.feats.abs().max()) <= 0.5
+    coords, _ = batch.sparse()
+    assert len(torch.unique(coords, dim=0)) == len(coords)
+
+
+def test_voxelize_random_picks_one_point_per_voxel():
+    rng = np.random.default_rng(0)
+    xyz = rng.uniform(0, 1, (5000, 3)).astype(np.float32)
+    idx = voxelize_random(xyz, 0.25, rng)
+    assert len(idx) == 64
+    cells = np.floor(xyz[idx] / 0.25).astype(int)
+    assert len(np.unique(cells, axis=0)) == 64
+
+
+def test_crop_keeps_the_corner_box():
+    xyz = np.stack(np.meshgrid(np.linspace(0, 1, 11), np.linspace(0, 1, 11), [0.0, 1.0]), -1).reshape(-1, 3)
+    m = crop_corner(xyz, 0.5)
+    assert m.sum() == 6 * 6 * 2 and xyz[m, :2].max() <= 0.5
+
+
+def test_sampler_shards_without_duplicates_or_padding():
+    s = EpochSampler(10, shuffle=True, seed=1)
+    full = [i for _, i in s]
+    assert sorted(full) == list(range(10))
+
+
+def test_missing_data_root_is_a_clear_error(tmp_path):
+    dm = ScanNetDataModule(data_root=str(tmp_path / "nowhere"))
+    with pytest.raises(DataError, match="no scans/ folder"):
+        dm.prepare_data()
+    with pytest.raises(DataError, match="no cache manifest"):
+        dm.setup()
