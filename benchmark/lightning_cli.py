@@ -102,7 +102,10 @@ class SceneCLI(LightningCLI):
         (run_dir / "mlflow_run_id").write_text(logger.run_id)
 
     def before_fit(self) -> None:
+        if not _is_main_process():  # DDP children: rank 0 prepared the data and owns the MLflow run
+            return
         self.datamodule.prepare_data()  # fail before the run exists when the data is missing
+        self.datamodule.prepared = True
         self._record_provenance()
         last = self.run_dir() / "last.ckpt"
         if last.exists() and self.config_init[self.subcommand].get("ckpt_path") is None:
@@ -113,14 +116,51 @@ class SceneCLI(LightningCLI):
             (self.run_dir() / "finished").write_text(self.trainer.logger.run_id)
 
     def before_validate(self) -> None:
+        if not _is_main_process():
+            return
+        ckpt = self.config_init[self.subcommand].get("ckpt_path")
+        if ckpt:
+            check_checkpoint(str(ckpt), self.model)
+        self.datamodule.prepare_data()
+        self.datamodule.prepared = True
         self._record_provenance()
 
     before_test = before_validate
 
 
+def _is_main_process() -> bool:
+    return int(os.environ.get("LOCAL_RANK", 0)) == 0 and int(os.environ.get("NODE_RANK", 0)) == 0
+
+
+def check_checkpoint(path: str, model) -> None:
+    """A checkpoint of another architecture is a usage error, not a 200-line state-dict diff."""
+    from benchmark.cli import UsageError
+
+    if path in ("best", "last", "hpc", "registry"):
+        return
+    if not Path(path).is_file():
+        raise UsageError(f"{path}: no such checkpoint")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)["state_dict"]
+    except Exception as e:  # noqa: BLE001 - any unreadable file is the same fault for the user
+        raise UsageError(f"{path}: not a readable Lightning checkpoint ({type(e).__name__})") from None
+    mine = {k: tuple(v.shape) for k, v in model.state_dict().items()}
+    theirs = {k: tuple(v.shape) for k, v in state.items()}
+    if mine != theirs:
+        differ = sorted(set(mine.items()) ^ set(theirs.items()))
+        raise UsageError(f"{path}: checkpoint is for another architecture ({len(differ)} parameters differ, "
+                         f"first: {differ[0][0]})")
+
+
 def run_lightning_cli(args: list[str]) -> SceneCLI:
+    import sys
+    import warnings
+
     torch.set_float32_matmul_precision("high")
     os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")
+    warnings.filterwarnings("ignore", message=".*Checkpoint directory.*exists and is not empty.*")
+    warnings.filterwarnings("ignore", message=".*isinstance.treespec, LeafSpec.*")
+    sys.argv = sys.argv[:1]  # the args are passed explicitly (after --profile expansion)
     return SceneCLI(SceneClassifier, ScanNetDataModule, subclass_mode_model=True, args=args,
                     save_config_callback=None, seed_everything_default=0,
                     trainer_defaults={"deterministic": "warn", "use_distributed_sampler": False,

@@ -178,15 +178,21 @@ class ScanNetDataModule(L.LightningDataModule):
         self.cache_dir = Path(cache_dir) if cache_dir else self.data_root / "cache"
         self.splits: dict[str, list[str]] = {}
         self.leakage = 0
+        self.prepared = False  # set once the cache is known to be current
 
     # --- set-up -----------------------------------------------------------------------------
     def prepare_data(self) -> None:
         from datamodules.prepare import prepare
 
+        if self.prepared:
+            return
         scans = self.data_root / "scans"
         if not scans.is_dir():
             raise DataError(f"{scans}: data root has no scans/ folder (run `make data` or set data.data_root)")
-        prepare(scans, self.cache_dir, workers=self.hparams.prepare_workers)
+        report = prepare(scans, self.cache_dir, workers=self.hparams.prepare_workers, progress=False)
+        for msg in report.failed.values():
+            print(f"scenebench: skipped scan: {msg}")
+        self.prepared = True
 
     def available(self) -> dict[str, int]:
         import json

@@ -111,6 +111,10 @@ def load_cached(path: str | Path) -> dict:
     """
     path = Path(path)
     try:
+        with open(path, "rb") as f:
+            magic = f.read(4)
+        if magic != b"PK\x03\x04":  # else np.load would try, and refuse, to unpickle it
+            raise CacheError(f"{path}: not an .npz cache file (no zip header)")
         with np.load(path, allow_pickle=False) as z:
             data = {k: z[k] for k in z.files}
     except FileNotFoundError:

@@ -93,13 +93,14 @@ class SceneClassifier(LightningModule):
             metrics.reset()
             return
         self.last_predictions[stage] = rows
-        if metrics.update_count:
-            values = metrics.compute()
+        if metrics.update_called:
+            values = metrics.compute()  # already reduced over processes by torchmetrics
             metrics.reset()
             for k, v in values.items():
-                if torch.is_tensor(v) and v.ndim == 0:
-                    self.log(f"{stage}/{k}", v, sync_dist=False, rank_zero_only=False)
-            self.last_confusion = values.get("confusion")
+                if k != "confmat":
+                    self.log(f"{stage}/{k}", float(v), sync_dist=False)
+            self.last_confusion = values["confmat"]
+            self.log(f"{stage}/num_scans", float(values["confmat"].sum()), sync_dist=False)
 
     def on_validation_epoch_end(self) -> None:
         self._eval_epoch_end("val")

@@ -35,4 +35,4 @@ class PointNet(nn.Module):
     def forward(self, batch: SceneBatch) -> Tensor:
         xyz, feats = point_inputs(batch, self.in_channels)
         x = torch.cat([xyz, feats], -1) if self.in_channels else xyz
-        return self.mlp(x).amax(1)
+        return self.mlp(x).max(1).values

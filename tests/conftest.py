@@ -11,9 +11,9 @@ from datamodules.scannet import NYU40_TRAIN_IDS, Scan, write_scan
 os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")
 
 
-def make_room(rng: np.random.Generator, scene_type: int, n: int = 3000) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """A box room whose size depends on the type, with a floor, walls and one labelled object."""
-    size = np.array([2.0 + scene_type, 2.0 + 0.5 * scene_type, 2.5])
+def make_room(rng: np.random.Generator, scene_type: int, n: int = 3000, size_class: int = 0):
+    """A box room whose shape depends on its size class, with a floor, walls and one labelled object."""
+    size = np.array([3.0 * 1.8 ** size_class, 3.0 * 1.3 ** size_class, 2.5])
     pts = rng.uniform(0, 1, (n, 3)) * size
     face = rng.integers(0, 3, n)  # 0 floor, 1 wall x, 2 wall y
     pts[face == 0, 2] = 0.0
@@ -35,7 +35,7 @@ def write_tiny_dataset(root, num_spaces: int = 12, rescans: int = 2, types=(2, 3
         t = types[s % len(types)]
         for r in range(rescans):
             sid = f"scene{s:04d}_{r:02d}"
-            xyz, rgb, nyu = make_room(rng, t, n)
+            xyz, rgb, nyu = make_room(rng, t, n, size_class=s % len(types))
             write_scan(root / "scans" / sid, Scan(sid, xyz, rgb, np.zeros(n, np.int64), t),
                        labels_nyu40=nyu)
             out[sid] = t
@@ -51,3 +51,27 @@ def tiny_dataset(tmp_path_factory):
     types = write_tiny_dataset(root)
     prepare(root / "scans", root / "cache", workers=1)
     return root, types
+
+
+@pytest.fixture(scope="session")
+def train_dataset(tmp_path_factory):
+    """A prepared 96-scan, 4-type dataset that a model can learn in a few epochs."""
+    from datamodules.prepare import prepare
+
+    root = tmp_path_factory.mktemp("train")
+    write_tiny_dataset(root, num_spaces=48, rescans=2, n=1200, seed=1)
+    prepare(root / "scans", root / "cache", workers=1, progress=False)
+    return root
+
+
+def run_cli(args, cwd, store, timeout=600, extra_env=None):
+    """`scenebench ARGS` in a subprocess, with its own MLflow store; returns CompletedProcess."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    env = dict(os.environ, MLFLOW_TRACKING_URI=f"sqlite:///{store}", OMP_NUM_THREADS="1",
+               PYTHONPATH=str(Path(__file__).resolve().parents[1]))
+    env.update(extra_env or {})
+    return subprocess.run([sys.executable, "-m", "benchmark.cli", *args], cwd=cwd, env=env, capture_output=True,
+                          text=True, timeout=timeout)

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from .geometry import CEILING, FLOOR, WALL, Surfaces
-from .room import Room
+from .room import Room, footprint
 
 # NYU40 ids
 WALL_ID, FLOOR_ID, CABINET, BED, CHAIR, SOFA, TABLE, DOOR, WINDOW, BOOKSHELF = 1, 2, 3, 4, 5, 6, 7, 8, 9, 10
@@ -129,7 +129,6 @@ def door(ctx: Ctx, walls: list[int] | None = None, width: float | None = None) -
     wall.openings.append((t0, t0 + width, 0.0, h, "door"))
     _cut(room, wall, t0, t0 + width, 0.0, h)
     mid = wall.point(t0 + width / 2, 0.45)
-    from .room import footprint
     room.occupy(footprint(mid[0], mid[1], width + 0.1, 0.9, wall.yaw))
     col, obj = ctx.colour("door"), s.new_obj()
     leaves = 2 if width > 1.3 else 1
@@ -549,5 +548,3 @@ def column(ctx: Ctx, cx, cy, r: float) -> None:
     ctx.s.tube(cx, cy, 0.0, ctx.room.H, r, OTHERSTRUCT, ctx.colour("wall"), ctx.s.new_obj(), top=False)
     ctx.room.occupy((cx - r, cy - r, cx + r, cy + r))
 
-
-__all__ = ["Ctx", "CEILING", "FLOOR", "WALL"]

@@ -38,10 +38,17 @@ class PointLinear(nn.Module):
         return self.norm_act(self.linear(x))
 
 
-class SharedMLP(nn.Sequential):
+class SharedMLP(nn.Module):
     """A stack of :class:`PointLinear` layers: in_dim -> widths[0] -> ... -> widths[-1]."""
 
     def __init__(self, in_dim: int, widths: Sequence[int], act: str = "relu"):
+        super().__init__()
         dims = [in_dim, *widths]
-        super().__init__(*(PointLinear(a, b, act) for a, b in zip(dims[:-1], dims[1:])))
+        self.layers = nn.ModuleList(PointLinear(a, b, act) for a, b in zip(dims[:-1], dims[1:]))
         self.out_dim = dims[-1]
+
+    def forward(self, x: Tensor, start: int = 0) -> Tensor:
+        """Apply layers[start:] (a caller that computed layer 0 itself passes start=1)."""
+        for layer in self.layers[start:]:
+            x = layer(x)
+        return x

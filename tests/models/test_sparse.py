@@ -1,0 +1,190 @@
+"""Sparse layers against dense conv3d / conv_transpose3d / pooling on small random grids (float64).
+
+Each check builds one feature leaf, runs it through the sparse layer and through the dense
+operator on the scattered grid, and compares values at the active sites and the gradients
+with respect to the features and the weights.
+"""
+from __future__ import annotations
+
+import pytest
+import torch
+import torch.nn.functional as F
+
+from datamodules.batch import SceneBatch
+from models.sparse import (
+    GlobalAvgPool,
+    GlobalMaxPool,
+    SparseAvgPool3d,
+    SparseConv3d,
+    SparseConvTranspose3d,
+    SparseMaxPool3d,
+    SparseTensor,
+    SubmanifoldConv3d,
+    kernel_offsets,
+    sparse_input,
+    voxelize,
+)
+
+SHAPE = (12, 12, 12)  # a multiple of every stride below, so dense outputs cover every site
+
+
+def random_sites(batch=2, shape=SHAPE, density=0.15, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    mask = torch.rand(batch, *shape, generator=g) < density
+    return mask.nonzero()  # (N, 4) [b, x, y, z]
+
+
+def sparse_leaf(coords, channels, seed=1):
+    g = torch.Generator().manual_seed(seed)
+    x, _ = voxelize(coords, torch.randn(len(coords), channels, generator=g, dtype=torch.float64))
+    feats = x.feats.clone().requires_grad_(True)
+    return x.replace(feats), feats
+
+
+def at_sites(dense, x: SparseTensor):
+    grid = torch.div(x.coords[:, 1:], x.stride, rounding_mode="floor")
+    return dense[x.coords[:, 0], :, grid[:, 0], grid[:, 1], grid[:, 2]]
+
+
+def scatter_dense(x: SparseTensor, shape, fill=0.0):
+    """Differentiable dense grid (B, C, *shape) of a sparse tensor, ``fill`` at empty voxels."""
+    out = x.feats.new_full((x.batch_size, x.num_channels, *shape), fill)
+    grid = torch.div(x.coords[:, 1:], x.stride, rounding_mode="floor")
+    idx = (x.coords[:, 0], grid[:, 0], grid[:, 1], grid[:, 2])
+    perm = out.permute(0, 2, 3, 4, 1).index_put(idx, x.feats)
+    return perm.permute(0, 4, 1, 2, 3)
+
+
+def dense_weight(w, k, transposed=False):
+    w = w.view(k, k, k, w.shape[1], w.shape[2])
+    return w.permute(3, 4, 0, 1, 2) if transposed else w.permute(4, 3, 0, 1, 2)
+
+
+def compare(sparse_out: SparseTensor, dense_out, leaves, seed=2):
+    """Values at active sites equal, and equal gradients of a random linear loss."""
+    ref = at_sites(dense_out, sparse_out)
+    torch.testing.assert_close(sparse_out.feats, ref, rtol=1e-10, atol=1e-10)
+    g = torch.randn(sparse_out.feats.shape, generator=torch.Generator().manual_seed(seed), dtype=torch.float64)
+    mine = torch.autograd.grad((sparse_out.feats * g).sum(), leaves, retain_graph=True)
+    theirs = torch.autograd.grad((ref * g).sum(), leaves)
+    for a, b in zip(mine, theirs):
+        torch.testing.assert_close(a, b, rtol=1e-10, atol=1e-10)
+
+
+def coarser(x: SparseTensor, stride: int) -> SparseTensor:
+    """The same batch at a coarser stride (sites quantised), features averaged."""
+    return SparseAvgPool3d(stride, stride)(x)
+
+
+@pytest.mark.parametrize("k,dilation", [(3, 1), (5, 1), (3, 2), (1, 1)])
+@pytest.mark.parametrize("in_stride", [1, 2])
+def test_submanifold_conv_matches_dense(k, dilation, in_stride):
+    x, feats = sparse_leaf(random_sites(), 3)
+    if in_stride > 1:
+        x = coarser(x, in_stride)
+    conv = SubmanifoldConv3d(3, 4, k, dilation=dilation).double()
+    out = conv(x)
+    assert out.stride == x.stride and torch.equal(out.coords, x.coords)
+    shape = tuple(s // x.stride for s in SHAPE)
+    dense = F.conv3d(scatter_dense(x, shape), dense_weight(conv.weight, k),
+                     padding=dilation * (k // 2), dilation=dilation)
+    compare(out, dense, (feats, conv.weight))
+
+
+@pytest.mark.parametrize("k,s", [(2, 2), (3, 2), (5, 2), (3, 3), (1, 2)])
+@pytest.mark.parametrize("in_stride", [1, 2])
+def test_strided_conv_matches_dense(k, s, in_stride):
+    x, feats = sparse_leaf(random_sites(), 3)
+    if in_stride > 1:
+        x = coarser(x, in_stride)
+    conv = SparseConv3d(3, 5, k, stride=s).double()
+    out = conv(x)
+    assert out.stride == x.stride * s
+    # Output sites are the input sites quantised to the coarser stride.
+    q = torch.cat([x.coords[:, :1], torch.div(x.coords[:, 1:], out.stride, rounding_mode="floor") * out.stride], 1)
+    assert torch.equal(torch.unique(q, dim=0), torch.unique(out.coords, dim=0))
+    shape = tuple(v // x.stride for v in SHAPE)
+    dense = F.conv3d(scatter_dense(x, shape), dense_weight(conv.weight, k), stride=s,
+                     padding=k // 2 if k % 2 else 0)
+    compare(out, dense, (feats, conv.weight))
+
+
+@pytest.mark.parametrize("in_stride", [1, 2])
+def test_transposed_conv_matches_dense_on_finer_sites(in_stride):
+    fine, feats = sparse_leaf(random_sites(), 3)
+    if in_stride > 1:
+        fine = coarser(fine, in_stride)
+    down = SparseConv3d(3, 6, 2, stride=2).double()
+    coarse = down(fine)
+    up = SparseConvTranspose3d(6, 4, 2, stride=2).double()
+    out = up(coarse)
+    assert out.stride == fine.stride and torch.equal(out.coords, fine.coords)
+    # The up path reuses the down path's kernel map instead of building its own.
+    assert len([key for key in fine.manager._maps if key[:3] == (fine.stride, 2 * fine.stride, 2)]) == 1
+    shape = tuple(v // coarse.stride for v in SHAPE)
+    dense = F.conv_transpose3d(scatter_dense(coarse, shape), dense_weight(up.weight, 2, transposed=True), stride=2)
+    compare(out, dense, (feats, down.weight, up.weight))
+
+
+@pytest.mark.parametrize("k,s", [(2, 2), (3, 2)])
+def test_max_pool_matches_dense(k, s):
+    x, feats = sparse_leaf(random_sites(), 3)
+    out = SparseMaxPool3d(k, s)(x)
+    # Empty voxels must never win the max, so the dense grid holds -inf-like values there.
+    dense = F.max_pool3d(scatter_dense(x, SHAPE, fill=-1e30), k, s, padding=k // 2 if k % 2 else 0)
+    compare(out, dense, (feats,))
+
+
+def test_avg_pool_averages_active_sites_only():
+    x, feats = sparse_leaf(random_sites(), 3)
+    out = SparseAvgPool3d(2, 2)(x)
+    total = F.avg_pool3d(scatter_dense(x, SHAPE), 2, 2, divisor_override=1)
+    ones = x.replace(torch.ones(len(x.feats), 1, dtype=torch.float64))
+    count = F.avg_pool3d(scatter_dense(ones, SHAPE), 2, 2, divisor_override=1)
+    compare(out, total / count.clamp(min=1), (feats,))
+
+
+def test_global_pools_per_sample():
+    coords = random_sites(batch=3)
+    x, feats = sparse_leaf(coords, 4)
+    avg, mx = GlobalAvgPool()(x), GlobalMaxPool()(x)
+    for b in range(3):
+        rows = x.coords[:, 0] == b
+        torch.testing.assert_close(avg[b], feats[rows].mean(0))
+        torch.testing.assert_close(mx[b], feats[rows].max(0).values)
+
+
+def test_voxelize_averages_duplicates_and_maps_points_back():
+    coords = torch.tensor([[0, 1, 2, 3], [0, 1, 2, 3], [1, 1, 2, 3], [0, -5, 0, 7]])
+    feats = torch.tensor([[1.0], [3.0], [5.0], [7.0]])
+    x, inverse = voxelize(coords, feats)
+    assert len(x.coords) == 3 and x.batch_size == 2
+    torch.testing.assert_close(x.coords[inverse], coords)  # negative coordinates survive the keys
+    torch.testing.assert_close(x.feats[inverse][:, 0], torch.tensor([2.0, 2.0, 5.0, 7.0]))
+
+
+def test_sparse_input_from_batch_uses_constant_feature_without_colour():
+    xyz = torch.tensor([[0.0, 0.0, 0.0], [0.01, 0.0, 0.0], [0.5, 0.5, 0.5], [1.0, 1.0, 1.0]])
+    batch = SceneBatch(xyz=xyz, feats=torch.zeros(4, 0), offsets=torch.tensor([0, 3, 4]),
+                       label=torch.tensor([0, 1]), sem=torch.zeros(4, dtype=torch.int64), voxel_size=0.05)
+    x, inverse = sparse_input(batch)
+    assert x.num_channels == 1 and torch.all(x.feats == 1)
+    assert len(x.coords) == 3 and inverse[0] == inverse[1]
+    assert x.coords[:, 0].tolist() == [0, 0, 1]
+
+
+def test_kernel_map_cached_per_stride_and_kernel():
+    x, _ = sparse_leaf(random_sites(), 2)
+    conv_a, conv_b = SubmanifoldConv3d(2, 2, 3).double(), SubmanifoldConv3d(2, 2, 3).double()
+    conv_b(conv_a(x))
+    assert list(x.manager._maps) == [(1, 1, 3, 1)]
+    m = x.manager.kernel_map(1, 1, 3)
+    assert m is x.manager.kernel_map(1, 1, 3)
+    assert m.counts[13] == len(x.coords) and m.identity == 13
+
+
+def test_kernel_offsets_order_matches_conv3d_weight_layout():
+    offs = kernel_offsets(3)
+    assert offs.shape == (27, 3)
+    assert offs[0].tolist() == [-1, -1, -1] and offs[1].tolist() == [-1, -1, 0] and offs[13].tolist() == [0, 0, 0]
+    assert kernel_offsets(2).tolist()[:2] == [[0, 0, 0], [0, 0, 1]]
