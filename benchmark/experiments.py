@@ -153,7 +153,11 @@ def _baseline(spec: RunSpec, data_root: Path) -> bool:
     from benchmark.baselines import run_baseline
 
     print(f"[{spec.experiment}] baseline {spec.row} seed {spec.seed}", flush=True)
-    run_baseline(spec, data_root)
+    try:
+        run_baseline(spec, data_root)  # marks its MLflow run FAILED itself before re-raising
+    except Exception as e:  # noqa: BLE001 - one failed row must not stop the others
+        print(f"[{spec.experiment}] {spec.row} seed {spec.seed}: FAILED: {type(e).__name__}: {e}", file=sys.stderr)
+        return False
     return True
 
 

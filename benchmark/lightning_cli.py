@@ -15,7 +15,7 @@ import torch
 from lightning.pytorch.callbacks import ModelCheckpoint
 from lightning.pytorch.cli import LightningCLI
 
-from benchmark.provenance import (BestLastTracker, EpochSeeder, ScenebenchLogger, config_hash, data_fingerprint,
+from benchmark.provenance import (BestLastTracker, StepSeeder, ScenebenchLogger, config_hash, data_fingerprint,
                                   environment_tags, flatten, git_state, tracking_uri)
 from datamodules.datamodule import ScanNetDataModule
 from models.lit import SceneClassifier
@@ -79,7 +79,7 @@ class SceneCLI(LightningCLI):
         config["callbacks"] += [
             ModelCheckpoint(dirpath=run_dir, filename="best", monitor="val/acc", mode="max", save_last=True,
                             auto_insert_metric_name=False, enable_version_counter=False),
-            BestLastTracker(), EpochSeeder(seed)]
+            BestLastTracker(), StepSeeder(seed)]
         trainer = super()._instantiate_trainer(config, callbacks)
         self._provenance = (h, seed, cfg, run_dir, logger)
         return trainer

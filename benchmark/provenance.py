@@ -137,7 +137,10 @@ class BestLastTracker(Callback):
     def load_state_dict(self, state: dict) -> None:
         self.best = state["best"]
 
-    def on_validation_epoch_end(self, trainer, pl_module) -> None:
+    def on_validation_end(self, trainer, pl_module) -> None:
+        # on_validation_end, not on_validation_epoch_end: callbacks' epoch-end hooks run before the
+        # module's, whose metrics would then still be the previous epoch's. Runs before
+        # ModelCheckpoint, so a checkpoint holds the tracker state of its own epoch.
         if trainer.sanity_checking or self.monitor not in trainer.callback_metrics:
             return
         value = float(trainer.callback_metrics[self.monitor])
@@ -148,9 +151,9 @@ class BestLastTracker(Callback):
             self.best = {"value": value, "epoch": trainer.current_epoch, "metrics": metrics,
                          "rows": pl_module.last_predictions.get("val", []),
                          "confusion": cm.tolist() if cm is not None else None}
-        pl_module.log("best/epoch", float(self.best["epoch"]), rank_zero_only=True)
-        for k, v in self.best["metrics"].items():
-            pl_module.log("best/" + k[4:], v, rank_zero_only=True)
+        if trainer.logger is not None:
+            best = {"best/" + k[4:]: v for k, v in self.best["metrics"].items()}
+            trainer.logger.log_metrics({**best, "best/epoch": float(self.best["epoch"])}, step=trainer.global_step)
 
     @rank_zero_only
     def on_fit_end(self, trainer, pl_module) -> None:
@@ -179,12 +182,16 @@ def write_predictions(logger: ScenebenchLogger, rows: list, confusion, csv_name:
             logger.log_file(png)
 
 
-class EpochSeeder(Callback):
-    """Reseed torch at every epoch from (seed, epoch): model-side randomness (dropout) of an
-    epoch then does not depend on what ran before it, so a resumed run equals a straight one."""
+class StepSeeder(Callback):
+    """Reseed torch before every training step from (seed, epoch, step, rank).
+
+    Model-side randomness (dropout) of a step then depends on nothing that ran before it, so a
+    run resumed from a checkpoint draws exactly what an uninterrupted one draws, whatever
+    Lightning or a data loader consumed from the global generator in between.
+    """
 
     def __init__(self, seed: int):
         self.seed = seed
 
-    def on_train_epoch_start(self, trainer, pl_module) -> None:
-        torch.manual_seed(self.seed * 100003 + trainer.current_epoch * 7919 + trainer.global_rank)
+    def on_train_batch_start(self, trainer, pl_module, batch, batch_idx: int) -> None:
+        torch.manual_seed(hash((self.seed, trainer.current_epoch, batch_idx, trainer.global_rank)) & 0x7FFFFFFF)

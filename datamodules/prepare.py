@@ -35,7 +35,14 @@ from pathlib import Path
 import numpy as np
 
 from datamodules.sampling import fps_order
-from datamodules.scannet import IGNORE, NUM_SCENE_TYPES, NUM_SEMANTIC_CLASSES, ScanError, read_scan, scan_files
+from datamodules.scannet import (
+    IGNORE,
+    NUM_SCENE_TYPES,
+    NUM_SEMANTIC_CLASSES,
+    ScanError,
+    read_scan,
+    scan_files,
+)
 
 FORMAT_VERSION = 1
 FPS_K = 16384  # the largest point count of the sparsity study
@@ -66,8 +73,8 @@ class PrepareReport:
 
     def summary(self) -> str:
         n = len(self.built) + len(self.skipped) + len(self.failed)
-        lines = [f"prepared {n} scans into {self.out_dir}: {len(self.built)} built, "
-                 f"{len(self.skipped)} up to date, {len(self.failed)} failed"]
+        lines = [(f"prepared {n} scans into {self.out_dir}: {len(self.built)} built, "
+                  f"{len(self.skipped)} up to date, {len(self.failed)} failed")]
         lines += [f"  rebuilt corrupt cache: {msg}" for msg in self.corrupt.values()]
         lines += [f"  failed: {msg}" for msg in self.failed.values()]
         return "\n".join(lines)
@@ -117,6 +124,8 @@ def load_cached(path: str | Path) -> dict:
             raise CacheError(f"{path}: not an .npz cache file (no zip header)")
         with np.load(path, allow_pickle=False) as z:
             data = {k: z[k] for k in z.files}
+    except CacheError:
+        raise
     except FileNotFoundError:
         raise CacheError(f"{path}: missing cache file") from None
     except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile) as e:
@@ -184,29 +193,40 @@ def _write_json_atomic(path: Path, obj: dict) -> None:
         raise
 
 
-# --- one scan (runs in a worker process; top level so that 'spawn' can pickle it) ----------
+# --- one scan (_build runs in a worker process: top level, so that 'spawn' can pickle it) --
 def _one_line(e: BaseException) -> str:
     return (str(e).strip().splitlines() or [""])[0]
 
 
-def _process_one(scan_dir: str, out_dir: str, params: dict) -> tuple[str, str, dict]:
-    """(scene id, 'built' | 'skipped' | 'failed', manifest entry); never raises for bad input."""
-    sid = Path(scan_dir).name
-    path = cache_path(out_dir, sid)
-    entry: dict = {"dir": str(scan_dir)}
+def _check(scan_dir: Path, out_dir: Path, params: dict) -> tuple[str, dict, dict | None]:
+    """(scene id, manifest entry, fingerprint): the entry's status is 'ok' when the cache is up to
+    date, absent when the scan must be built, 'failed' when its sources cannot even be listed."""
+    sid = scan_dir.name
+    entry: dict = {"dir": os.path.abspath(scan_dir)}
     try:
         fp = _fingerprint(scan_dir, params)  # before reading: an edit during the read shows next time
-        entry["sources"] = fp["sources"]
-        if path.exists():
-            try:
-                cached = load_cached(path)
-            except CacheError as e:
-                entry["replaced_corrupt"] = _one_line(e)
-            else:
-                if cached["fingerprint"] == fp:
-                    entry.update(status="ok", points=len(cached["xyz"]), fps=len(cached["fps"]),
-                                 scene_type=cached["scene_type"])
-                    return sid, "skipped", entry
+    except OSError as e:
+        entry.update(status="failed", error=f"{scan_dir}: cannot list the scan's files ({e.strerror or e})")
+        return sid, entry, None
+    entry["sources"] = fp["sources"]
+    path = cache_path(out_dir, sid)
+    if path.exists():
+        try:
+            cached = load_cached(path)
+        except CacheError as e:
+            entry["replaced_corrupt"] = _one_line(e)
+        else:
+            if cached["fingerprint"] == fp:
+                entry.update(status="ok", points=len(cached["xyz"]), fps=len(cached["fps"]),
+                             scene_type=cached["scene_type"])
+    return sid, entry, fp
+
+
+def _build(scan_dir: str, out_dir: str, params: dict, fp: dict, entry: dict) -> tuple[str, dict]:
+    """(scene id, manifest entry with status 'ok' or 'failed'); never raises for bad input."""
+    sid = Path(scan_dir).name
+    path = cache_path(out_dir, sid)
+    try:
         scan = read_scan(scan_dir)
         order = fps_order(scan.xyz, params["fps_k"], start=params["fps_start"])
         _write_npz_atomic(path, {
@@ -216,14 +236,13 @@ def _process_one(scan_dir: str, out_dir: str, params: dict) -> tuple[str, str, d
         })
     except ScanError as e:
         error = _one_line(e)
-    except Exception as e:  # anything else must not stop the other scans either
+    except Exception as e:  # noqa: BLE001 - a bug or OS fault in one scan must not stop the others
         error = f"{scan_dir}: {type(e).__name__}: {_one_line(e)}"
     else:
-        entry.update(status="ok", points=len(scan.xyz), fps=len(order), scene_type=scan.scene_type)
-        return sid, "built", entry
+        return sid, {**entry, "status": "ok", "points": len(scan.xyz), "fps": len(order),
+                     "scene_type": scan.scene_type}
     path.unlink(missing_ok=True)  # a stale cache of a now-broken scan must not be used
-    entry.update(status="failed", error=error)
-    return sid, "failed", entry
+    return sid, {**entry, "status": "failed", "error": error}
 
 
 def _init_worker() -> None:
@@ -233,8 +252,13 @@ def _init_worker() -> None:
 
 
 # --- the whole directory ------------------------------------------------------------------
-def _lock(out_dir: Path):
-    f = open(out_dir / _LOCK, "a")
+def _lock(out_dir: Path, wait: bool):
+    """Exclusive lock on the cache folder, released by the kernel even when its holder is killed.
+
+    Two prepares on one cache (say, the local rank 0 of two nodes on a shared file system) run
+    one after the other; the second then finds everything up to date.
+    """
+    f = open(out_dir / _LOCK, "a")  # noqa: SIM115 - held open for as long as the lock
     try:
         import fcntl
     except ImportError:  # pragma: no cover - not POSIX: no protection against concurrent runs
@@ -242,8 +266,11 @@ def _lock(out_dir: Path):
     try:
         fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except OSError:
-        f.close()
-        raise PrepareError(f"{out_dir}: another prepare is writing this cache") from None
+        if not wait:
+            f.close()
+            raise PrepareError(f"{out_dir}: another prepare is writing this cache") from None
+        print(f"prepare: waiting for another prepare to finish with {out_dir}", file=sys.stderr)
+        fcntl.flock(f, fcntl.LOCK_EX)
     return f
 
 
@@ -255,23 +282,38 @@ def _read_manifest(out_dir: Path) -> dict:
     return m if isinstance(m, dict) and isinstance(m.get("scans"), dict) else {}
 
 
-def _results(todo: list[Path], out_dir: Path, params: dict, workers: int):
-    """Yield (scan dir, (scene id, status, entry)) as scans finish."""
-    if workers <= 1:
-        for d in todo:
-            yield d, _process_one(str(d), str(out_dir), params)
+def _mp_context():
+    """'forkserver' with this module preloaded where there is one, else 'spawn'.
+
+    Never plain 'fork': forking a process whose torch thread pools run can deadlock. The fork
+    server imports numpy, torch and plyfile once (~1.5 s of CPU) and forks each worker from that
+    clean state, where 'spawn' pays the imports again in every worker.
+    """
+    if "forkserver" in multiprocessing.get_all_start_methods():
+        ctx = multiprocessing.get_context("forkserver")
+        ctx.set_forkserver_preload([__name__])
+        return ctx
+    return multiprocessing.get_context("spawn")  # pragma: no cover - Windows
+
+
+def _built(jobs: list[tuple[Path, dict, dict]], out_dir: Path, params: dict, workers: int):
+    """Build each (scan dir, fingerprint, entry); yield (scene id, entry) as scans finish."""
+    if workers <= 1 or len(jobs) <= 1:
+        for d, fp, entry in jobs:
+            yield _build(str(d), str(out_dir), params, fp, entry)
         return
-    ctx = multiprocessing.get_context("spawn")  # fork after torch's threads start can deadlock
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker) as pool:
-        futures = {pool.submit(_process_one, str(d), str(out_dir), params): d for d in todo}
+    with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=_mp_context(),
+                             initializer=_init_worker) as pool:
+        futures = {pool.submit(_build, str(d), str(out_dir), params, fp, entry): (d, entry)
+                   for d, fp, entry in jobs}
         try:
             for fut in as_completed(futures):
-                d = futures[fut]
+                d, entry = futures[fut]
                 try:
-                    yield d, fut.result()
+                    yield fut.result()
                 except BrokenProcessPool:
-                    yield d, (d.name, "failed", {"dir": str(d), "status": "failed",
-                                                 "error": f"{d}: a worker process died; run prepare again"})
+                    yield d.name, {**entry, "status": "failed",
+                                   "error": f"{d}: a worker process died; run prepare again"}
         except BaseException:
             for fut in futures:
                 fut.cancel()
@@ -279,12 +321,13 @@ def _results(todo: list[Path], out_dir: Path, params: dict, workers: int):
 
 
 def prepare(scans_dir: str | Path, out_dir: str | Path, workers: int | None = None,
-            fps_k: int = FPS_K, progress: bool = True) -> PrepareReport:
+            fps_k: int = FPS_K, progress: bool = True, wait: bool = True) -> PrepareReport:
     """Cache every scan folder of ``scans_dir`` into ``out_dir``; see the module docstring.
 
     Bad scans do not stop the others: each is reported with a one-line error in the returned
     :class:`PrepareReport` and in the manifest. Raises :class:`PrepareError` only for bad
-    arguments (no scans, or another prepare holding ``out_dir``).
+    arguments: no scans, or (with ``wait=False``) another prepare holding ``out_dir``; with
+    ``wait=True`` it waits for that one to finish.
     """
     from tqdm import tqdm
 
@@ -296,9 +339,9 @@ def prepare(scans_dir: str | Path, out_dir: str | Path, workers: int | None = No
         raise PrepareError(f"{scans_dir}: no scan folders")
     if fps_k < 1:
         raise PrepareError(f"fps_k must be positive, got {fps_k}")
-    workers = max(1, min(int(workers or os.cpu_count() or 1), len(todo)))
+    workers = max(1, int(workers or os.cpu_count() or 1))
     out_dir.mkdir(parents=True, exist_ok=True)
-    lock = _lock(out_dir)
+    lock = _lock(out_dir, wait)
     try:
         for tmp in out_dir.glob(".*.tmp"):  # left by a killed run; the lock says none is live
             tmp.unlink(missing_ok=True)
@@ -315,25 +358,39 @@ def prepare(scans_dir: str | Path, out_dir: str | Path, workers: int | None = No
         manifest = {"format_version": FORMAT_VERSION, "params": params, "scans": scans}
         report = PrepareReport(out_dir)
         last_write = time.monotonic()
+
+        def record(sid: str, entry: dict, status: str) -> None:
+            nonlocal last_write
+            scans[sid] = entry
+            if status == "failed":
+                report.failed[sid] = entry["error"]
+            else:
+                (report.built if status == "built" else report.skipped).append(sid)
+            if "replaced_corrupt" in entry:
+                report.corrupt[sid] = entry["replaced_corrupt"]
+            bar.update()
+            if time.monotonic() - last_write > _MANIFEST_EVERY_S:
+                _write_json_atomic(out_dir / MANIFEST, manifest)
+                last_write = time.monotonic()
+
         bar = tqdm(total=len(todo), desc="prepare", unit="scan", file=sys.stderr, disable=not progress)
         try:
-            for _, (sid, status, entry) in _results(todo, out_dir, params, workers):
-                scans[sid] = entry
-                if status == "failed":
-                    report.failed[sid] = entry["error"]
+            # Checks run here (a few ms each): a run with everything cached starts no processes.
+            jobs = []
+            for d in todo:
+                sid, entry, fp = _check(d, out_dir, params)
+                if "status" in entry:
+                    record(sid, entry, "skipped" if entry["status"] == "ok" else "failed")
                 else:
-                    (report.built if status == "built" else report.skipped).append(sid)
-                if "replaced_corrupt" in entry:
-                    report.corrupt[sid] = entry["replaced_corrupt"]
-                bar.update()
-                if time.monotonic() - last_write > _MANIFEST_EVERY_S:
-                    _write_json_atomic(out_dir / MANIFEST, manifest)
-                    last_write = time.monotonic()
+                    jobs.append((d, fp, entry))
+            for sid, entry in _built(jobs, out_dir, params, workers):
+                record(sid, entry, "built" if entry["status"] == "ok" else "failed")
         finally:
             bar.close()
             _write_json_atomic(out_dir / MANIFEST, manifest)
         report.built.sort()
         report.skipped.sort()
+        report.failed = dict(sorted(report.failed.items()))
         return report
     finally:
         lock.close()

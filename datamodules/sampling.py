@@ -79,7 +79,10 @@ def fps_order(xyz: np.ndarray, k: int, start: int = 0) -> np.ndarray:
     if _quickfps is None:
         return fps_order_torch(xyz, k, start)
     pts = torch.from_numpy(np.ascontiguousarray(xyz, dtype=np.float32))
-    order = _quickfps.sample_idx(pts, k, start_idx=int(start)).numpy().astype(np.int64, copy=False)
+    # The KD-tree height changes speed only, never the order. Measured on room surfaces: best
+    # at 2^h ~ N / 1000 (h 7 at 150k points: 0.08 s, vs 0.14 s with quickfps' default).
+    h = min(9, max(5, round(np.log2(len(xyz))) - 10))
+    order = _quickfps.sample_idx(pts, k, h=h, start_idx=int(start)).numpy().astype(np.int64, copy=False)
     return _fill_exhausted(order, len(xyz))
 
 

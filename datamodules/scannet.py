@@ -117,11 +117,11 @@ def _read_vertices(path: Path, names: tuple[str, ...]) -> dict[str, np.ndarray]:
             # Memory-maps the file; without known face-list lengths plyfile parses the ~300k
             # faces of a ScanNet mesh one by one in Python (over 1 s per file).
             ply = PlyData.read(str(path), known_list_len=_FACE_LIST_LEN)
-        except Exception:  # e.g. faces that are not all triangles: the slow, general parser
+        except Exception:  # noqa: BLE001 - e.g. faces that are not all triangles: the general parser
             ply = PlyData.read(str(path), mmap=False)
         vertex = ply["vertex"]
         data = vertex.data
-    except Exception as e:  # plyfile raises many types for malformed files
+    except Exception as e:  # noqa: BLE001 - plyfile raises many types for malformed files
         raise ScanError(f"{path}: not a readable PLY file ({type(e).__name__}: {e})") from None
     missing = [n for n in names if n not in data.dtype.names]
     if missing:

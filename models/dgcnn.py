@@ -19,6 +19,7 @@ from torch import Tensor, nn
 
 from datamodules.batch import SceneBatch
 from models.ops import PointLinear, gather, knn
+from models.ops.edge import edge_norm_act_max
 from models.pointnet import point_inputs
 
 EDGE_WIDTHS = (64, 64, 128, 256)
@@ -29,7 +30,9 @@ class EdgeConv(nn.Module):
     """h_i = max_j act(BN(W [x_j - x_i, x_i])) over the k neighbours j of i.
 
     ``factorized``: W [x_j - x_i, x_i] = W_a x_j + (W_b - W_a) x_i, so both products are taken
-    once per point (N rows) instead of once per edge (N x k rows); same function and parameters.
+    once per point (N rows) instead of once per edge (N x k rows), and BatchNorm + LeakyReLU +
+    max run on per-point reductions (models/ops/edge.py) instead of N x k x C edge tensors.
+    Same function, gradients and parameters; ``factorized=False`` is the literal form.
     """
 
     def __init__(self, in_dim: int, out_dim: int, factorized: bool = True):
@@ -41,12 +44,11 @@ class EdgeConv(nn.Module):
     def forward(self, x: Tensor, idx: Tensor) -> Tensor:
         if self.factorized:
             w_nbr, w_ctr = self.layer.linear.weight.split(self.in_dim, dim=1)
-            pre = gather(F.linear(x, w_nbr), idx).add_(F.linear(x, w_ctr - w_nbr).unsqueeze(2))
-        else:
-            nbr = gather(x, idx)
-            ctr = x.unsqueeze(2).expand_as(nbr)
-            pre = self.layer.linear(torch.cat([nbr - ctr, ctr], -1))
-        return self.layer.norm_act(pre).max(2).values
+            return edge_norm_act_max(F.linear(x, w_nbr), F.linear(x, w_ctr - w_nbr), idx,
+                                     self.layer.norm, self.layer.act)
+        nbr = gather(x, idx)
+        ctr = x.unsqueeze(2).expand_as(nbr)
+        return self.layer(torch.cat([nbr - ctr, ctr], -1)).max(2).values
 
 
 class DGCNN(nn.Module):

@@ -115,5 +115,8 @@ class SceneClassifier(LightningModule):
             return opt
         if self.hparams.scheduler != "cosine":
             raise ValueError(f"unknown scheduler {self.hparams.scheduler!r} (cosine or none)")
-        epochs = max(1, self.trainer.max_epochs or 1)
-        return {"optimizer": opt, "lr_scheduler": torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=epochs)}
+        # Annealed per optimiser step, not per epoch: Lightning checkpoints at validation end, before
+        # an epoch-interval scheduler steps, and does not replay that step on resume.
+        steps = max(1, int(self.trainer.estimated_stepping_batches))
+        sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=steps)
+        return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}

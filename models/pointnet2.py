@@ -61,7 +61,7 @@ class SetAbstractionMSG(nn.Module):
             first = mlp.layers[0]
             if self.factorized:
                 w = first.linear.weight
-                pre = gather(F.linear(points, w), idx).sub_(F.linear(centres, w[:, :3]).unsqueeze(2))
+                pre = gather(F.linear(points, w), idx) - F.linear(centres, w[:, :3]).unsqueeze(2)
             else:
                 grouped = gather(points, idx)
                 offsets = grouped[..., :3] - centres.unsqueeze(2)

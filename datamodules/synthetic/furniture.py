@@ -6,6 +6,8 @@ classes plus ids the benchmark ignores, such as 18 pillow, 29 box or 40 otherpro
 """
 from __future__ import annotations
 
+from contextlib import contextmanager
+
 import numpy as np
 
 from .geometry import CEILING, FLOOR, WALL, Surfaces
@@ -18,20 +20,24 @@ CLOTHES, CEILING_ID, BOOKS, FRIDGE, TV, PAPER, TOWEL, SHOWER_CURTAIN, BOX = 21, 
 WHITEBOARD, NIGHTSTAND, TOILET, SINK, LAMP, BATHTUB, BAG, OTHERSTRUCT, OTHERFURN, OTHERPROP = (
     30, 32, 33, 34, 35, 36, 37, 38, 39, 40)
 
-_RGB = dict(
-    white=(0.92, 0.92, 0.9), offwhite=(0.86, 0.84, 0.78), beige=(0.8, 0.72, 0.58), grey=(0.55, 0.55, 0.57),
-    lightgrey=(0.75, 0.75, 0.76), darkgrey=(0.3, 0.3, 0.32), black=(0.12, 0.12, 0.13),
-    lightwood=(0.74, 0.58, 0.4), wood=(0.55, 0.38, 0.22), darkwood=(0.33, 0.21, 0.13),
-    blue=(0.25, 0.35, 0.6), lightblue=(0.6, 0.7, 0.85), navy=(0.15, 0.18, 0.35), red=(0.65, 0.2, 0.18),
-    green=(0.3, 0.5, 0.3), olive=(0.5, 0.5, 0.3), brown=(0.45, 0.32, 0.24), orange=(0.85, 0.5, 0.2),
-    yellow=(0.88, 0.78, 0.35), steel=(0.68, 0.69, 0.71), teal=(0.2, 0.5, 0.5), purple=(0.45, 0.3, 0.5),
-    pink=(0.85, 0.6, 0.65), glass=(0.72, 0.8, 0.86),
-)
+_RGB: dict[str, tuple[float, float, float]] = {
+    "white": (0.92, 0.92, 0.9), "offwhite": (0.86, 0.84, 0.78), "beige": (0.8, 0.72, 0.58), "grey": (0.55, 0.55, 0.57),
+    "lightgrey": (0.75, 0.75, 0.76), "darkgrey": (0.3, 0.3, 0.32), "black": (0.12, 0.12, 0.13),
+    "lightwood": (0.74, 0.58, 0.4), "wood": (0.55, 0.38, 0.22), "darkwood": (0.33, 0.21, 0.13),
+    "blue": (0.25, 0.35, 0.6), "lightblue": (0.6, 0.7, 0.85), "navy": (0.15, 0.18, 0.35), "red": (0.65, 0.2, 0.18),
+    "green": (0.3, 0.5, 0.3), "olive": (0.5, 0.5, 0.3), "brown": (0.45, 0.32, 0.24), "orange": (0.85, 0.5, 0.2),
+    "yellow": (0.88, 0.78, 0.35), "steel": (0.68, 0.69, 0.71), "teal": (0.2, 0.5, 0.5), "purple": (0.45, 0.3, 0.5),
+    "pink": (0.85, 0.6, 0.65), "glass": (0.72, 0.8, 0.86),
+}
 PALETTES: dict[str, tuple[str, ...]] = {
     "wall": ("white", "white", "offwhite", "offwhite", "beige", "lightgrey", "lightblue", "yellow", "pink",
              "grey"),
     "floor": ("lightwood", "wood", "darkwood", "grey", "darkgrey", "beige", "blue", "lightgrey", "white",
               "brown", "red", "offwhite"),
+    "tile": ("white", "offwhite", "lightgrey", "beige", "grey"),
+    "carpet": ("grey", "darkgrey", "blue", "beige", "navy", "brown", "red", "teal", "lightgrey"),
+    "timber": ("lightwood", "wood", "darkwood", "brown", "beige"),
+    "concrete": ("grey", "lightgrey", "darkgrey", "beige"),
     "wood": ("lightwood", "wood", "darkwood", "white", "black", "grey"),
     "fabric": ("grey", "darkgrey", "beige", "blue", "navy", "red", "green", "brown", "black", "olive",
                "teal", "purple", "lightgrey"),
@@ -55,6 +61,8 @@ class Ctx:
     def __init__(self, room: Room, rng: np.random.Generator, srng: np.random.Generator) -> None:
         self.room, self.rng, self.srng = room, rng, srng
         self.s = Surfaces()
+        light = np.array([*rng.normal(0, 0.4, 2), 1.0])  # the room's lighting, for shading
+        self.light = light / np.linalg.norm(light)
 
     def u(self, a: float, b: float) -> float:
         return float(self.rng.uniform(a, b))
@@ -66,7 +74,7 @@ class Ctx:
         return int(self.rng.integers(a, b + 1))
 
     def colour(self, palette: str, jitter: float = 0.05) -> np.ndarray:
-        names = PALETTES[palette]
+        names = PALETTES.get(palette, (palette,))  # a palette or one colour name
         base = np.array(_RGB[names[self.rng.integers(len(names))]])
         return np.clip(base * self.rng.uniform(0.85, 1.1) + self.rng.normal(0, jitter, 3), 0.02, 1.0)
 
@@ -75,16 +83,27 @@ class Ctx:
         c, s = np.cos(yaw), np.sin(yaw)
         return cx + c * lx - s * ly, cy + s * lx + c * ly
 
-    def present(self, p: float = 0.85) -> bool:
-        """Is a movable item there in this scan?"""
-        return bool(self.srng.random() < p)
+    @contextmanager
+    def movable(self, p: float = 0.85):
+        """Build an item that is there in only some visits (probability ``p``).
+
+        The item is always built, so that the space's random stream stays the same for every
+        re-scan; in visits where it is absent its surfaces are discarded."""
+        was = self.s.muted
+        self.s.muted = was or bool(self.srng.random() >= p)
+        try:
+            yield
+        finally:
+            self.s.muted = was
 
 
 # --- the shell ------------------------------------------------------------------------------
-def shell(ctx: Ctx, wall_colour=None, floor_colour=None) -> None:
+def shell(ctx: Ctx, floor: str = "floor", wall: str = "wall") -> None:
+    """Walls, floor and ceiling. ``floor``/``wall``: the palette this type tends to use (some
+    of the time: materials go with room function, but no colour is unique to a type)."""
     room, s = ctx.room, ctx.s
-    wall_colour = ctx.colour("wall", 0.03) if wall_colour is None else wall_colour
-    floor_colour = ctx.colour("floor", 0.03) if floor_colour is None else floor_colour
+    wall_colour = ctx.colour(wall if ctx.chance(0.5) else "wall", 0.03)
+    floor_colour = ctx.colour(floor if ctx.chance(0.7) else "floor", 0.03)
     obj = s.new_obj()
     for i, w in enumerate(room.walls):
         o = np.array([w.p0[0], w.p0[1], 0.0])
@@ -214,43 +233,45 @@ def on_wall(ctx: Ctx, label: int, w: float, h: float, z0: float, colour=None, wa
 
 # --- seating ----------------------------------------------------------------------------------
 def chair(ctx: Ctx, cx, cy, yaw, style: str | None = None, colour=None, jitter: float = 0.08) -> None:
+    with ctx.movable(0.93):
+        _chair(ctx, cx, cy, yaw, style, colour, jitter)
+
+
+def _chair(ctx: Ctx, cx, cy, yaw, style, colour, jitter) -> None:
     s, rng = ctx.s, ctx.rng
-    if not ctx.present(0.93):
-        return
     cx, cy = cx + ctx.srng.normal(0, jitter), cy + ctx.srng.normal(0, jitter)
     yaw = yaw + ctx.srng.normal(0, 2.5 * jitter)
     style = style or ("office", "wood", "arm", "stool")[rng.choice(4, p=(0.4, 0.4, 0.12, 0.08))]
     col = colour if colour is not None else ctx.colour("chair")
     obj = s.new_obj()
-    kw = dict(movable=True)
     if style == "arm":
         w = ctx.u(0.7, 0.9)
-        s.box(cx, cy, 0.0, w, 0.8, 0.42, yaw, CHAIR, col, obj, solid=False, **kw)
+        s.box(cx, cy, 0.0, w, 0.8, 0.42, yaw, CHAIR, col, obj, solid=False)
         bx, by = ctx.here(cx, cy, yaw, 0, -0.32)
-        s.box(bx, by, 0.42, w, 0.16, 0.4, yaw, CHAIR, col, obj, **kw)
+        s.box(bx, by, 0.42, w, 0.16, 0.4, yaw, CHAIR, col, obj)
         for sx in (-1, 1):
             ax, ay = ctx.here(cx, cy, yaw, sx * (w / 2 - 0.07), 0.05)
-            s.box(ax, ay, 0.42, 0.14, 0.6, 0.2, yaw, CHAIR, col, obj, **kw)
+            s.box(ax, ay, 0.42, 0.14, 0.6, 0.2, yaw, CHAIR, col, obj)
         return
     w, seat = ctx.u(0.42, 0.52), ctx.u(0.42, 0.5)
     if style == "stool":
-        s.tube(cx, cy, 0.0, 0.6, 0.03, CHAIR, ctx.colour("metal"), obj, top=False, **kw)
-        s.tube(cx, cy, 0.6, 0.65, 0.18, CHAIR, col, obj, **kw)
+        s.tube(cx, cy, 0.0, 0.6, 0.03, CHAIR, ctx.colour("metal"), obj, top=False)
+        s.tube(cx, cy, 0.6, 0.65, 0.18, CHAIR, col, obj)
         return
-    s.box(cx, cy, seat - 0.05, w, w, 0.05, yaw, CHAIR, col, obj, skip=(), **kw)
+    s.box(cx, cy, seat - 0.05, w, w, 0.05, yaw, CHAIR, col, obj, skip=())
     bx, by = ctx.here(cx, cy, yaw, 0, -w / 2 + 0.03)
-    s.box(bx, by, seat + 0.05, w, 0.05, ctx.u(0.35, 0.55), yaw, CHAIR, col, obj, skip=(), **kw)
+    s.box(bx, by, seat + 0.05, w, 0.05, ctx.u(0.35, 0.55), yaw, CHAIR, col, obj, skip=())
     if style == "office":
         metal = ctx.colour("metal")
-        s.tube(cx, cy, 0.08, seat - 0.05, 0.03, CHAIR, metal, obj, top=False, **kw)
+        s.tube(cx, cy, 0.08, seat - 0.05, 0.03, CHAIR, metal, obj, top=False)
         for a in np.arange(5) * 2 * np.pi / 5:
             lx, ly = ctx.here(cx, cy, yaw + a, 0, 0.15)
-            s.box(lx, ly, 0.03, 0.04, 0.3, 0.05, yaw + a, CHAIR, metal, obj, **kw)
+            s.box(lx, ly, 0.03, 0.04, 0.3, 0.05, yaw + a, CHAIR, metal, obj)
     else:
         for sx in (-1, 1):
             for sy in (-1, 1):
                 lx, ly = ctx.here(cx, cy, yaw, sx * (w / 2 - 0.03), sy * (w / 2 - 0.03))
-                s.box(lx, ly, 0.0, 0.035, 0.035, seat - 0.05, yaw, CHAIR, col, obj, **kw)
+                s.box(lx, ly, 0.0, 0.035, 0.035, seat - 0.05, yaw, CHAIR, col, obj)
 
 
 def sofa(ctx: Ctx, cx, cy, yaw, w: float, d: float = 0.9, colour=None, label: int = SOFA) -> None:
@@ -266,8 +287,7 @@ def sofa(ctx: Ctx, cx, cy, yaw, w: float, d: float = 0.9, colour=None, label: in
         s.box(ax, ay, seat, 0.16, d - 0.1, ctx.u(0.15, 0.25), yaw, label, col, obj)
     for k in range(ctx.n(0, 3)):
         px, py = ctx.here(cx, cy, yaw, ctx.u(-w / 2 + 0.3, w / 2 - 0.3), -d / 2 + 0.3)
-        s.box(px, py, seat, 0.4, 0.15, 0.35, yaw + ctx.u(-0.3, 0.3), PILLOW, ctx.colour("any"), s.new_obj(),
-              movable=True)
+        s.box(px, py, seat, 0.4, 0.15, 0.35, yaw + ctx.u(-0.3, 0.3), PILLOW, ctx.colour("any"), s.new_obj())
 
 
 def table(ctx: Ctx, cx, cy, yaw, w, d, h=0.74, label: int = TABLE, round_: bool = False, colour=None) -> None:
@@ -325,10 +345,10 @@ def bed(ctx: Ctx, cx, cy, yaw, w, length) -> None:
     for k in range(1 if w < 1.2 else 2):
         px, py = ctx.here(cx, cy, yaw, (k - (0 if w < 1.2 else 0.5)) * w / 2, -length / 2 + 0.3)
         s.box(px, py, top, min(0.6, w / 2 - 0.05) if w >= 1.2 else 0.6, 0.4, 0.14, yaw, PILLOW,
-              ctx.colour("sheet"), s.new_obj(), movable=True)
-    if ctx.present(0.3):
+              ctx.colour("sheet"), s.new_obj())
+    with ctx.movable(0.3):
         px, py = ctx.here(cx, cy, yaw, ctx.u(-0.3, 0.3) * w, ctx.u(0, 0.3) * length)
-        s.box(px, py, top, 0.5, 0.4, 0.12, ctx.u(0, 3), CLOTHES, ctx.colour("any"), s.new_obj(), movable=True)
+        s.box(px, py, top, 0.5, 0.4, 0.12, ctx.u(0, 3), CLOTHES, ctx.colour("any"), s.new_obj())
 
 
 # --- storage ----------------------------------------------------------------------------------
@@ -454,7 +474,7 @@ def shower_curtain(ctx: Ctx, cx, cy, yaw, w, front: float, z0: float) -> None:
     c, s_ = np.cos(yaw), np.sin(yaw)
     o = np.array([x, y, z0 + 0.05])
     ctx.s.quad(o, np.array([c, s_, 0]) * w * cover, np.array([0, 0, ctx.u(1.4, 1.7)]), SHOWER_CURTAIN,
-               ctx.colour("curtain"), ctx.s.new_obj(), wave=(0.04, w * cover / 0.12), movable=True)
+               ctx.colour("curtain"), ctx.s.new_obj(), wave=(0.04, w * cover / 0.12))
 
 
 def shower(ctx: Ctx, cx, cy, yaw, w) -> None:
@@ -510,13 +530,12 @@ def weight_bench(ctx: Ctx, cx, cy, yaw) -> None:
 def clutter_on(ctx: Ctx, cx, cy, yaw, w, d, h, k: int) -> None:
     """Small props on a surface: ignored labels (otherprop, box, books, paper, lamp, bag)."""
     for _ in range(k):
-        if not ctx.present(0.8):
-            continue
-        lx, ly = ctx.u(-0.4, 0.4) * w, ctx.u(-0.4, 0.4) * d
-        x, y = ctx.here(cx, cy, yaw, lx, ly)
-        label = (OTHERPROP, OTHERPROP, BOX, BOOKS, PAPER, LAMP, BAG)[ctx.rng.integers(7)]
-        ctx.s.box(x, y, h, ctx.u(0.08, 0.35), ctx.u(0.08, 0.3), ctx.u(0.03, 0.3), ctx.u(0, 3), label,
-                  ctx.colour("any", 0.1), ctx.s.new_obj(), movable=True)
+        with ctx.movable(0.8):
+            lx, ly = ctx.u(-0.4, 0.4) * w, ctx.u(-0.4, 0.4) * d
+            x, y = ctx.here(cx, cy, yaw, lx, ly)
+            label = (OTHERPROP, OTHERPROP, BOX, BOOKS, PAPER, LAMP, BAG)[ctx.rng.integers(7)]
+            ctx.s.box(x, y, h, ctx.u(0.08, 0.35), ctx.u(0.08, 0.3), ctx.u(0.03, 0.3), ctx.u(0, 3), label,
+                      ctx.colour("any", 0.1), ctx.s.new_obj())
 
 
 def floor_clutter(ctx: Ctx, k: int, labels=(OTHERPROP, BOX, BAG, OTHERPROP, LAMP), size=(0.15, 0.5),
@@ -530,13 +549,11 @@ def floor_clutter(ctx: Ctx, k: int, labels=(OTHERPROP, BOX, BAG, OTHERPROP, LAMP
         label = labels[ctx.rng.integers(len(labels))]
         h = ctx.u(0.2, 0.9) if label != LAMP else ctx.u(1.2, 1.7)
         col = ctx.colour("any", 0.1)
-        if not ctx.present(0.8):
-            continue
-        if ctx.chance(0.4):
-            ctx.s.tube(spot[0], spot[1], 0.0, h, min(w, d) / 2, label, col, ctx.s.new_obj(), movable=True)
-        else:
-            ctx.s.box(spot[0], spot[1], 0.0, w, d, h, spot[2] + ctx.u(-0.3, 0.3), label, col, ctx.s.new_obj(),
-                      movable=True)
+        with ctx.movable(0.8):
+            if ctx.chance(0.4):
+                ctx.s.tube(spot[0], spot[1], 0.0, h, min(w, d) / 2, label, col, ctx.s.new_obj())
+            else:
+                ctx.s.box(spot[0], spot[1], 0.0, w, d, h, spot[2] + ctx.u(-0.3, 0.3), label, col, ctx.s.new_obj())
 
 
 def rug(ctx: Ctx, cx, cy, yaw, w, d) -> None:

@@ -25,16 +25,12 @@ class Primitives:
     group: np.ndarray  # (P,) wall index for walls, -1 otherwise
     weight: np.ndarray  # (P,) relative point density
     wave: np.ndarray  # (P, 2) amplitude, frequency of a fold along u (curtains)
-    movable: np.ndarray  # (P,) bool: may be left out of a re-scan
 
     def area(self) -> np.ndarray:
         g = self.geom
         a = np.linalg.norm(np.cross(g[:, 3:6], g[:, 6:9]), axis=1)
         a = np.where(self.ptype == TUBE, 2 * np.pi * g[:, 3] * g[:, 4], a)
         return np.where(self.ptype == DISK, np.pi * g[:, 3] ** 2, a)
-
-    def take(self, keep: np.ndarray) -> "Primitives":
-        return Primitives(**{k: v[keep] for k, v in self.__dict__.items()})
 
 
 class Surfaces:
@@ -43,29 +39,31 @@ class Surfaces:
     def __init__(self) -> None:
         self._rows: list[tuple] = []
         self._next_obj = 1
+        self.muted = False  # while set, additions are dropped (an item absent from this visit)
         self.solids: list[tuple[float, ...]] = []  # AABBs (x0,y0,z0,x1,y1,z1) that hide room surfaces
 
     def new_obj(self) -> int:
         self._next_obj += 1
         return self._next_obj - 1
 
-    def _add(self, ptype, geom, label, obj, colour, role, group, weight, wave, movable) -> None:
+    def _add(self, ptype, geom, label, obj, colour, role, group, weight, wave) -> None:
+        if self.muted:
+            return
         g = np.zeros(9)
         g[:len(geom)] = geom
-        self._rows.append((ptype, g, label, obj, np.asarray(colour, float), role, group, weight,
-                           wave, movable))
+        self._rows.append((ptype, g, label, obj, np.asarray(colour, float), role, group, weight, wave))
 
     def quad(self, o, u, v, label, colour, obj, *, role=OBJECT, group=-1, weight=1.0,
-             wave=(0.0, 0.0), movable=False) -> None:
-        self._add(QUAD, np.concatenate([o, u, v]), label, obj, colour, role, group, weight, wave, movable)
+             wave=(0.0, 0.0)) -> None:
+        self._add(QUAD, np.concatenate([o, u, v]), label, obj, colour, role, group, weight, wave)
 
-    def tube(self, cx, cy, z0, z1, r, label, colour, obj, *, top=True, weight=1.0, movable=False) -> None:
-        self._add(TUBE, (cx, cy, z0, r, z1 - z0), label, obj, colour, OBJECT, -1, weight, (0, 0), movable)
+    def tube(self, cx, cy, z0, z1, r, label, colour, obj, *, top=True, weight=1.0) -> None:
+        self._add(TUBE, (cx, cy, z0, r, z1 - z0), label, obj, colour, OBJECT, -1, weight, (0, 0))
         if top:
-            self._add(DISK, (cx, cy, z1, r), label, obj, colour, OBJECT, -1, weight, (0, 0), movable)
+            self._add(DISK, (cx, cy, z1, r), label, obj, colour, OBJECT, -1, weight, (0, 0))
 
     def box(self, cx, cy, z0, sx, sy, sz, yaw, label, colour, obj, *, skip=("bottom",), solid=False,
-            weight=1.0, movable=False) -> None:
+            weight=1.0) -> None:
         """Box of size sx (local x), sy (local y, +y = front), sz standing on z0, turned by yaw."""
         c, s = np.cos(yaw), np.sin(yaw)
         x = np.array([c, s, 0.0]) * sx
@@ -76,8 +74,8 @@ class Surfaces:
                  "left": (b, y, z), "right": (b + x, y, z)}
         for name, (o, u, v) in faces.items():
             if name not in skip:
-                self.quad(o, u, v, label, colour, obj, weight=weight, movable=movable)
-        if solid:
+                self.quad(o, u, v, label, colour, obj, weight=weight)
+        if solid and not self.muted:
             corners = np.array([b, b + x, b + y, b + x + y])[:, :2]
             lo, hi = corners.min(0), corners.max(0)
             self.solids.append((lo[0], lo[1], z0, hi[0], hi[1], z0 + sz))
@@ -88,7 +86,7 @@ class Surfaces:
             ptype=np.array(cols[0], np.int8), geom=np.stack(cols[1]), label=np.array(cols[2], np.uint16),
             obj=np.array(cols[3], np.int32), colour=np.stack(cols[4]), role=np.array(cols[5], np.int8),
             group=np.array(cols[6], np.int32), weight=np.array(cols[7], float),
-            wave=np.array(cols[8], float).reshape(-1, 2), movable=np.array(cols[9], bool))
+            wave=np.array(cols[8], float).reshape(-1, 2))
 
 
 @dataclass
@@ -108,8 +106,9 @@ def sample(p: Primitives, weights: np.ndarray, n: int, rng: np.random.Generator)
     g = p.geom[idx]
     kind = p.ptype[idx]
     xyz = g[:, 0:3] + s[:, None] * g[:, 3:6] + t[:, None] * g[:, 6:9]
-    normal = np.cross(g[:, 3:6], g[:, 6:9])
-    normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-12)
+    face = np.cross(p.geom[:, 3:6], p.geom[:, 6:9])
+    face /= np.maximum(np.linalg.norm(face, axis=1, keepdims=True), 1e-12)
+    normal = face[idx]
 
     round_ = kind != QUAD
     if round_.any():

@@ -76,7 +76,7 @@ class Room:
     def area(self) -> float:
         return float(sum((r[2] - r[0]) * (r[3] - r[1]) for r in self.floor_rects))
 
-    def inside(self, r: Rect, margin: float = 0.01) -> bool:
+    def inside(self, r: Rect, margin: float = 0.0) -> bool:
         if r[0] < margin or r[1] < margin or r[2] > self.W - margin or r[3] > self.D - margin:
             return False
         return self.notch is None or not _overlap(r, self.notch)
@@ -91,7 +91,7 @@ class Room:
         self.occupied.append(r)
 
     def wall_spot(self, rng: np.random.Generator, w: float, d: float, h: float, *,
-                  region: Rect | None = None, gap: float = 0.0, corner: bool = False, tries: int = 40,
+                  region: Rect | None = None, gap: float = 0.01, corner: bool = False, tries: int = 40,
                   walls: list[int] | None = None, reserve: float = 0.0):
         """Place a w x d footprint with its back against a wall; returns (cx, cy, yaw) or None.
 

@@ -23,9 +23,9 @@ FREQUENCY: dict[int, float] = {
 
 # --- room and building blocks --------------------------------------------------------------
 def start(rng, srng, w, d, h, *, l_shape=0.0, doors=(1, 1), windows=(0, 1), curtains=0.3, blinds=0.15,
-          door_width=None, notch=None) -> Ctx:
+          door_width=None, notch=None, floor="floor", wall="wall") -> Ctx:
     W, D = float(rng.uniform(*w)), float(rng.uniform(*d))
-    if rng.random() < 0.5:
+    if rng.random() < 0.5 and notch is None:  # a given notch fixes the orientation
         W, D = D, W
     H = float(rng.uniform(*h))
     if notch is None and rng.random() < l_shape:
@@ -35,7 +35,7 @@ def start(rng, srng, w, d, h, *, l_shape=0.0, doors=(1, 1), windows=(0, 1), curt
         y0 = D - ny if top else 0.0
         notch = (x0, y0, x0 + nx, y0 + ny)
     ctx = Ctx(Room(W, D, H, notch), rng, srng)
-    f.shell(ctx)
+    f.shell(ctx, floor, wall)
     for _ in range(int(rng.integers(doors[0], doors[1] + 1))):
         f.door(ctx, width=door_width)
     for _ in range(int(rng.integers(windows[0], windows[1] + 1))):
@@ -43,8 +43,8 @@ def start(rng, srng, w, d, h, *, l_shape=0.0, doors=(1, 1), windows=(0, 1), curt
     return ctx
 
 
-def wall_spot(ctx: Ctx, w, d, h, **kw):
-    return ctx.room.wall_spot(ctx.rng, w, d, h, **kw)
+def wall_spot(ctx: Ctx, w, d, h):
+    return ctx.room.wall_spot(ctx.rng, w, d, h)
 
 
 def put(ctx: Ctx, x, y, w, d, yaw=0.0) -> bool:
@@ -68,21 +68,31 @@ def chairs_around(ctx: Ctx, cx, cy, yaw, w, d, *, spacing=0.7, ends=True, style=
     if ends:
         for side in (1, -1):
             x, y = ctx.here(cx, cy, yaw, side * (w / 2 + gap), 0)
-            if put(ctx, x, y, 0.5, 0.5):
-                f.chair(ctx, x, y, yaw + side * HALF_PI, style, colour)
+            f.chair(ctx, x, y, yaw + side * HALF_PI, style, colour)
+
+
+def chairs_round(ctx: Ctx, cx, cy, r, n, style=None):
+    style = style or ("office", "wood", "wood")[ctx.rng.integers(3)]
+    colour = ctx.colour("chair")
+    a0 = ctx.u(0, 2 * np.pi)
+    for k in range(n):
+        a = a0 + 2 * np.pi * k / n
+        x, y = cx + (r + 0.3) * np.cos(a), cy + (r + 0.3) * np.sin(a)
+        f.chair(ctx, x, y, a + HALF_PI, style, colour)
 
 
 def table_set(ctx: Ctx, w=(1.2, 2.0), d=(0.8, 1.0), round_=0.3, region=None, h=0.74, spacing=0.7, label=f.TABLE,
               clutter=1):
-    if ctx.chance(round_):
-        w = d = (ctx.u(0.8, 1.3),) * 2
-    tw, td = ctx.u(*w), ctx.u(*d)
+    is_round = ctx.chance(round_)
+    tw, td = (ctx.u(0.8, 1.3),) * 2 if is_round else (ctx.u(*w), ctx.u(*d))
     spot = ctx.room.free_spot(ctx.rng, tw, td, region=region, margin=0.65, yaws=(0.0, HALF_PI))
     if spot is None:
         return False
-    is_round = tw == td and round_ > 0 and tw < 1.35
     f.table(ctx, *spot, tw, td, h, label=label, round_=is_round)
-    chairs_around(ctx, *spot, tw, td, spacing=spacing, ends=not is_round and td > 0.75)
+    if is_round:
+        chairs_round(ctx, spot[0], spot[1], tw / 2, ctx.n(2, 5))
+    else:
+        chairs_around(ctx, *spot, tw, td, spacing=spacing, ends=td > 0.75 and ctx.chance(0.5))
     if clutter:
         f.clutter_on(ctx, *spot, tw, td, h, ctx.n(0, 2 * clutter))
     return True
@@ -145,11 +155,11 @@ def tv_unit(ctx: Ctx, region=None):
     return True
 
 
-def along(ctx: Ctx, builder, w, d, h, *args, region=None, reserve=0.3, corner=False, **kw):
+def along(ctx: Ctx, builder, w, d, h, *args, region=None, reserve=0.3, corner=False):
     """Put one wall-standing item (cabinet, shelf, fridge, machine) if there is room."""
     spot = wall_spot(ctx, w, d, h, region=region, reserve=reserve, corner=corner)
     if spot is not None:
-        builder(ctx, *spot, *args, **kw)
+        builder(ctx, *spot, *args)
     return spot
 
 
@@ -270,7 +280,7 @@ def bath_core(ctx: Ctx, region=None):
 # --- the 21 recipes ------------------------------------------------------------------------
 def apartment(rng, srng):
     ctx = start(rng, srng, (5.5, 10.0), (4.5, 8.0), (2.4, 2.8), l_shape=0.5, doors=(2, 3), windows=(1, 3),
-                curtains=0.5)
+                curtains=0.5, floor="timber")
     room = ctx.room
     long_x = room.W >= room.D
     parts = ["bed", "living"] + (["kitchen"] if ctx.chance(0.75) else []) + (["dining"] if ctx.chance(0.3) else [])
@@ -292,7 +302,7 @@ def apartment(rng, srng):
 
 
 def bathroom(rng, srng):
-    ctx = start(rng, srng, (1.5, 3.0), (1.8, 3.6), (2.3, 2.7), l_shape=0.1, windows=(0, 1), curtains=0.2)
+    ctx = start(rng, srng, (1.5, 3.0), (1.8, 3.6), (2.3, 2.7), l_shape=0.1, windows=(0, 1), curtains=0.2, floor="tile", wall="tile")
     bath_core(ctx)
     if ctx.chance(0.25):
         cabinets_along(ctx, 1, h=(0.8, 2.0), w=(0.4, 0.8), d=(0.3, 0.45))
@@ -308,32 +318,34 @@ def bathroom(rng, srng):
 
 def bedroom(rng, srng):
     ctx = start(rng, srng, (2.8, 5.0), (3.0, 5.5), (2.4, 2.8), l_shape=0.15, doors=(1, 2), windows=(1, 2),
-                curtains=0.6)
+                curtains=0.6, floor="timber")
     bedroom_core(ctx)
     hangings(ctx, (0, 2))
     return ctx
 
 
 def library(rng, srng):
-    ctx = start(rng, srng, (6.0, 12.0), (5.0, 10.0), (2.6, 3.5), l_shape=0.3, doors=(1, 3), windows=(1, 3))
+    ctx = start(rng, srng, (6.0, 12.0), (5.0, 10.0), (2.6, 3.5), l_shape=0.3, doors=(1, 3), windows=(1, 3), floor="carpet")
     room = ctx.room
     store = ctx.chance(0.3)
     sh = (1.0, 1.5) if store else (1.5, 2.2)
     along_x = ctx.chance(0.5)
     span, other = (room.W, room.D) if along_x else (room.D, room.W)
-    length = ctx.u(2.0, min(5.0, span - 1.5))
-    pitch = ctx.u(1.4, 2.0)
-    start_ = ctx.u(0.8, 1.5)
-    rows = int((other * ctx.u(0.5, 0.8) - start_) / pitch) + 1
-    a0 = ctx.u(0.8, max(0.9, span - length - 0.8))
-    for r in range(max(rows, 2)):
-        o = start_ + r * pitch
-        c = a0 + length / 2
-        x, y = (c, o) if along_x else (o, c)
-        yaw = 0.0 if along_x else HALF_PI
-        if put(ctx, x, y, length, 0.55, yaw):
-            h = min(ctx.u(*sh), room.H - 0.1)
-            f.bookshelf(ctx, x, y, yaw, length, 0.55, h, double=True)
+    banks = 2 if span > 8.0 and ctx.chance(0.6) else 1  # blocks of rows with a main aisle between
+    length = min(6.0, (span - 1.6 - (banks - 1) * 1.5) / banks * ctx.u(0.6, 1.0))
+    pitch = ctx.u(1.3, 1.9)
+    rows = max(2, int((other * ctx.u(0.55, 0.9) - 1.0) / pitch) + 1)
+    total = banks * length + (banks - 1) * 1.5
+    a0 = ctx.u(0.8, max(0.85, span - total - 0.8))
+    o0 = ctx.u(0.9, 1.3) if ctx.chance(0.5) else other - 0.9 - (rows - 1) * pitch
+    h = min(ctx.u(*sh), room.H - 0.1)
+    yaw = 0.0 if along_x else HALF_PI
+    for b in range(banks):
+        c = a0 + length / 2 + b * (length + 1.5)
+        for r in range(rows):
+            x, y = (c, o0 + r * pitch) if along_x else (o0 + r * pitch, c)
+            if length > 1.0 and put(ctx, x, y, length, 0.55, yaw):
+                f.bookshelf(ctx, x, y, yaw, length, 0.55, h, double=True)
     shelves_along(ctx, ctx.n(1, 4), h=sh)
     for _ in range(ctx.n(1, 3)):
         table_set(ctx, w=(1.4, 2.6), d=(0.8, 1.2), round_=0.2, clutter=2)
@@ -352,9 +364,9 @@ def library(rng, srng):
 
 
 def classroom(rng, srng):
-    ctx = start(rng, srng, (6.0, 10.0), (5.5, 9.0), (2.7, 3.3), doors=(1, 2), windows=(1, 4), blinds=0.4)
+    ctx = start(rng, srng, (6.0, 10.0), (5.5, 9.0), (2.7, 3.3), doors=(1, 2), windows=(1, 4), blinds=0.4, floor="carpet")
     room = ctx.room
-    front = int(rng.integers(4))  # which wall of the bounding box the class faces
+    front = int(rng.integers(4))  # the class faces this wall
     if ctx.chance(0.9):
         f.on_wall(ctx, f.WHITEBOARD, ctx.u(2.0, 4.0), ctx.u(1.0, 1.3), 0.9, colour=ctx.colour("ceramic"),
                   walls=[front])
@@ -362,18 +374,15 @@ def classroom(rng, srng):
     dw, dd = (ctx.u(1.1, 1.6), 0.5) if pair else (ctx.u(0.55, 0.7), 0.5)
     lab = f.TABLE if ctx.chance(0.5) else f.DESK
     wall = room.walls[front]
-    depth_room = room.D if abs(wall.normal[1]) > 0.5 else room.W
-    width_room = room.W if abs(wall.normal[1]) > 0.5 else room.D
-    rows = int((depth_room - 2.2) / ctx.u(0.95, 1.2))
-    cols = int((width_room - 1.0) / (dw + ctx.u(0.35, 0.7)))
+    depth = room.D if abs(wall.normal[1]) > 0.5 else room.W
+    rows = int((depth - 2.2) / ctx.u(0.95, 1.2))
+    cols = int((wall.length - 1.0) / (dw + ctx.u(0.35, 0.7)))
     yaw = wall.yaw + np.pi  # students face the front wall
     colour, chair_col = ctx.colour("wood"), ctx.colour("chair")
     for r in range(rows):
         for c in range(cols):
-            off = 1.9 + r * (depth_room - 2.6) / max(rows, 1)
-            t = 0.6 + (c + 0.5) * (width_room - 1.2) / cols
-            t = t if np.dot(wall.direction, [1, 1]) > 0 else width_room - t
-            x, y = wall.point(min(max(t, 0.3), wall.length - 0.3) if wall.length >= width_room - 0.01 else t, off)
+            off = 1.9 + r * (depth - 2.6) / max(rows, 1)
+            x, y = wall.point(0.6 + (c + 0.5) * (wall.length - 1.2) / cols, off)
             if not put(ctx, x, y, dw, dd, yaw):
                 continue
             if lab == f.DESK:
@@ -382,8 +391,8 @@ def classroom(rng, srng):
                 f.table(ctx, x, y, yaw, dw, dd, 0.72, colour=colour)
             for k in range(2 if pair else 1):
                 lx = (k - 0.5) * dw / 2 if pair else 0.0
-                cx, cy = ctx.here(x, y, yaw, lx, dd / 2 + 0.3)
-                f.chair(ctx, cx, cy, yaw + np.pi, "wood", chair_col)
+                cx, cy = ctx.here(x, y, yaw, lx, -dd / 2 - 0.3)
+                f.chair(ctx, cx, cy, yaw, "wood", chair_col)
     spot = wall_spot(ctx, 1.4, 0.7, 0.8, walls=[front], reserve=0.6)
     if spot is not None and ctx.chance(0.8):
         f.desk(ctx, *spot, 1.4, 0.7, monitor=0.5)
@@ -395,7 +404,7 @@ def classroom(rng, srng):
 
 
 def closet(rng, srng):
-    ctx = start(rng, srng, (0.9, 2.4), (1.0, 2.8), (2.3, 2.7), windows=(0, 0))
+    ctx = start(rng, srng, (0.9, 2.4), (1.0, 2.8), (2.3, 2.7), windows=(0, 0), floor="carpet")
     for _ in range(ctx.n(1, 3)):
         kind = rng.choice(3, p=(0.45, 0.3, 0.25))
         w = ctx.u(0.6, 1.8)
@@ -421,7 +430,7 @@ def closet(rng, srng):
 
 
 def computer_cluster(rng, srng):
-    ctx = start(rng, srng, (5.0, 10.0), (4.5, 8.0), (2.5, 3.2), doors=(1, 2), windows=(0, 2), blinds=0.4)
+    ctx = start(rng, srng, (5.0, 10.0), (4.5, 8.0), (2.5, 3.2), doors=(1, 2), windows=(0, 2), blinds=0.4, floor="carpet")
     room = ctx.room
     station = ctx.u(0.8, 1.1)
     colour, chair_col = ctx.colour("wood"), ctx.colour("chair")
@@ -469,7 +478,7 @@ def _stations(ctx: Ctx, cx, cy, yaw, n, station, d, chair_col):
 
 def conference_room(rng, srng):
     ctx = start(rng, srng, (4.0, 9.0), (3.5, 7.0), (2.5, 3.2), doors=(1, 2), windows=(0, 3), curtains=0.2,
-                blinds=0.3)
+                blinds=0.3, floor="carpet")
     room = ctx.room
     long_ = max(room.W, room.D)
     short = min(room.W, room.D)
@@ -499,7 +508,7 @@ def conference_room(rng, srng):
 
 
 def copy_room(rng, srng):
-    ctx = start(rng, srng, (2.0, 4.5), (2.0, 4.5), (2.4, 2.9), doors=(1, 2), windows=(0, 1))
+    ctx = start(rng, srng, (2.0, 4.5), (2.0, 4.5), (2.4, 2.9), doors=(1, 2), windows=(0, 1), floor="carpet")
     for _ in range(ctx.n(1, 2) if ctx.chance(0.9) else 0):
         w, d, h = ctx.u(0.55, 1.0), ctx.u(0.55, 0.75), ctx.u(0.9, 1.25)
         along(ctx, f.machine, w, d, h, w, d, h, reserve=0.7)
@@ -520,7 +529,7 @@ def copy_room(rng, srng):
 
 
 def dining_room(rng, srng):
-    ctx = start(rng, srng, (3.0, 6.0), (3.0, 6.0), (2.4, 3.0), doors=(1, 2), windows=(1, 2), curtains=0.5)
+    ctx = start(rng, srng, (3.0, 6.0), (3.0, 6.0), (2.4, 3.0), doors=(1, 2), windows=(1, 2), curtains=0.5, floor="timber")
     table_set(ctx, w=(1.3, 2.4), d=(0.8, 1.1), round_=0.3, spacing=ctx.u(0.6, 0.75))
     if ctx.chance(0.6):
         cabinets_along(ctx, 1, h=(0.8, 1.0), w=(1.2, 2.0), d=(0.4, 0.5))
@@ -536,7 +545,7 @@ def dining_room(rng, srng):
 
 
 def game_room(rng, srng):
-    ctx = start(rng, srng, (4.0, 8.0), (4.0, 7.0), (2.5, 3.0), doors=(1, 2), windows=(0, 2))
+    ctx = start(rng, srng, (4.0, 8.0), (4.0, 7.0), (2.5, 3.0), doors=(1, 2), windows=(0, 2), floor="carpet")
     for _ in range(ctx.n(1, 2)):
         kind = rng.choice(3, p=(0.45, 0.35, 0.2))
         w, d, h = [(2.5, 1.35, 0.8), (2.74, 1.52, 0.76), (1.4, 0.75, 0.9)][kind]
@@ -567,7 +576,7 @@ def game_room(rng, srng):
 
 
 def gym(rng, srng):
-    ctx = start(rng, srng, (5.0, 12.0), (5.0, 10.0), (2.6, 3.5), doors=(1, 2), windows=(0, 3))
+    ctx = start(rng, srng, (5.0, 12.0), (5.0, 10.0), (2.6, 3.5), doors=(1, 2), windows=(0, 3), floor="concrete")
     for _ in range(ctx.n(1, 5)):
         spot = wall_spot(ctx, 0.9, 2.0, 1.4, reserve=0.4) if ctx.chance(0.6) else \
             ctx.room.free_spot(ctx.rng, 0.9, 2.0, margin=0.3)
@@ -601,11 +610,9 @@ def hallway(rng, srng):
         nx, ny = b - w, a - w
         x0, y0 = (b - nx if right else 0.0), (a - ny if top else 0.0)
         ctx = start(rng, srng, (b, b), (a, a), (2.4, 3.0), notch=(x0, y0, x0 + nx, y0 + ny), doors=(2, 6),
-                    windows=(0, 1))
-        if ctx.room.W != b:  # start() may have swapped width and depth: rebuild without swapping
-            pass
+                    windows=(0, 1), floor="carpet")
     else:
-        ctx = start(rng, srng, (w, w), (4.0, 13.0), (2.4, 3.0), doors=(2, 6), windows=(0, 1))
+        ctx = start(rng, srng, (w, w), (4.0, 13.0), (2.4, 3.0), doors=(2, 6), windows=(0, 1), floor="carpet")
     if ctx.chance(0.3):
         for _ in range(ctx.n(1, 3)):
             spot = wall_spot(ctx, 0.5, 0.5, 1.0, reserve=0.2)
@@ -625,7 +632,7 @@ def hallway(rng, srng):
 
 
 def kitchen(rng, srng):
-    ctx = start(rng, srng, (2.4, 5.0), (2.4, 5.5), (2.4, 2.8), l_shape=0.15, doors=(1, 2), windows=(0, 2))
+    ctx = start(rng, srng, (2.4, 5.0), (2.4, 5.5), (2.4, 2.8), l_shape=0.15, doors=(1, 2), windows=(0, 2), floor="tile")
     kitchen_core(ctx, runs=(1, 3))
     if ctx.chance(0.25):
         w = ctx.u(1.2, 2.0)
@@ -642,7 +649,7 @@ def kitchen(rng, srng):
 def laundry_room(rng, srng):
     public = rng.random() < 0.2
     size = ((4.0, 7.0), (3.5, 6.0)) if public else ((1.8, 4.5), (2.0, 4.5))
-    ctx = start(rng, srng, *size, (2.3, 2.8), doors=(1, 1), windows=(0, 1))
+    ctx = start(rng, srng, *size, (2.3, 2.8), doors=(1, 1), windows=(0, 1), floor="tile")
     for _ in range(ctx.n(2, 3) if public else 1):
         n = ctx.n(3, 6) if public else ctx.n(1, 3)
         w = 0.65 * n
@@ -681,7 +688,7 @@ def laundry_room(rng, srng):
 def living_room(rng, srng):
     lounge = rng.random() < 0.25
     size = ((6.0, 10.0), (5.0, 8.0)) if lounge else ((3.5, 7.0), (3.5, 6.5))
-    ctx = start(rng, srng, *size, (2.4, 3.0), l_shape=0.2, doors=(1, 2), windows=(1, 3), curtains=0.6)
+    ctx = start(rng, srng, *size, (2.4, 3.0), l_shape=0.2, doors=(1, 2), windows=(1, 3), curtains=0.6, floor="timber")
     living_core(ctx, groups=ctx.n(2, 3) if lounge else 1, free=None)
     if ctx.chance(0.2):
         table_set(ctx, w=(1.2, 1.8), d=(0.8, 1.0))
@@ -693,7 +700,7 @@ def living_room(rng, srng):
 
 def lobby(rng, srng):
     ctx = start(rng, srng, (6.0, 14.0), (5.0, 11.0), (2.7, 4.0), l_shape=0.4, doors=(2, 5),
-                door_width=None, windows=(1, 4))
+                door_width=None, windows=(1, 4), floor="tile")
     if ctx.chance(0.5):
         f.door(ctx, width=ctx.u(1.5, 2.0))
     for _ in range(ctx.n(1, 3)):
@@ -725,7 +732,7 @@ def lobby(rng, srng):
 def office(rng, srng):
     open_plan = rng.random() < 0.2
     size = ((5.5, 10.0), (5.0, 8.0)) if open_plan else ((2.5, 5.5), (2.5, 5.5))
-    ctx = start(rng, srng, *size, (2.4, 3.0), l_shape=0.1, doors=(1, 2), windows=(0, 2), blinds=0.4)
+    ctx = start(rng, srng, *size, (2.4, 3.0), l_shape=0.1, doors=(1, 2), windows=(0, 2), blinds=0.4, floor="carpet")
     if open_plan:
         for _ in range(ctx.n(2, 4)):
             dw, dd = ctx.u(1.2, 1.6), ctx.u(0.7, 0.8)
@@ -768,50 +775,47 @@ def office(rng, srng):
 
 
 def stairs(rng, srng):
-    ctx = start(rng, srng, (2.2, 3.4), (3.5, 6.5), (3.5, 6.0), l_shape=0.2, doors=(1, 2), windows=(0, 1))
+    ctx = start(rng, srng, (2.2, 3.4), (3.5, 6.5), (3.5, 6.0), doors=(1, 2), windows=(0, 1), floor="concrete")
     room = ctx.room
     long_y = room.D >= room.W
     span, other = (room.D, room.W) if long_y else (room.W, room.D)
     rise, tread = ctx.u(0.15, 0.19), ctx.u(0.25, 0.3)
     width = min(ctx.u(0.9, 1.4), other / 2 - 0.1)
     u_turn = ctx.chance(0.6) and other >= 2.2
-    n = int(min(span - 1.4, (room.H / (2 if u_turn else 1) - 0.1) / rise * tread) / tread)
-    col = ctx.colour("floor")
+    run = min(span - 1.4, (room.H / (2 if u_turn else 1) - 0.1) / rise * tread)
+    n = max(3, int(run / tread))
+    col, metal = ctx.colour("floor"), ctx.colour("metal")
     obj = ctx.s.new_obj()
-    landing = 0.2 + n * tread
-    flights = [(0.1, 1, 0)] + ([(landing, -1, 1)] if u_turn else [])
-    for k, (s0, direction, lane) in enumerate(flights):
+
+    def xy(s_, t_):  # (along the flight, across it) -> world xy
+        return (t_, s_) if long_y else (s_, t_)
+
+    landing = 0.1 + n * tread
+    flights = [(0.1, 1, (other - width) / 2 if not u_turn else 0.05)]
+    if u_turn:
+        flights.append((landing, -1, other - width - 0.05))
+    for k, (s0, direction, lat0) in enumerate(flights):
         z_base = k * n * rise
-        lat0 = 0.05 + lane * (other - width - 0.1) if u_turn else (other - width) / 2
         for i in range(n):
             a = s0 + direction * i * tread
-            b = a + direction * tread
             z = z_base + (i + 1) * rise
-            lo, hi = min(a, b), max(a, b)
-            xy = lambda s, t: (t, s) if long_y else (s, t)  # noqa: E731
-            o = np.array([*xy(lo, lat0), z])
-            u = np.array([*xy(0, width), 0])
-            v = np.array([*xy(hi - lo, 0), 0])
-            ctx.s.quad(o, u, v, f.OTHERSTRUCT, col, obj)
-            face = a if direction > 0 else b
-            ctx.s.quad(np.array([*xy(face, lat0), z - rise]), u, np.array([0, 0, rise]), f.OTHERSTRUCT,
+            lo = min(a, a + direction * tread)
+            across = np.array([*xy(0, width), 0])
+            ctx.s.quad(np.array([*xy(lo, lat0), z]), across, np.array([*xy(tread, 0), 0]), f.OTHERSTRUCT, col,
+                       obj)
+            ctx.s.quad(np.array([*xy(a, lat0), z - rise]), across, np.array([0, 0, rise]), f.OTHERSTRUCT,
                        col * 0.9, obj)
-        r0 = (s0, lat0, s0 + direction * n * tread)
-        for t in (lat0, lat0 + width):  # railing posts and hand rail
-            for i in range(0, n, 4):
-                s_ = r0[0] + direction * i * tread
-                x, y = xy(s_, t)
-                ctx.s.tube(x, y, z_base + (i + 1) * rise, z_base + (i + 1) * rise + 0.9, 0.02, f.OTHERSTRUCT,
-                           ctx.colour("metal"), obj)
+            if i % 4 == 0:  # railing posts
+                for t in (lat0, lat0 + width):
+                    ctx.s.tube(*xy(a, t), z, z + 0.9, 0.02, f.OTHERSTRUCT, metal, obj)
         a, b = sorted((s0, s0 + direction * n * tread))
-        fp = (lat0, a, lat0 + width, b) if long_y else (a, lat0, b, lat0 + width)
-        room.occupy(fp)
+        room.occupy(footprint(*xy((a + b) / 2, lat0 + width / 2), *xy(b - a, width), 0.0))
     if u_turn:
         z = n * rise
-        lo = np.array([*((0.05, landing) if long_y else (landing, 0.05)), z])
-        ctx.s.box(*(lo[:2] + (np.array([other - 0.1, 0.9]) if long_y else np.array([0.9, other - 0.1])) / 2),
-                  z - 0.1, *((other - 0.1, 0.9) if long_y else (0.9, other - 0.1)), 0.1, 0.0,
-                  f.FLOOR_ID if ctx.chance(0.5) else f.OTHERSTRUCT, col, obj)
+        cx, cy = xy(landing + 0.45, other / 2)
+        ctx.s.box(cx, cy, z - 0.1, *xy(0.9, other - 0.1), 0.1, 0.0, f.FLOOR_ID if ctx.chance(0.5) else f.OTHERSTRUCT,
+                  col, obj)
+        room.occupy(footprint(cx, cy, *xy(0.9, other - 0.1), 0.0))
     if ctx.chance(0.2):
         cabinets_along(ctx, 1, h=(0.8, 1.5))
     f.floor_clutter(ctx, ctx.n(0, 2), labels=(f.OTHERPROP,))
@@ -821,7 +825,7 @@ def stairs(rng, srng):
 def storage(rng, srng):
     garage = rng.random() < 0.2
     size = ((5.0, 8.0), (5.0, 8.0)) if garage else ((3.0, 9.0), (3.0, 8.0))
-    ctx = start(rng, srng, *size, (2.2, 3.2), l_shape=0.3, doors=(1, 2), windows=(0, 1))
+    ctx = start(rng, srng, *size, (2.2, 3.2), l_shape=0.3, doors=(1, 2), windows=(0, 1), floor="concrete")
     if garage:
         f.door(ctx, width=ctx.u(2.4, 3.0))
         spot = ctx.room.free_spot(ctx.rng, 1.8, 4.5, margin=0.3)
@@ -840,9 +844,9 @@ def storage(rng, srng):
         z = 0.0
         for _k in range(ctx.n(1, 4)):
             h = ctx.u(0.25, 0.6)
-            if ctx.present(0.85):
+            with ctx.movable(0.85):
                 ctx.s.box(*spot[:2], z, w, d, h, spot[2] + ctx.u(-0.1, 0.1), f.BOX, ctx.colour("beige", 0.08),
-                          ctx.s.new_obj(), movable=True)
+                          ctx.s.new_obj())
             z += h
     if ctx.chance(0.5):
         cabinets_along(ctx, ctx.n(1, 3))

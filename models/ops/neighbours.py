@@ -89,8 +89,14 @@ def knn(x: Tensor, k: int, query: Tensor | None = None, backend: str = "auto", e
     idx = torch.empty(b, m, k, dtype=torch.long, device=x.device)
     with torch.no_grad():
         for bs, ms in _blocks(b, m, n, 2 * x.element_size(), max_bytes):
-            d = pairwise_sqdist(query[bs, ms].detach(), x[bs].detach(), exact)
-            dist[bs, ms], idx[bs, ms] = d.topk(k, dim=-1, largest=False, sorted=True)
+            q, r = query[bs, ms].detach(), x[bs].detach()
+            if exact:
+                dist[bs, ms], idx[bs, ms] = pairwise_sqdist(q, r, exact=True).topk(k, largest=False)
+                continue
+            # ranking a row needs only |b|^2 - 2 a.b: |a|^2 is added to the k winners alone
+            rank = torch.baddbmm(r.square().sum(-1).unsqueeze(1), q, r.transpose(1, 2), alpha=-2)
+            top, idx[bs, ms] = rank.topk(k, largest=False)
+            dist[bs, ms] = top.add_(q.square().sum(-1, keepdim=True)).clamp_min_(0)
     return dist, idx
 
 

@@ -4,11 +4,21 @@ Coordinates are int64 rows ``[b, x, y, z]`` in units of the finest voxel; at ten
 ``s`` the spatial part is a multiple of ``s`` (MinkowskiEngine's convention), so a strided
 conv from stride ``t`` to ``s * t`` maps every site to ``floor(x / (s t)) * (s t)``.
 
-Lookups use one int64 key per site, a mixed-radix code of (b, x, y, z) whose radix leaves
-``PAD`` empty voxels around the batch's bounding box. Shifting a site by a kernel offset is
-then one addition in key space (no coordinate can wrap into a neighbouring row, column or
-sample), and a kernel map is ``searchsorted`` of shifted keys into the sorted keys of the
-other stride: no hash table and no Python loop over sites.
+Sites are identified by one int64 key, a mixed-radix code of (b, x, y, z) whose radix leaves
+``PAD`` empty voxels around the batch's bounding box: shifting a site by a kernel offset is
+one addition in key space and can never wrap into another row, column or sample. The sites
+of each stride are kept sorted by key.
+
+Kernel maps are built in two ways, both without a hash table or a loop over sites:
+
+- search: ``searchsorted`` of the shifted keys of every output in the sorted input keys. Used
+  for small sets, for 5x5x5 or dilated submanifold kernels and for kernels wider than two
+  strides.
+- hierarchy: the 3x3x3 neighbours of a site lie in the 2x2x2 blocks (parents) next to its
+  own block, so a site's neighbour table is two gathers through the parent's neighbour table
+  and the parents' children tables; likewise every strided map with a kernel reaching at most
+  one coarse site away (k2 s2, k3 s2, k5 s2, k3 s3, k1 s2). Tables are built coarse to fine,
+  recursively, and the search runs only on the coarsest, smallest set.
 """
 from __future__ import annotations
 
@@ -18,11 +28,12 @@ from dataclasses import dataclass, field
 import torch
 from torch import Tensor
 
-# Kernel reach plus output stride must stay below this many voxels: ResNet14's conv5 (k3 s3 at
-# stride 64) reaches 192 + 64 voxels, so 2048 leaves room while keeping radix**3 * batch far
-# below 2**63 for any room-sized scene.
+# Kernel reach plus output stride must stay below this many voxels (ResNet14's conv5, k3 s3
+# at stride 64, reaches 256); radix**3 * batch stays far below 2**63 for room-sized scenes.
 PAD = 2048
-# Bound on the (offsets x sites) query block built at once, to cap the memory of big stems.
+# Sets up to this size get their neighbour table by search; larger ones from their parents.
+SEARCH_BELOW = 4096
+# Bound on the (offsets x sites) query block searched at once, to cap memory.
 _QUERY_BLOCK = 1 << 23
 
 
@@ -37,14 +48,18 @@ def kernel_offsets(kernel_size: int, device=None) -> Tensor:
     return torch.tensor(list(itertools.product(r, r, r)), dtype=torch.int64, device=device).view(-1, 3)
 
 
+def _flat(cube: Tensor, side: int) -> Tensor:
+    """Index of (..., 3) cells of a side**3 cube in kernel_offsets order (cells 0..side-1)."""
+    return (cube[..., 0] * side + cube[..., 1]) * side + cube[..., 2]
+
+
 @dataclass
 class KernelMap:
     """Pairs (input row, output row) per kernel offset, concatenated offset after offset.
 
-    Within one offset every input and every output row occurs at most once, which the
-    convolution's scatter does not rely on but the spconv backend's pair format does.
-    ``identity`` marks the offset whose pairs are (i, i) for all rows (the centre of a
-    submanifold kernel), which the convolution applies as a plain matmul.
+    Within one offset every input and every output row occurs at most once. ``identity`` marks
+    the offset whose pairs are (i, i) for all rows (the centre of a submanifold kernel), which
+    the convolution applies as a plain matmul.
     """
 
     in_idx: Tensor  # int64 (M,)
@@ -54,7 +69,7 @@ class KernelMap:
     n_out: int
     identity: int | None = None
     _split: tuple[tuple[Tensor, ...], tuple[Tensor, ...]] | None = field(default=None, repr=False)
-    cache: dict = field(default_factory=dict, repr=False)  # per-backend derived formats
+    cache: dict = field(default_factory=dict, repr=False)  # derived formats (tables, backends)
 
     @property
     def volume(self) -> int:
@@ -68,11 +83,22 @@ class KernelMap:
 
     def transposed(self) -> "KernelMap":
         """The same pairs read backwards: a transposed conv onto the input's sites."""
-        key = "transposed"
-        if key not in self.cache:
-            self.cache[key] = KernelMap(self.out_idx, self.in_idx, self.counts, self.n_out, self.n_in,
-                                        self.identity)
-        return self.cache[key]
+        if "transposed" not in self.cache:
+            self.cache["transposed"] = KernelMap(self.out_idx, self.in_idx, self.counts, self.n_out, self.n_in,
+                                                 self.identity)
+        return self.cache["transposed"]
+
+    @staticmethod
+    def from_table(table: Tensor, n_in: int, identity: int | None = None) -> "KernelMap":
+        """Pairs of an (N_out, K) table of input rows, ``n_in`` where there is none."""
+        n_out, volume = table.shape
+        by_offset = table.T.contiguous().view(-1)  # pairs come out grouped by offset
+        flat = (by_offset < n_in).nonzero().squeeze(1)
+        k = torch.div(flat, max(n_out, 1), rounding_mode="floor")
+        kmap = KernelMap(by_offset.index_select(0, flat), flat - k * n_out,
+                         torch.bincount(k, minlength=volume).tolist(), n_in, n_out, identity)
+        kmap.cache["out_table"] = table
+        return kmap
 
 
 class CoordinateManager:
@@ -111,6 +137,7 @@ class CoordinateManager:
         self._keys: dict[int, Tensor] = {1: keys}
         self._coords: dict[int, Tensor] = {1: self._decode(keys)}
         self._maps: dict[tuple, KernelMap] = {}
+        self._tables: dict[tuple, Tensor] = {}  # parents, children and neighbour tables
 
     # --- keys -------------------------------------------------------------------------------
     def key(self, coords: Tensor) -> Tensor:
@@ -119,6 +146,16 @@ class CoordinateManager:
     def offset_keys(self, offsets: Tensor) -> Tensor:
         """Key increments of spatial offsets (K, 3)."""
         return (offsets * self._weights[1:]).sum(1)
+
+    def _decode(self, keys: Tensor) -> Tensor:
+        rx, ry, rz = self.radix
+        z = keys % rz
+        rest = torch.div(keys, rz, rounding_mode="floor")
+        y = rest % ry
+        rest = torch.div(rest, ry, rounding_mode="floor")
+        x = rest % rx
+        b = torch.div(rest, rx, rounding_mode="floor")
+        return torch.stack([b, x + self.lo[0], y + self.lo[1], z + self.lo[2]], 1)
 
     # --- coordinates ------------------------------------------------------------------------
     def strides(self) -> list[int]:
@@ -132,27 +169,68 @@ class CoordinateManager:
     def keys(self, stride: int) -> Tensor:
         return self._keys[stride]
 
+    def size(self, stride: int) -> int:
+        return len(self._keys[stride])
+
     def downsample(self, stride: int, out_stride: int) -> Tensor:
         """Sites at ``out_stride`` quantised from those at ``stride`` (created on first use)."""
-        if out_stride not in self._coords:
-            if out_stride % stride:
-                raise ValueError(f"stride {out_stride} is not a multiple of {stride}")
-            c = self._coords[stride]
-            q = torch.cat([c[:, :1], torch.div(c[:, 1:], out_stride, rounding_mode="floor") * out_stride], 1)
-            keys = torch.unique(self.key(q))  # sorted, so sites stay in key order
-            self._keys[out_stride] = keys
-            self._coords[out_stride] = self._decode(keys)
+        self.parents(stride, out_stride)
         return self._coords[out_stride]
 
-    def _decode(self, keys: Tensor) -> Tensor:
-        rx, ry, rz = self.radix
-        z = keys % rz
-        rest = torch.div(keys, rz, rounding_mode="floor")
-        y = rest % ry
-        rest = torch.div(rest, ry, rounding_mode="floor")
-        x = rest % rx
-        b = torch.div(rest, rx, rounding_mode="floor")
-        return torch.stack([b, x + self.lo[0], y + self.lo[1], z + self.lo[2]], 1)
+    def parents(self, stride: int, out_stride: int) -> Tensor:
+        """int64 (N_stride,): the row at ``out_stride`` of each site's quantised site."""
+        key = ("parents", stride, out_stride)
+        if key not in self._tables:
+            if out_stride % stride:
+                raise ValueError(f"stride {out_stride} is not a multiple of {stride}")
+            c = self.coords(stride)
+            q = self.key(torch.cat([c[:, :1], torch.div(c[:, 1:], out_stride, rounding_mode="floor") * out_stride], 1))
+            if out_stride in self._keys:  # made from another stride: same sites, find the rows
+                parent = torch.searchsorted(self._keys[out_stride], q)
+            else:
+                keys, parent = torch.unique(q, return_inverse=True)  # sorted: sites stay in key order
+                self._keys[out_stride] = keys
+                self._coords[out_stride] = self._decode(keys)
+            self._tables[key] = parent
+        return self._tables[key]
+
+    def slots(self, stride: int, out_stride: int) -> Tensor:
+        """int64 (N_stride,): each site's cell in its parent's s x s x s block, s = out_stride / stride."""
+        key = ("slots", stride, out_stride)
+        if key not in self._tables:
+            parent = self.parents(stride, out_stride)
+            rel = torch.div(self._coords[stride][:, 1:] - self._coords[out_stride][parent, 1:], stride,
+                            rounding_mode="floor")
+            self._tables[key] = _flat(rel, out_stride // stride)
+        return self._tables[key]
+
+    def children(self, stride: int, out_stride: int) -> Tensor:
+        """int64 (N_out + 1, s**3): the row at ``stride`` in each cell of each coarse site's
+        block, N_stride where the cell is empty; the last row (a missing coarse site) is empty."""
+        key = ("children", stride, out_stride)
+        if key not in self._tables:
+            parent, slot = self.parents(stride, out_stride), self.slots(stride, out_stride)
+            n = len(parent)
+            table = torch.full((self.size(out_stride) + 1, (out_stride // stride) ** 3), n,
+                               dtype=torch.int64, device=self.device)
+            table.view(-1)[parent * table.shape[1] + slot] = torch.arange(n, device=self.device)
+            self._tables[key] = table
+        return self._tables[key]
+
+    def neighbours(self, stride: int) -> Tensor:
+        """int64 (N + 1, 27): row of each site's 3x3x3 neighbour at each offset, N where the
+        voxel is empty; the last row (a missing site) is empty. Built from the parents' table."""
+        key = ("neighbours", stride)
+        if key not in self._tables:
+            n = self.size(stride)
+            coarse = 2 * stride
+            # Coarsening stops paying once it no longer shrinks the set (one site per sample).
+            if n <= SEARCH_BELOW or len(self.downsample(stride, coarse)) >= n:
+                table = self._search_table(stride, stride, kernel_offsets(3, self.device))
+            else:
+                table = self._through_parents(stride, coarse, kernel_offsets(3, self.device), fine_query=True)
+            self._tables[key] = torch.cat([table, table.new_full((1, 27), n)])
+        return self._tables[key]
 
     # --- kernel maps ------------------------------------------------------------------------
     def kernel_map(self, in_stride: int, out_stride: int, kernel_size: int, dilation: int = 1) -> KernelMap:
@@ -164,46 +242,74 @@ class CoordinateManager:
         cache_key = (in_stride, out_stride, kernel_size, dilation)
         kmap = self._maps.get(cache_key)
         if kmap is None:
+            self.coords(in_stride)  # a clear error for a stride no layer has produced
             kmap = self._build(in_stride, out_stride, kernel_size, dilation)
             self._maps[cache_key] = kmap
         return kmap
 
     def _build(self, in_stride: int, out_stride: int, kernel_size: int, dilation: int) -> KernelMap:
-        offsets = kernel_offsets(kernel_size, self.device) * (in_stride * dilation)
-        reach = int(offsets.abs().max()) + out_stride
+        offsets = kernel_offsets(kernel_size, self.device) * dilation
+        reach = (int(offsets.abs().max()) + 1) * in_stride + out_stride
         if reach >= PAD:
             raise ValueError(f"kernel reach {reach} voxels exceeds the key padding {PAD}")
+        n_in = self.size(in_stride)
+        if in_stride == out_stride:
+            centre = len(offsets) // 2
+            if kernel_size == 3 and dilation == 1:
+                return KernelMap.from_table(self.neighbours(in_stride)[:-1], n_in, identity=centre)
+            return KernelMap.from_table(self._search_table(in_stride, in_stride, offsets), n_in, identity=centre)
         self.downsample(in_stride, out_stride)
+        coarse = torch.div(offsets, out_stride // in_stride, rounding_mode="floor")
+        if int(coarse.abs().max()) <= 1:
+            table = self._through_parents(in_stride, out_stride, offsets)
+        else:
+            table = self._search_table(in_stride, out_stride, offsets)
+        return KernelMap.from_table(table, n_in)
+
+    def _search_table(self, in_stride: int, out_stride: int, offsets: Tensor) -> Tensor:
+        """(N_out, K) table by searchsorted of each output's shifted keys in the input keys."""
         keys_in, keys_out = self._keys[in_stride], self._keys[out_stride]
-        deltas = self.offset_keys(offsets)
-        n_in, n_out, vol = len(keys_in), len(keys_out), len(deltas)
-        submanifold = in_stride == out_stride and kernel_size % 2 == 1
-        centre = vol // 2 if submanifold else None
-        # A submanifold map is symmetric: offset K-1-i holds offset i's pairs reversed, so
-        # only the first half is searched.
-        todo = list(range(centre)) if submanifold else list(range(vol))
-        found: dict[int, tuple[Tensor, Tensor]] = {}
+        n_in, n_out = len(keys_in), len(keys_out)
+        deltas = self.offset_keys(offsets * in_stride)
+        table = torch.full((len(deltas), n_out), n_in, dtype=torch.int64, device=self.device)
+        if n_in == 0:
+            return table.T.contiguous()
         block = max(1, _QUERY_BLOCK // max(n_out, 1))
-        ar = torch.arange(n_out, device=self.device)
-        for start in range(0, len(todo), block):
-            ks = todo[start:start + block]
-            q = keys_out[None, :] + deltas[ks, None]
-            pos = torch.searchsorted(keys_in, q).clamp_(max=max(n_in - 1, 0))
-            hit = keys_in[pos] == q if n_in else torch.zeros_like(q, dtype=torch.bool)
-            per_k = hit.sum(1).tolist()
-            ins = torch.split(pos[hit], per_k)
-            rows = ar.expand(len(ks), n_out)[hit]
-            outs = torch.split(rows, per_k)
-            for j, k in enumerate(ks):
-                found[k] = (ins[j], outs[j])
-        if submanifold:
-            found[centre] = (ar, ar)
-            for k in range(centre):
-                i, o = found[k]
-                found[vol - 1 - k] = (o, i)
-        parts = [found[k] for k in range(vol)]
-        return KernelMap(in_idx=torch.cat([p[0] for p in parts]), out_idx=torch.cat([p[1] for p in parts]),
-                         counts=[len(p[0]) for p in parts], n_in=n_in, n_out=n_out, identity=centre)
+        for start in range(0, len(deltas), block):
+            q = keys_out[None, :] + deltas[start:start + block, None]  # rows sorted: cache-friendly search
+            pos = torch.searchsorted(keys_in, q).clamp_(max=n_in - 1)
+            table[start:start + block] = torch.where(keys_in[pos] == q, pos, n_in)
+        return table.T.contiguous()
+
+    def _through_parents(self, stride: int, coarse_stride: int, offsets: Tensor, fine_query: bool = False) -> Tensor:
+        """(N_query, K) table of the sites at ``stride`` at each offset, via the coarse blocks.
+
+        With ``fine_query`` the query sites are those at ``stride`` themselves (a submanifold
+        table), otherwise the coarse sites (a strided map to ``coarse_stride``). A query at
+        coarse-block cell ``e`` (0 for a coarse site) looking at offset ``d`` lands in cell
+        ``(e + d) mod s`` of the block ``floor((e + d) / s)`` blocks away, which must be a
+        3x3x3 neighbour of its own block.
+        """
+        s = coarse_stride // stride
+        children = self.children(stride, coarse_stride).view(-1)
+        n_coarse = self.size(coarse_stride)
+        if fine_query:
+            block, cell = self.parents(stride, coarse_stride), self.slots(stride, coarse_stride)
+            cells = torch.stack(torch.meshgrid(*[torch.arange(s, device=self.device)] * 3, indexing="ij"), -1)
+            cells = cells.view(-1, 1, 3)  # (s**3, 1, 3): every cell a query can sit in
+        else:
+            block = torch.arange(n_coarse, device=self.device)
+            cell = torch.zeros(n_coarse, dtype=torch.int64, device=self.device)
+            cells = torch.zeros(1, 1, 3, dtype=torch.int64, device=self.device)
+        target = cells + offsets[None]  # (cells, K, 3)
+        jump = torch.div(target, s, rounding_mode="floor")
+        jump_idx, cell_idx = _flat(jump + 1, 3), _flat(target - s * jump, s)  # (cells, K) each
+        if bool((jump == 0).all()):  # the kernel stays inside each block: children alone
+            nb_block = block[:, None].expand(-1, len(offsets))
+        else:
+            nb_block = self.neighbours(coarse_stride).view(-1)[(block * 27)[:, None] + jump_idx[cell]]
+        # nb_block == n_coarse (a missing block) reads the empty last row of the children table.
+        return children[nb_block * s**3 + cell_idx[cell]]
 
     def transposed_map(self, coarse_stride: int, fine_stride: int, kernel_size: int) -> KernelMap:
         """Pairs for a transposed conv from ``coarse_stride`` back onto ``fine_stride``."""

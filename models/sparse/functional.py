@@ -1,9 +1,17 @@
 """Gather -> matmul -> scatter over a kernel map, and the pooling reductions.
 
 One Python loop runs over kernel offsets (at most k**3 = 125); everything per site is one
-tensor op. The autograd function keeps only the input features and the map for backward
-and gathers again there, instead of autograd storing one gathered copy of the input per
+tensor op. The autograd functions keep only the input features and the map for backward
+and gather again there, instead of autograd storing one gathered copy of the input per
 offset (27 copies for a 3x3x3 kernel).
+
+Two schedules of the same sum:
+- per offset (the default): gather the offset's input rows, one matmul with W[k], index_add
+  into the output rows; the centre of a submanifold kernel is a plain matmul.
+- im2col, for a single input channel (the xyz-only stem): one (N_out, K) matrix of each
+  output's inputs (zero where a neighbour is missing) and one matmul, because K rank-1
+  products and K scatters of C_out-wide rows cost more than one flat gather of K scalars per
+  output. (With 3 channels the row gather loses that advantage: measured in bench_sparse.)
 """
 from __future__ import annotations
 
@@ -11,7 +19,10 @@ import torch
 from torch import Tensor
 from torch.autograd.function import once_differentiable
 
+from models.sparse.backend import spconv_conv, use_spconv
 from models.sparse.coords import KernelMap
+
+IM2COL_MAX_CHANNELS = 1
 
 
 class _GatherMatmulScatter(torch.autograd.Function):
@@ -19,12 +30,13 @@ class _GatherMatmulScatter(torch.autograd.Function):
     def forward(ctx, feats: Tensor, weight: Tensor, kmap: KernelMap) -> Tensor:
         ctx.kmap = kmap
         ctx.save_for_backward(feats, weight)
-        out = feats.new_zeros(kmap.n_out, weight.shape[2])
         ins, outs = kmap.pairs()
+        if kmap.identity is not None:  # starts the sum without a separate zero fill
+            out = feats @ weight[kmap.identity]
+        else:
+            out = feats.new_zeros(kmap.n_out, weight.shape[2])
         for k in range(kmap.volume):
-            if k == kmap.identity:
-                out.add_(feats @ weight[k])
-            elif kmap.counts[k]:
+            if k != kmap.identity and kmap.counts[k]:
                 out.index_add_(0, outs[k], feats.index_select(0, ins[k]) @ weight[k])
         return out
 
@@ -35,13 +47,17 @@ class _GatherMatmulScatter(torch.autograd.Function):
         kmap: KernelMap = ctx.kmap
         need_feats, need_weight = ctx.needs_input_grad[:2]
         grad_out = grad_out.contiguous()
-        grad_feats = torch.zeros_like(feats) if need_feats else None
-        grad_weight = torch.zeros_like(weight) if need_weight else None
         ins, outs = kmap.pairs()
+        grad_feats = grad_weight = None
+        if need_feats:
+            if kmap.identity is not None:
+                grad_feats = grad_out @ weight[kmap.identity].T
+            else:
+                grad_feats = feats.new_zeros(feats.shape)
+        if need_weight:
+            grad_weight = torch.empty_like(weight)  # every slice is written below
         for k in range(kmap.volume):
             if k == kmap.identity:
-                if need_feats:
-                    grad_feats.add_(grad_out @ weight[k].T)
                 if need_weight:
                     torch.mm(feats.T, grad_out, out=grad_weight[k])
             elif kmap.counts[k]:
@@ -50,6 +66,50 @@ class _GatherMatmulScatter(torch.autograd.Function):
                     grad_feats.index_add_(0, ins[k], g @ weight[k].T)
                 if need_weight:
                     torch.mm(feats.index_select(0, ins[k]).T, g, out=grad_weight[k])
+            elif need_weight:
+                grad_weight[k].zero_()
+        return grad_feats, grad_weight, None
+
+
+def _output_table(kmap: KernelMap) -> Tensor:
+    """int64 (N_out, K): input row read by each output at each offset, n_in where none."""
+    if "out_table" not in kmap.cache:
+        k_of = torch.repeat_interleave(torch.arange(kmap.volume, device=kmap.in_idx.device),
+                                       torch.tensor(kmap.counts, device=kmap.in_idx.device))
+        table = torch.full((kmap.n_out, kmap.volume), kmap.n_in, dtype=torch.int64, device=kmap.in_idx.device)
+        table[kmap.out_idx, k_of] = kmap.in_idx
+        kmap.cache["out_table"] = table
+    return kmap.cache["out_table"]
+
+
+class _Im2colMatmul(torch.autograd.Function):
+    @staticmethod
+    def _columns(feats: Tensor, table: Tensor) -> Tensor:
+        padded = torch.cat([feats, feats.new_zeros(1, feats.shape[1])])
+        if feats.shape[1] == 1:  # a flat gather of scalars is several times faster than of rows
+            return padded.view(-1).index_select(0, table.view(-1)).view(table.shape)
+        return padded.index_select(0, table.view(-1)).view(len(table), -1)  # (N_out, K * C_in)
+
+    @staticmethod
+    def forward(ctx, feats: Tensor, weight: Tensor, kmap: KernelMap) -> Tensor:
+        table = _output_table(kmap)
+        ctx.kmap = kmap
+        ctx.save_for_backward(feats, weight)
+        return _Im2colMatmul._columns(feats, table) @ weight.reshape(-1, weight.shape[2])
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx, grad_out: Tensor):
+        feats, weight = ctx.saved_tensors
+        table = _output_table(ctx.kmap)
+        grad_feats = grad_weight = None
+        if ctx.needs_input_grad[1]:
+            grad_weight = (_Im2colMatmul._columns(feats, table).T @ grad_out).view(weight.shape)
+        if ctx.needs_input_grad[0]:
+            grad_cols = (grad_out @ weight.reshape(-1, weight.shape[2]).T).view(-1, feats.shape[1])
+            grad_feats = feats.new_zeros(len(feats) + 1, feats.shape[1])
+            grad_feats.index_add_(0, table.reshape(-1), grad_cols)
+            grad_feats = grad_feats[:-1]
         return grad_feats, grad_weight, None
 
 
@@ -57,10 +117,10 @@ def sparse_conv(feats: Tensor, weight: Tensor, kmap: KernelMap) -> Tensor:
     """out[o] = sum over pairs (i, o) of offset k of feats[i] @ weight[k]; weight (K, C_in, C_out)."""
     if weight.shape[0] != kmap.volume:
         raise ValueError(f"weight has {weight.shape[0]} offsets, the kernel map {kmap.volume}")
-    from models.sparse import backend  # late: the backend module imports this one
-
-    if backend.use_spconv(feats):
-        return backend.spconv_conv(feats, weight, kmap)
+    if use_spconv(feats):
+        return spconv_conv(feats, weight, kmap)
+    if feats.shape[1] <= IM2COL_MAX_CHANNELS and kmap.volume > 1:
+        return _Im2colMatmul.apply(feats, weight, kmap)
     return _GatherMatmulScatter.apply(feats, weight, kmap)
 
 

@@ -22,7 +22,9 @@ def _runs(store, experiment="unit"):
 
 
 def _val_metrics(run):
-    return {k: v for k, v in run.items() if k.startswith(("metrics.val/", "metrics.best/", "metrics.last/"))}
+    """Evaluation metrics with NaN (a class absent from val) made comparable."""
+    return {k: (None if v != v else v) for k, v in run.items()
+            if k.startswith(("metrics.val/", "metrics.best/", "metrics.last/"))}
 
 
 def test_fit_learns_and_records_everything(train_dataset, tmp_path):

@@ -3,6 +3,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -10,7 +11,7 @@ import numpy as np
 import pytest
 
 import datamodules.prepare as prep
-import datamodules.sampling as sampling
+from datamodules import sampling
 from datamodules.prepare import CacheError, PrepareError, cache_path, load_cached, prepare
 from datamodules.sampling import fps_order, fps_order_reference, fps_order_torch
 from datamodules.scannet import IGNORE, Scan, read_scan, write_scan
@@ -238,14 +239,23 @@ def test_bad_arguments(tmp_path):
     (tmp_path / "empty").mkdir()
     with pytest.raises(PrepareError, match="no scan folders"):
         prepare(tmp_path / "empty", tmp_path / "c")
+
+def test_concurrent_prepare_waits_or_refuses(tmp_path):
     make_scan(tmp_path / "scans", 0)
     (tmp_path / "c").mkdir()
-    held = prep._lock(tmp_path / "c")  # as if another prepare were running
+    held = prep._lock(tmp_path / "c", wait=False)  # as if another prepare were running
     try:
         with pytest.raises(PrepareError, match="another prepare"):
-            prepare(tmp_path / "scans", tmp_path / "c")
+            run(tmp_path / "scans", tmp_path / "c", wait=False)
+        result = {}
+        waiter = threading.Thread(target=lambda: result.update(r=run(tmp_path / "scans", tmp_path / "c")))
+        waiter.start()
+        time.sleep(0.3)
+        assert waiter.is_alive() and not cache_path(tmp_path / "c", "scene0000_00").exists()
     finally:
         held.close()
+    waiter.join(timeout=30)
+    assert result["r"].built == ["scene0000_00"]
 
 
 # --- corrupt cache files ------------------------------------------------------------------
@@ -313,7 +323,8 @@ def test_killed_run_leaves_whole_files_and_resumes(tmp_path):
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     deadline = time.monotonic() + 60
     try:
-        while len(list(out.glob("*.npz"))) < 3:
+        # kill once 3 files are done and the next is half written (its temporary file exists)
+        while len(list(out.glob("*.npz"))) < 3 or not list(out.glob(".*.tmp")):
             assert proc.poll() is None, proc.stderr.read().decode()
             assert time.monotonic() < deadline, "prepare produced no cache files"
             time.sleep(0.01)
@@ -323,7 +334,7 @@ def test_killed_run_leaves_whole_files_and_resumes(tmp_path):
         proc.wait()
     assert proc.returncode == -signal.SIGKILL
     done = sorted(p.stem for p in out.glob("*.npz"))
-    assert 3 <= len(done) < len(names)
+    assert 3 <= len(done) < len(names) and list(out.glob(".*.tmp"))
     for sid in done:  # every file under a final name is whole
         load_cached(cache_path(out, sid))
 

@@ -96,7 +96,7 @@ def test_axis_alignment_is_applied(tmp_path, cloud):
     ("Storage/Basement/Garage", 20), ("MISC.", 21), ("Conference\tRoom", 8),
 ])
 def test_scene_type_is_case_and_space_insensitive(tmp_path, cloud, raw, sid):
-    xyz, rgb, labels, faces = cloud
+    xyz, rgb, labels, _ = cloud
     assert scene_type_id(raw) == sid
     assert read_scan(write_raw_scan(tmp_path, xyz, rgb, labels, f"sceneType = {raw}\r\n")).scene_type == sid
 

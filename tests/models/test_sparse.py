@@ -76,13 +76,18 @@ def coarser(x: SparseTensor, stride: int) -> SparseTensor:
     return SparseAvgPool3d(stride, stride)(x)
 
 
+# 1 input channel takes the im2col schedule, more the per-offset gather-matmul-scatter.
+CHANNELS = [1, 3]
+
+
 @pytest.mark.parametrize("k,dilation", [(3, 1), (5, 1), (3, 2), (1, 1)])
 @pytest.mark.parametrize("in_stride", [1, 2])
-def test_submanifold_conv_matches_dense(k, dilation, in_stride):
-    x, feats = sparse_leaf(random_sites(), 3)
+@pytest.mark.parametrize("channels", CHANNELS)
+def test_submanifold_conv_matches_dense(k, dilation, in_stride, channels):
+    x, feats = sparse_leaf(random_sites(), channels)
     if in_stride > 1:
         x = coarser(x, in_stride)
-    conv = SubmanifoldConv3d(3, 4, k, dilation=dilation).double()
+    conv = SubmanifoldConv3d(channels, 4, k, dilation=dilation).double()
     out = conv(x)
     assert out.stride == x.stride and torch.equal(out.coords, x.coords)
     shape = tuple(s // x.stride for s in SHAPE)
@@ -93,11 +98,12 @@ def test_submanifold_conv_matches_dense(k, dilation, in_stride):
 
 @pytest.mark.parametrize("k,s", [(2, 2), (3, 2), (5, 2), (3, 3), (1, 2)])
 @pytest.mark.parametrize("in_stride", [1, 2])
-def test_strided_conv_matches_dense(k, s, in_stride):
-    x, feats = sparse_leaf(random_sites(), 3)
+@pytest.mark.parametrize("channels", CHANNELS)
+def test_strided_conv_matches_dense(k, s, in_stride, channels):
+    x, feats = sparse_leaf(random_sites(), channels)
     if in_stride > 1:
         x = coarser(x, in_stride)
-    conv = SparseConv3d(3, 5, k, stride=s).double()
+    conv = SparseConv3d(channels, 5, k, stride=s).double()
     out = conv(x)
     assert out.stride == x.stride * s
     # Output sites are the input sites quantised to the coarser stride.
@@ -110,13 +116,14 @@ def test_strided_conv_matches_dense(k, s, in_stride):
 
 
 @pytest.mark.parametrize("in_stride", [1, 2])
-def test_transposed_conv_matches_dense_on_finer_sites(in_stride):
+@pytest.mark.parametrize("channels", CHANNELS)
+def test_transposed_conv_matches_dense_on_finer_sites(in_stride, channels):
     fine, feats = sparse_leaf(random_sites(), 3)
     if in_stride > 1:
         fine = coarser(fine, in_stride)
-    down = SparseConv3d(3, 6, 2, stride=2).double()
+    down = SparseConv3d(3, channels, 2, stride=2).double()
     coarse = down(fine)
-    up = SparseConvTranspose3d(6, 4, 2, stride=2).double()
+    up = SparseConvTranspose3d(channels, 4, 2, stride=2).double()
     out = up(coarse)
     assert out.stride == fine.stride and torch.equal(out.coords, fine.coords)
     # The up path reuses the down path's kernel map instead of building its own.

@@ -1,0 +1,179 @@
+"""Procedural indoor scans in ScanNet's on-disk format: the suite's embedded default dataset.
+
+``generate(out, n)`` writes ``out/scans/scene%04d_%02d/`` folders (``.txt``, ``_vh_clean_2.ply``,
+``_vh_clean_2.labels.ply``) that :func:`datamodules.scannet.read_scan` reads like real ScanNet.
+
+The model
+---------
+*Dataset.* Scans are allocated to the 21 ScanNet scene types by ScanNet's (imbalanced)
+frequencies after a floor per type (2 scans each from 42 scans on, 1 % of the set each from 200
+on), so that small sets still contain every type. The scans of a type are grouped into
+*spaces* of 1-3 scans (mean about 2, as ScanNet's 1513 scans of 707 spaces); a type with at least
+two scans has at least two spaces, so a room-disjoint split can hold it on both sides. Space
+order is shuffled; ``scene%04d_%02d`` = space, re-scan.
+
+*Space* (random stream seeded by (seed, space)). A recipe per type draws a floor plan
+(rectangle or L, type-specific size and height: narrow long or L-shaped hallways, small
+bathrooms and closets, large libraries, lobbies and classrooms, tall stairwells), doors, windows
+(with curtains or blinds) and furniture from shared building blocks: a desk with its chair, a
+table with chairs around it, a seating group, a bed with nightstands, a counter run with sink and
+wall cabinets, shelves, cabinets, appliances, wall hangings and floor clutter. Types differ in
+which blocks occur, how often, how many and how they are arranged (chairs in rows facing a
+whiteboard, around one long table, at desks along the walls or in back-to-back clusters;
+shelves in parallel rows or along walls), and are deliberately confusable: an apartment is two
+or three zones of bedroom, living room, kitchen, dining or bath parts, sometimes behind partial
+interior walls; a lounge is a large living room like a lobby; misc is a random mix of blocks or
+a badly covered scan of any other type. Objects are boxes, cylinder mantles and disks labelled
+with NYU40 ids: the 20 benchmark classes plus ignored ones (pillow, clothes, box, books,
+television, otherprop, otherstructure, ...), so that about a tenth of the points is IGNORE.
+
+*Scan* (random stream seeded by (seed, space, re-scan)). Each visit moves chairs, opens or
+closes doors, draws the shower curtain differently and drops some clutter; the sensor then
+samples points on the surfaces (multinomial over area with per-surface effort), removes what it
+cannot see (openings, floor and walls behind solid furniture, most of the ceiling, wall tops
+above a per-wall height, missing wall stretches, round holes, an unscanned part of the room, a
+smooth density field), marks some objects and regions unannotated (NYU40 0), adds depth noise
+with a heavy tail and stray points, and colours points from per-class palettes with per-object
+variation, shading, uneven illumination and white balance; wall and floor colours are drawn per
+space from palettes shared by all types. About 20k-150k points per scan at ``scale`` 1 (more
+surface, more points); ``scale`` multiplies the count. Points are written in a frame turned by
+a random yaw and shifted; the ``axisAlignment`` line maps them back to the aligned room (floor
+at z = 0, walls parallel to x and y).
+
+Same seed, same bytes: every random draw comes from a stream seeded by (seed, space[, scan]),
+so the output does not depend on ``workers``.
+"""
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..scannet import NUM_SCENE_TYPES, SCENE_TYPES, Scan, nyu40_to_train, write_scan
+from .scenes import FREQUENCY, build
+from .sensor import capture
+
+SPACE_SIZES = (1, 2, 3)
+SPACE_SIZE_P = (0.3, 0.45, 0.25)
+
+
+@dataclass(frozen=True)
+class ScanSpec:
+    scene_id: str
+    space: int
+    rescan: int
+    scene_type: int  # ScanNet id 1..21
+
+
+@dataclass
+class SyntheticScan:
+    scan: Scan  # raw (unaligned) coordinates, as written
+    meta: dict[str, str]
+    labels_nyu40: np.ndarray  # uint16 (N,)
+    aligned: np.ndarray  # float64 (N, 3): the same points in the aligned room frame
+
+
+def allocate(num_scans: int) -> dict[int, int]:
+    """Scans per scene type: a floor for every type, the rest by ScanNet's frequencies."""
+    floor = max(min(2, num_scans // NUM_SCENE_TYPES), num_scans // 100)
+    counts = {t: floor for t in range(1, NUM_SCENE_TYPES + 1)}
+    rest = num_scans - floor * NUM_SCENE_TYPES
+    w = np.array([FREQUENCY[t] for t in counts], float)
+    quota = rest * w / w.sum()
+    extra = np.floor(quota).astype(int)
+    order = np.argsort(-(quota - extra), kind="stable")  # largest remainders, ties by type id
+    extra[order[: rest - extra.sum()]] += 1
+    return {t: counts[t] + int(e) for t, e in zip(counts, extra)}
+
+
+def plan(num_scans: int, seed: int = 0) -> list[ScanSpec]:
+    """Which scan is which: scene ids, their spaces and scene types (sorted by scene id)."""
+    rng = np.random.default_rng([seed, 0x5CA1])
+    spaces: list[tuple[int, int]] = []  # (scene type, number of scans)
+    for t, count in allocate(num_scans).items():
+        left = count
+        while left > 0:
+            k = min(int(rng.choice(SPACE_SIZES, p=SPACE_SIZE_P)), left)
+            if k == count and count >= 2:  # keep two spaces at least, for room-disjoint splits
+                k = count - 1
+            spaces.append((t, k))
+            left -= k
+    specs = []
+    for space, i in enumerate(rng.permutation(len(spaces))):
+        t, k = spaces[i]
+        specs += [ScanSpec(f"scene{space:04d}_{r:02d}", space, r, t) for r in range(k)]
+    return specs
+
+
+def make_scan(spec: ScanSpec, seed: int = 0, scale: float = 1.0) -> SyntheticScan:
+    """Build one scan in memory (deterministic in seed, space and re-scan index)."""
+    space_rng = np.random.default_rng([seed, spec.space, 0])
+    scan_rng = np.random.default_rng([seed, spec.space, spec.rescan + 1])
+    ctx = build(spec.scene_type, space_rng, scan_rng)
+    cap = capture(ctx, scan_rng, scale)
+    raw = cap.xyz @ cap.pose[:3, :3].T + cap.pose[:3, 3]
+    align = np.linalg.inv(cap.pose)
+    align[3] = (0, 0, 0, 1)
+    meta = {
+        "axisAlignment": " ".join(repr(float(v)) for v in align.ravel()),
+        "colorHeight": "968", "colorWidth": "1296", "depthHeight": "480", "depthWidth": "640",
+        "fx_color": "1170.187988", "fx_depth": "571.623718", "fy_color": "1170.187988",
+        "fy_depth": "571.623718", "mx_color": "647.75", "mx_depth": "319.5", "my_color": "483.75",
+        "my_depth": "239.5",
+        "numColorFrames": str(int(scan_rng.integers(800, 6000))),
+        "sceneType": SCENE_TYPES[spec.scene_type - 1],
+    }
+    meta["numDepthFrames"] = meta["numColorFrames"]
+    scan = Scan(scene_id=spec.scene_id, xyz=raw.astype(np.float32), rgb=cap.rgb,
+                sem=nyu40_to_train(cap.label), scene_type=spec.scene_type)
+    return SyntheticScan(scan=scan, meta=meta, labels_nyu40=cap.label, aligned=cap.xyz)
+
+
+def _write(job: tuple[ScanSpec, int, float, str]) -> str:
+    spec, seed, scale, root = job
+    root_ = Path(root)
+    made = make_scan(spec, seed, scale)
+    final = root_ / spec.scene_id
+    tmp = root_ / f".tmp-{spec.scene_id}-{os.getpid()}"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir()
+    # write_scan names the files after the folder; write under the final name inside tmp.
+    write_scan(tmp / spec.scene_id, made.scan, made.meta, labels_nyu40=made.labels_nyu40)
+    if final.exists():
+        old = root_ / f".old-{spec.scene_id}-{os.getpid()}"
+        final.rename(old)
+        shutil.rmtree(old)
+    (tmp / spec.scene_id).rename(final)  # a folder appears complete or not at all
+    tmp.rmdir()
+    return spec.scene_id
+
+
+def generate(out: Path, num_scans: int, seed: int = 0, scale: float = 1.0, workers: int = 1) -> list[str]:
+    """Write ``num_scans`` scans to ``out/scans/``; return their scene ids (sorted)."""
+    if num_scans < 1:
+        raise ValueError(f"num_scans must be positive, got {num_scans}")
+    if scale <= 0:
+        raise ValueError(f"scale must be positive, got {scale}")
+    root = Path(out) / "scans"
+    root.mkdir(parents=True, exist_ok=True)
+    for stale in [*root.glob(".tmp-*"), *root.glob(".old-*")]:  # left by a killed run
+        shutil.rmtree(stale, ignore_errors=True)
+    specs = plan(num_scans, seed)
+    jobs = [(s, seed, float(scale), str(root)) for s in specs]
+    if workers > 1:
+        # spawn: the caller may hold threads (torch) that fork would copy in a locked state
+        with mp.get_context("spawn").Pool(workers) as pool:
+            for _ in pool.imap_unordered(_write, jobs, chunksize=4):
+                pass
+    else:
+        for job in jobs:
+            _write(job)
+    return [s.scene_id for s in specs]
+
+
+__all__ = ["ScanSpec", "SyntheticScan", "allocate", "generate", "make_scan", "plan"]
