@@ -1,22 +1,27 @@
 """Speed of the pure-PyTorch sparse convolution (not a test; prints a report).
 
-Run: ``OMP_NUM_THREADS=2 python -m benchmark.bench_sparse`` (add ``--quick`` for a short run).
+Run: ``python -m benchmark.bench_sparse`` (``--quick`` for a short run, ``--threads 1 2`` to
+choose the thread counts; each is measured in the same run).
 
 1. Submanifold 3x3x3 conv, 32 -> 32 channels, forward + backward, on two surface-like rooms
-   (~30k active voxels), against a dense ``conv3d`` on the same grids; the kernel-map
-   build is timed separately, and the conv's matmul FLOPs are set against a measured
-   ``torch.mm`` rate, both for a large square product and for the thin (n x 32) @ (32 x 32)
-   products the conv is made of.
+   (~30k active voxels), against a dense ``conv3d`` on the same grids; the kernel-map build
+   is timed on its own, and the conv's matmul FLOPs are set against measured ``torch.mm``
+   rates: a large square product, and the thin (n x 32) @ (32 x 32) products the conv is
+   made of.
 2. A ResNet14 training step at 5 cm voxels, batch 8 of ~100k-point rooms: scenes per second
-   and FLOP utilisation (FlopCounterMode FLOPs / step time / the square-mm rate).
+   and FLOP utilisation (FlopCounterMode FLOPs / step time / the square-mm rate), with the
+   time split into voxelisation + kernel maps, forward + backward, and the Adam step.
 
 The CPU is shared with other work, so every number of one run is measured in that run,
-repeats are interleaved, and the medians are reported; compare the ratios, not runs.
+repeats are interleaved, and the fastest repeat is reported (the least disturbed one). Wall
+time is what a user waits for; CPU time (``process_time`` divided by the threads) is also
+shown, because other processes on the same cores inflate wall time, above all with
+several threads, whose parallel regions wait for a descheduled thread. Compare ratios
+within one run, not numbers across runs.
 """
 from __future__ import annotations
 
 import argparse
-import statistics
 import time
 
 import torch
@@ -25,7 +30,7 @@ from torch.utils.flop_counter import FlopCounterMode
 from datamodules.batch import SceneBatch
 from models.heads import MLPHead
 from models.resnet14 import ResNet14
-from models.sparse import SubmanifoldConv3d, voxelize
+from models.sparse import SubmanifoldConv3d, sparse_input, voxelize
 
 ROOM = (6.0, 5.0, 2.5)
 
@@ -58,29 +63,27 @@ def room_batch(batch_size: int, points: int, voxel_size: float, seed: int = 0) -
                       sem=torch.zeros(len(xyz), dtype=torch.int64), voxel_size=voxel_size)
 
 
-def timed(fn) -> float:
-    start = time.perf_counter()
-    fn()
-    return time.perf_counter() - start
-
-
-def median_interleaved(fns: dict, repeats: int) -> dict[str, float]:
-    """Median seconds of each callable, the repeats of all callables interleaved."""
+def best_of(fns: dict, repeats: int) -> dict[str, tuple[float, float]]:
+    """(wall s, CPU s per thread) of the fastest repeat of each callable, repeats interleaved."""
     for fn in fns.values():
         fn()  # warm-up: allocator, thread pool, lazy initialisation
-    times = {k: [] for k in fns}
+    best = {k: (float("inf"), float("inf")) for k in fns}
+    threads = torch.get_num_threads()
     for _ in range(repeats):
         for k, fn in fns.items():
-            times[k].append(timed(fn))
-    return {k: statistics.median(v) for k, v in times.items()}
+            w, c = time.perf_counter(), time.process_time()
+            fn()
+            w, c = time.perf_counter() - w, (time.process_time() - c) / threads
+            best[k] = (min(best[k][0], w), min(best[k][1], c))
+    return best
 
 
 def mm_rates(repeats: int) -> dict[str, float]:
-    """GFLOP/s of a large square fp32 product and of a thin (16k x 32) @ (32 x 32) one."""
+    """GFLOP/s (wall) of a large square fp32 product and of a thin (16k x 32) @ (32 x 32) one."""
     a, b = torch.randn(2048, 2048), torch.randn(2048, 2048)
     t, w = torch.randn(16384, 32), torch.randn(32, 32)
-    secs = median_interleaved({"square": lambda: a @ b, "thin": lambda: t @ w}, repeats)
-    return {"square": 2 * 2048**3 / secs["square"] / 1e9, "thin": 2 * 16384 * 32 * 32 / secs["thin"] / 1e9}
+    secs = best_of({"square": lambda: a @ b, "thin": lambda: t @ w}, repeats)
+    return {"square": 2 * 2048**3 / secs["square"][0] / 1e9, "thin": 2 * 16384 * 32 * 32 / secs["thin"][0] / 1e9}
 
 
 def bench_conv(voxel_size: float, repeats: int, dense: bool) -> dict:
@@ -90,18 +93,19 @@ def bench_conv(voxel_size: float, repeats: int, dense: bool) -> dict:
     n = len(x.coords)
     conv = SubmanifoldConv3d(32, 32, 3)
     f = torch.randn(n, 32, requires_grad=True)
-    kmap = x.manager.kernel_map(1, 1, 3)
-    pairs = sum(kmap.counts)
+    pairs = sum(x.manager.kernel_map(1, 1, 3).counts)
     grad = torch.randn(n, 32)
 
-    def build():
-        voxelize(coords, feats, 2)[0].manager.kernel_map(1, 1, 3)
+    fresh = [voxelize(coords, feats, 2)[0] for _ in range(repeats + 1)]  # managers without maps
+
+    def kernel_map():  # what every forward pays once per stride
+        fresh.pop().manager.kernel_map(1, 1, 3).pairs()
 
     def sparse_step():
         out = conv(x.replace(f))
         out.feats.backward(grad)
 
-    fns = {"map": build, "sparse": sparse_step}
+    fns = {"map": kernel_map, "sparse": sparse_step}
     shape = tuple(int(v) + 1 for v in x.coords[:, 1:].max(0).values.tolist())
     if dense:
         dense_in = torch.zeros(2, 32, *shape)
@@ -114,63 +118,94 @@ def bench_conv(voxel_size: float, repeats: int, dense: bool) -> dict:
             torch.nn.functional.conv3d(dense_in, w, padding=1).backward(dense_grad)
 
         fns["dense"] = dense_step
-    secs = median_interleaved(fns, repeats)
+    secs = best_of(fns, repeats)
     # fwd: one (n_k x 32) @ (32 x 32) per offset; bwd: the same for the input and the weight.
-    flops = 3 * 2 * pairs * 32 * 32
-    return {"voxels": n, "pairs": pairs, "grid": shape, "secs": secs, "flops": flops}
+    return {"voxels": n, "pairs": pairs, "grid": shape, "secs": secs, "flops": 3 * 2 * pairs * 32 * 32}
 
 
 def bench_resnet14(batch_size: int, points: int, repeats: int) -> dict:
     batch = room_batch(batch_size, points, 0.05, seed=2)
     net, head = ResNet14(in_channels=0), MLPHead(512, hidden=[], dropout=0)
     params = list(net.parameters()) + list(head.parameters())
-    opt = torch.optim.Adam(params, lr=1e-3)
+    adam = torch.optim.Adam(params, lr=1e-3)
+    fused = torch.optim.Adam(params, lr=1e-3, fused=True)
 
-    def step():
-        opt.zero_grad(set_to_none=True)
-        loss = torch.nn.functional.cross_entropy(head(net(batch)), batch.label)
-        loss.backward()
+    def fwd_bwd():
+        for p in params:
+            p.grad = None
+        torch.nn.functional.cross_entropy(head(net(batch)), batch.label).backward()
+
+    def step(opt):
+        fwd_bwd()
         opt.step()
 
     with FlopCounterMode(display=False) as counter:
-        step()
+        fwd_bwd()
     flops = counter.get_total_flops()
-    coords, _ = batch.sparse()
-    voxels = len(torch.unique(coords, dim=0))
-    secs = median_interleaved({"step": step}, repeats)["step"]
-    return {"voxels": voxels, "secs": secs, "flops": flops}
+    voxels = len(sparse_input(batch)[0].coords)
+    secs = best_of({"fwd_bwd": fwd_bwd, "step": lambda: step(adam), "step_fused": lambda: step(fused)}, repeats)
+    return {"voxels": voxels, "secs": secs, "flops": flops, "maps": _map_time(net, batch, repeats)}
 
 
-def main(argv: list[str] | None = None) -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--quick", action="store_true", help="fewer repeats, smaller ResNet14 batch")
-    p.add_argument("--conv-voxel", type=float, default=0.09, help="voxel size (m) of the conv benchmark")
-    p.add_argument("--no-dense", action="store_true")
-    args = p.parse_args(argv)
-    repeats = 3 if args.quick else 7
-    torch.manual_seed(0)
-    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
+def _map_time(net: ResNet14, batch: SceneBatch, repeats: int) -> tuple[float, float]:
+    """Voxelisation plus every kernel map a ResNet14 forward builds, in the order it builds them."""
+    probe, _ = sparse_input(batch)
+    with torch.no_grad():
+        net.pool(net.conv5(net.stages(net.stem(probe))))
+    keys = list(probe.manager._maps)
+
+    def build():
+        x, _ = sparse_input(batch)
+        for key in keys:
+            x.manager.kernel_map(*key).pairs()
+
+    return best_of({"maps": build}, repeats)["maps"]
+
+
+def report(args) -> None:
+    repeats = 3 if args.quick else 5
+    print(f"\n=== {torch.get_num_threads()} thread(s) ===")
     rates = mm_rates(repeats)
-    print(f"torch.mm fp32: square 2048^3 {rates['square']:.1f} GFLOP/s, thin (16k x 32)@(32 x 32) "
+    print(f"torch.mm fp32: square 2048^3 {rates['square']:.1f} GFLOP/s, thin (16k x 32) @ (32 x 32) "
           f"{rates['thin']:.1f} GFLOP/s")
 
     c = bench_conv(args.conv_voxel, repeats, dense=not args.no_dense)
     s = c["secs"]
-    print(f"\nsubmanifold 3x3x3, 32 -> 32, fwd + bwd: {c['voxels']} voxels, {c['pairs']} pairs "
+    gflops = c["flops"] / s["sparse"][0] / 1e9
+    print(f"submanifold 3x3x3, 32 -> 32, fwd + bwd: {c['voxels']} voxels, {c['pairs']} pairs "
           f"({c['pairs'] / c['voxels']:.1f} per voxel), grids {c['grid']}")
-    print(f"  kernel map build  {s['map'] * 1e3:8.1f} ms  ({s['map'] / s['sparse']:.2f} of the conv's fwd + bwd)")
-    print(f"  sparse fwd + bwd  {s['sparse'] * 1e3:8.1f} ms  {c['flops'] / s['sparse'] / 1e9:6.1f} GFLOP/s = "
-          f"{c['flops'] / s['sparse'] / 1e9 / rates['thin']:.2f} of thin mm, "
-          f"{c['flops'] / s['sparse'] / 1e9 / rates['square']:.2f} of square mm")
+    print(f"  kernel map build  {s['map'][0] * 1e3:7.1f} ms wall {s['map'][1] * 1e3:7.1f} ms cpu  "
+          f"= {s['map'][0] / s['sparse'][0]:.2f} of the conv's fwd + bwd")
+    print(f"  sparse fwd + bwd  {s['sparse'][0] * 1e3:7.1f} ms wall {s['sparse'][1] * 1e3:7.1f} ms cpu  "
+          f"{gflops:.1f} GFLOP/s = {gflops / rates['thin']:.2f} of thin mm, {gflops / rates['square']:.2f} of square")
     if "dense" in s:
-        print(f"  dense conv3d      {s['dense'] * 1e3:8.1f} ms  (sparse is {s['dense'] / s['sparse']:.1f}x faster)")
+        print(f"  dense conv3d      {s['dense'][0] * 1e3:7.1f} ms wall {s['dense'][1] * 1e3:7.1f} ms cpu  "
+              f"(sparse {s['dense'][0] / s['sparse'][0]:.1f}x faster)")
 
-    bs, pts = (2, 50_000) if args.quick else (8, 100_000)
-    r = bench_resnet14(bs, pts, max(2, repeats // 2))
-    print(f"\nResNet14 training step, 5 cm voxels, batch {bs} x {pts} points ({r['voxels']} voxels):")
-    print(f"  {r['secs']:.2f} s/step = {bs / r['secs']:.1f} scenes/s; {r['flops'] / 1e9:.1f} GFLOP/step "
-          f"-> {r['flops'] / r['secs'] / 1e9:.1f} GFLOP/s = {r['flops'] / r['secs'] / 1e9 / rates['square']:.1%} "
-          f"of square mm")
+    bs, pts = (2, 100_000) if args.quick else (8, 100_000)
+    r = bench_resnet14(bs, pts, max(2, repeats - 2))
+    s = r["secs"]
+    print(f"ResNet14 training step, 5 cm voxels, batch {bs} x {pts} points ({r['voxels']} voxels), "
+          f"{r['flops'] / 1e9:.1f} GFLOP (fwd + bwd):")
+    print(f"  voxelise + maps   {r['maps'][0]:6.2f} s wall {r['maps'][1]:6.2f} s cpu")
+    for key, name in [("fwd_bwd", "fwd + bwd"), ("step", "step, Adam"), ("step_fused", "step, fused Adam")]:
+        w = s[key][0]
+        print(f"  {name:17} {w:6.2f} s wall {s[key][1]:6.2f} s cpu  {bs / w:5.2f} scenes/s  "
+              f"{r['flops'] / w / 1e9:5.1f} GFLOP/s = {r['flops'] / w / 1e9 / rates['square']:.1%} of square mm")
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--quick", action="store_true", help="fewer repeats, ResNet14 batch 2")
+    p.add_argument("--threads", type=int, nargs="+", default=[2, 1])
+    p.add_argument("--conv-voxel", type=float, default=0.09, help="voxel size (m) of the conv benchmark")
+    p.add_argument("--no-dense", action="store_true")
+    args = p.parse_args(argv)
+    torch.manual_seed(0)
+    print(f"torch {torch.__version__}; sparse conv benchmark (best of interleaved repeats)")
+    for threads in args.threads:
+        torch.set_num_threads(threads)
+        report(args)
 
 
 if __name__ == "__main__":

@@ -47,6 +47,8 @@ def expand_profile(argv: list[str]) -> list[str]:
             profile = a.split("=", 1)[1]
     if profile is None or not out:
         return out
+    if str(profile_config(profile)) in out:  # already expanded (a DDP child re-running our argv)
+        return out
     return [out[0], "--config", str(profile_config(profile))] + out[1:]
 
 
@@ -64,11 +66,11 @@ def resolve_config_paths(argv: list[str]) -> list[str]:
 def main(argv: list[str] | None = None) -> None:
     argv = list(sys.argv[1:] if argv is None else argv)
     from datamodules.datamodule import DataError
-    from datamodules.prepare import CacheError
+    from datamodules.prepare import CacheError, PrepareError
     from datamodules.scannet import ScanError
     from datamodules.splits import SplitError
 
-    expected = (UsageError, DataError, ScanError, SplitError, CacheError, FileNotFoundError)
+    expected = (UsageError, DataError, ScanError, SplitError, CacheError, PrepareError, FileNotFoundError)
     try:
         if argv and argv[0] in TOOL_VERBS:
             from benchmark import tools

@@ -40,6 +40,11 @@ class SceneCLI(LightningCLI):
                             help="embedded dataset of the profile: scans, seed, scale (used by `scenebench data`)")
         parser.link_arguments("seed_everything", "data.seed")
 
+    def _parse_ckpt_path(self) -> None:
+        # The config defines the model; a checkpoint only brings weights, checked against that model
+        # (check_checkpoint) so that one of another architecture is one clear error.
+        return
+
     # --- identity of a run ---------------------------------------------------------------------
     def _plain_config(self) -> dict:
         cfg = self.config[self.subcommand] if self.subcommand else self.config
@@ -160,8 +165,9 @@ def run_lightning_cli(args: list[str]) -> SceneCLI:
     os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")
     warnings.filterwarnings("ignore", message=".*Checkpoint directory.*exists and is not empty.*")
     warnings.filterwarnings("ignore", message=".*isinstance.treespec, LeafSpec.*")
-    sys.argv = sys.argv[:1]  # the args are passed explicitly (after --profile expansion)
-    return SceneCLI(SceneClassifier, ScanNetDataModule, subclass_mode_model=True, args=args,
+    # Through sys.argv rather than args=: DDP's launcher re-runs sys.argv in its child processes.
+    sys.argv = sys.argv[:1] + list(args)
+    return SceneCLI(SceneClassifier, ScanNetDataModule, subclass_mode_model=True,
                     save_config_callback=None, seed_everything_default=0,
                     trainer_defaults={"deterministic": "warn", "use_distributed_sampler": False,
                                       "enable_model_summary": False, "log_every_n_steps": 1},

@@ -65,8 +65,13 @@ def data_fingerprint(cache_dir: Path) -> str:
     if not manifest.is_file():
         return "none"
     m = json.loads(manifest.read_text())
-    m.pop("created", None)
-    return hashlib.sha256(json.dumps(m, sort_keys=True, default=str).encode()).hexdigest()[:16]
+    # Machine-independent: no absolute paths or mtimes, so the same data hashes the same anywhere.
+    scans = {sid: {"status": s.get("status"), "scene_type": s.get("scene_type"), "points": s.get("points"),
+                   "sizes": sorted(v.get("size") for v in (s.get("sources") or {}).values()
+                                   if isinstance(v, dict))}
+             for sid, s in sorted(m.get("scans", {}).items())}
+    core = {"format_version": m.get("format_version"), "params": m.get("params"), "scans": scans}
+    return hashlib.sha256(json.dumps(core, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
 def environment_tags() -> dict[str, str]:

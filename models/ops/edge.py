@@ -56,20 +56,20 @@ class NeighbourSumMax(torch.autograd.Function):
         b, n, c = p.shape
         flat, rows = _flat_neighbours(idx, n), p.reshape(b * n, c)
         k = flat.shape[1]
+        zeros = torch.zeros(b * n, 1, c, dtype=p.dtype, device=p.device)
+        g_sum = zeros if grad_sum is None else grad_sum.reshape(b * n, 1, c)
+        g_max = zeros if grad_max is None else grad_max.reshape(b * n, 1, c)
         grad = torch.zeros_like(rows)
-        g_sum = None if grad_sum is None else grad_sum.reshape(b * n, 1, c)
-        g_max = None if grad_max is None else grad_max.reshape(b * n, 1, c)
+        count_type = torch.uint8 if k < 256 else torch.int32
         step = max(1, ctx.max_bytes // (k * c * p.element_size()))
         for s in range(0, b * n, step):
             cols = flat[s:s + step].reshape(-1)
             m = len(cols) // k
-            edge = torch.zeros(m, k, c, dtype=p.dtype, device=p.device)
-            if g_sum is not None:
-                edge += g_sum[s:s + step]
-            if g_max is not None:
-                tie = rows.index_select(0, cols).view(m, k, c) == top[s:s + step].unsqueeze(1)
-                share = tie / tie.sum(1, keepdim=True)
-                edge.addcmul_(share, g_max[s:s + step])
+            tie = rows.index_select(0, cols).view(m, k, c) == top[s:s + step].unsqueeze(1)
+            # per (point, channel), not per edge; a uint8 count avoids an int64 copy of the mask
+            count = tie.view(torch.uint8).sum(1, keepdim=True, dtype=count_type)
+            share = g_max[s:s + step] / count
+            edge = torch.where(tie, share + g_sum[s:s + step], g_sum[s:s + step])
             grad.index_add_(0, cols, edge.view(-1, c))
         return grad.view(b, n, c), None, None
 

@@ -93,8 +93,11 @@ def knn(x: Tensor, k: int, query: Tensor | None = None, backend: str = "auto", e
             if exact:
                 dist[bs, ms], idx[bs, ms] = pairwise_sqdist(q, r, exact=True).topk(k, largest=False)
                 continue
-            # ranking a row needs only |b|^2 - 2 a.b: |a|^2 is added to the k winners alone
-            rank = torch.baddbmm(r.square().sum(-1).unsqueeze(1), q, r.transpose(1, 2), alpha=-2)
+            # ranking a row needs only |b|^2 - 2 a.b, one matmul of [a, 1] with [-2 b, |b|^2]
+            # (no extra pass over the block); |a|^2 is added to the k winners alone
+            ones = torch.ones_like(q[..., :1])
+            rank = torch.bmm(torch.cat([q, ones], -1),
+                             torch.cat([-2 * r, r.square().sum(-1, keepdim=True)], -1).transpose(1, 2))
             top, idx[bs, ms] = rank.topk(k, largest=False)
             dist[bs, ms] = top.add_(q.square().sum(-1, keepdim=True)).clamp_min_(0)
     return dist, idx

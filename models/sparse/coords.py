@@ -23,8 +23,6 @@ Kernel maps are built in two ways, both without a hash table or a loop over site
 from __future__ import annotations
 
 import itertools
-from dataclasses import dataclass, field
-
 import torch
 from torch import Tensor
 
@@ -35,6 +33,10 @@ PAD = 2048
 SEARCH_BELOW = 4096
 # Bound on the (offsets x sites) query block searched at once, to cap memory.
 _QUERY_BLOCK = 1 << 23
+# Tables hold int32 rows: half the memory traffic of int64 in their big gathers. Flat
+# indices into (27, N + 1) tables limit a batch to ~79 M sites per stride.
+_TABLE = torch.int32
+_MAX_SITES = (2**31 - 1) // 27 - 1
 
 
 def kernel_offsets(kernel_size: int, device=None) -> Tensor:
@@ -53,27 +55,65 @@ def _flat(cube: Tensor, side: int) -> Tensor:
     return (cube[..., 0] * side + cube[..., 1]) * side + cube[..., 2]
 
 
-@dataclass
 class KernelMap:
-    """Pairs (input row, output row) per kernel offset, concatenated offset after offset.
+    """Which input row each output row reads at each kernel offset.
 
-    Within one offset every input and every output row occurs at most once. ``identity`` marks
-    the offset whose pairs are (i, i) for all rows (the centre of a submanifold kernel), which
-    the convolution applies as a plain matmul.
+    Two views of the same map, each made from the other on first use:
+    - pairs (``in_idx``, ``out_idx``, int64), concatenated offset after offset with ``counts``
+      per offset, ascending output rows within an offset (the per-offset convolution);
+    - ``table``, (K, N_out), the input row or ``n_in`` where there is none (im2col, spconv).
+    Within one offset every input and every output row occurs at most once. ``identity``
+    marks the offset whose pairs are (i, i) for all rows (the centre of a submanifold
+    kernel), which the convolution applies as a plain matmul.
     """
 
-    in_idx: Tensor  # int64 (M,)
-    out_idx: Tensor  # int64 (M,)
-    counts: list[int]  # pairs per offset, sum = M
-    n_in: int
-    n_out: int
-    identity: int | None = None
-    _split: tuple[tuple[Tensor, ...], tuple[Tensor, ...]] | None = field(default=None, repr=False)
-    cache: dict = field(default_factory=dict, repr=False)  # derived formats (tables, backends)
+    def __init__(self, n_in: int, n_out: int, volume: int, identity: int | None = None, *,
+                 table: Tensor | None = None, in_idx: Tensor | None = None, out_idx: Tensor | None = None,
+                 counts: list[int] | None = None):
+        if table is None and in_idx is None:
+            raise ValueError("a kernel map needs a table or pairs")
+        self.n_in, self.n_out, self.volume, self.identity = n_in, n_out, volume, identity
+        self._table, self._in, self._out, self._counts = table, in_idx, out_idx, counts
+        self._split = None
+        self.cache: dict = {}  # derived formats (transposed map, backends)
+
+    def __repr__(self) -> str:
+        return f"KernelMap(n_in={self.n_in}, n_out={self.n_out}, volume={self.volume})"
+
+    def _from_table(self) -> None:
+        flat = (self._table.view(-1) < self.n_in).nonzero().squeeze(1)  # grouped by offset
+        k = torch.div(flat, max(self.n_out, 1), rounding_mode="floor")
+        self._in = self._table.view(-1).index_select(0, flat).long()
+        self._out = flat - k * self.n_out
+        self._counts = torch.bincount(k, minlength=self.volume).tolist()
 
     @property
-    def volume(self) -> int:
-        return len(self.counts)
+    def in_idx(self) -> Tensor:
+        if self._in is None:
+            self._from_table()
+        return self._in
+
+    @property
+    def out_idx(self) -> Tensor:
+        if self._out is None:
+            self._from_table()
+        return self._out
+
+    @property
+    def counts(self) -> list[int]:
+        if self._counts is None:
+            self._from_table()
+        return self._counts
+
+    @property
+    def table(self) -> Tensor:
+        if self._table is None:
+            dev = self._in.device
+            k_of = torch.repeat_interleave(torch.arange(self.volume, device=dev), torch.tensor(self._counts, device=dev))
+            table = torch.full((self.volume, self.n_out), self.n_in, dtype=_TABLE, device=dev)
+            table.view(-1)[k_of * self.n_out + self._out] = self._in.to(_TABLE)
+            self._table = table
+        return self._table
 
     def pairs(self) -> tuple[tuple[Tensor, ...], tuple[Tensor, ...]]:
         """(input rows per offset, output rows per offset), views into in_idx / out_idx."""
@@ -84,21 +124,9 @@ class KernelMap:
     def transposed(self) -> "KernelMap":
         """The same pairs read backwards: a transposed conv onto the input's sites."""
         if "transposed" not in self.cache:
-            self.cache["transposed"] = KernelMap(self.out_idx, self.in_idx, self.counts, self.n_out, self.n_in,
-                                                 self.identity)
+            self.cache["transposed"] = KernelMap(self.n_out, self.n_in, self.volume, self.identity,
+                                                 in_idx=self.out_idx, out_idx=self.in_idx, counts=self.counts)
         return self.cache["transposed"]
-
-    @staticmethod
-    def from_table(table: Tensor, n_in: int, identity: int | None = None) -> "KernelMap":
-        """Pairs of an (N_out, K) table of input rows, ``n_in`` where there is none."""
-        n_out, volume = table.shape
-        by_offset = table.T.contiguous().view(-1)  # pairs come out grouped by offset
-        flat = (by_offset < n_in).nonzero().squeeze(1)
-        k = torch.div(flat, max(n_out, 1), rounding_mode="floor")
-        kmap = KernelMap(by_offset.index_select(0, flat), flat - k * n_out,
-                         torch.bincount(k, minlength=volume).tolist(), n_in, n_out, identity)
-        kmap.cache["out_table"] = table
-        return kmap
 
 
 class CoordinateManager:
@@ -134,6 +162,8 @@ class CoordinateManager:
                                       self.radix[1] * self.radix[2], self.radix[2], 1],
                                      dtype=torch.int64, device=points.device)
         keys, self.point_rows = torch.unique(self.key(points), return_inverse=True)
+        if len(keys) > _MAX_SITES:
+            raise ValueError(f"{len(keys)} sites exceed the {_MAX_SITES} the int32 tables can index")
         self._keys: dict[int, Tensor] = {1: keys}
         self._coords: dict[int, Tensor] = {1: self._decode(keys)}
         self._maps: dict[tuple, KernelMap] = {}
@@ -205,21 +235,20 @@ class CoordinateManager:
         return self._tables[key]
 
     def children(self, stride: int, out_stride: int) -> Tensor:
-        """int64 (N_out + 1, s**3): the row at ``stride`` in each cell of each coarse site's
-        block, N_stride where the cell is empty; the last row (a missing coarse site) is empty."""
+        """int32 (s**3, N_out + 1): the row at ``stride`` in each cell of each coarse site's
+        block, N_stride where the cell is empty; the last column (a missing coarse site) is empty."""
         key = ("children", stride, out_stride)
         if key not in self._tables:
             parent, slot = self.parents(stride, out_stride), self.slots(stride, out_stride)
-            n = len(parent)
-            table = torch.full((self.size(out_stride) + 1, (out_stride // stride) ** 3), n,
-                               dtype=torch.int64, device=self.device)
-            table.view(-1)[parent * table.shape[1] + slot] = torch.arange(n, device=self.device)
+            n, width = len(parent), self.size(out_stride) + 1
+            table = torch.full(((out_stride // stride) ** 3, width), n, dtype=_TABLE, device=self.device)
+            table.view(-1)[slot * width + parent] = torch.arange(n, dtype=_TABLE, device=self.device)
             self._tables[key] = table
         return self._tables[key]
 
     def neighbours(self, stride: int) -> Tensor:
-        """int64 (N + 1, 27): row of each site's 3x3x3 neighbour at each offset, N where the
-        voxel is empty; the last row (a missing site) is empty. Built from the parents' table."""
+        """int32 (27, N + 1): row of each site's 3x3x3 neighbour at each offset, N where the
+        voxel is empty; the last column (a missing site) is empty. Built from the parents' table."""
         key = ("neighbours", stride)
         if key not in self._tables:
             n = self.size(stride)
@@ -229,7 +258,7 @@ class CoordinateManager:
                 table = self._search_table(stride, stride, kernel_offsets(3, self.device))
             else:
                 table = self._through_parents(stride, coarse, kernel_offsets(3, self.device), fine_query=True)
-            self._tables[key] = torch.cat([table, table.new_full((1, 27), n)])
+            self._tables[key] = torch.cat([table, table.new_full((27, 1), n)], 1)
         return self._tables[key]
 
     # --- kernel maps ------------------------------------------------------------------------
@@ -256,60 +285,71 @@ class CoordinateManager:
         if in_stride == out_stride:
             centre = len(offsets) // 2
             if kernel_size == 3 and dilation == 1:
-                return KernelMap.from_table(self.neighbours(in_stride)[:-1], n_in, identity=centre)
-            return KernelMap.from_table(self._search_table(in_stride, in_stride, offsets), n_in, identity=centre)
+                table = self.neighbours(in_stride)[:, :-1].contiguous()
+            else:
+                table = self._search_table(in_stride, in_stride, offsets)
+            return KernelMap(n_in, n_in, len(offsets), centre, table=table)
         self.downsample(in_stride, out_stride)
         coarse = torch.div(offsets, out_stride // in_stride, rounding_mode="floor")
         if int(coarse.abs().max()) <= 1:
             table = self._through_parents(in_stride, out_stride, offsets)
         else:
             table = self._search_table(in_stride, out_stride, offsets)
-        return KernelMap.from_table(table, n_in)
+        return KernelMap(n_in, self.size(out_stride), len(offsets), table=table)
 
     def _search_table(self, in_stride: int, out_stride: int, offsets: Tensor) -> Tensor:
-        """(N_out, K) table by searchsorted of each output's shifted keys in the input keys."""
+        """(K, N_out) table by searchsorted of each output's shifted keys in the input keys."""
         keys_in, keys_out = self._keys[in_stride], self._keys[out_stride]
         n_in, n_out = len(keys_in), len(keys_out)
         deltas = self.offset_keys(offsets * in_stride)
-        table = torch.full((len(deltas), n_out), n_in, dtype=torch.int64, device=self.device)
+        table = torch.full((len(deltas), n_out), n_in, dtype=_TABLE, device=self.device)
         if n_in == 0:
-            return table.T.contiguous()
+            return table
         block = max(1, _QUERY_BLOCK // max(n_out, 1))
         for start in range(0, len(deltas), block):
             q = keys_out[None, :] + deltas[start:start + block, None]  # rows sorted: cache-friendly search
             pos = torch.searchsorted(keys_in, q).clamp_(max=n_in - 1)
             table[start:start + block] = torch.where(keys_in[pos] == q, pos, n_in)
-        return table.T.contiguous()
+        return table
 
     def _through_parents(self, stride: int, coarse_stride: int, offsets: Tensor, fine_query: bool = False) -> Tensor:
-        """(N_query, K) table of the sites at ``stride`` at each offset, via the coarse blocks.
+        """(K, N_query) table of the sites at ``stride`` at each offset, via the coarse blocks.
 
         With ``fine_query`` the query sites are those at ``stride`` themselves (a submanifold
-        table), otherwise the coarse sites (a strided map to ``coarse_stride``). A query at
-        coarse-block cell ``e`` (0 for a coarse site) looking at offset ``d`` lands in cell
+        table), otherwise the coarse sites (a strided map to ``coarse_stride``). A query in
+        cell ``e`` of its block (0 for a coarse site) looking at offset ``d`` lands in cell
         ``(e + d) mod s`` of the block ``floor((e + d) / s)`` blocks away, which must be a
-        3x3x3 neighbour of its own block.
+        3x3x3 neighbour of its own block. Two flat gathers per entry, nothing searched.
         """
         s = coarse_stride // stride
-        children = self.children(stride, coarse_stride).view(-1)
-        n_coarse = self.size(coarse_stride)
+        children = self.children(stride, coarse_stride)
+        width = children.shape[1]  # coarse sites + 1
         if fine_query:
-            block, cell = self.parents(stride, coarse_stride), self.slots(stride, coarse_stride)
-            cells = torch.stack(torch.meshgrid(*[torch.arange(s, device=self.device)] * 3, indexing="ij"), -1)
-            cells = cells.view(-1, 1, 3)  # (s**3, 1, 3): every cell a query can sit in
-        else:
-            block = torch.arange(n_coarse, device=self.device)
-            cell = torch.zeros(n_coarse, dtype=torch.int64, device=self.device)
+            block, cell = self.parents(stride, coarse_stride).to(_TABLE), self.slots(stride, coarse_stride)
+            r = torch.arange(s, device=self.device)
+            cells = torch.stack(torch.meshgrid(r, r, r, indexing="ij"), -1).view(1, -1, 3)  # every cell
+        else:  # every query is a coarse site, in cell 0 of its own block
+            block = torch.arange(width - 1, dtype=_TABLE, device=self.device)
+            cell = None
             cells = torch.zeros(1, 1, 3, dtype=torch.int64, device=self.device)
-        target = cells + offsets[None]  # (cells, K, 3)
+        target = offsets[:, None] + cells  # (K, cells, 3)
         jump = torch.div(target, s, rounding_mode="floor")
-        jump_idx, cell_idx = _flat(jump + 1, 3), _flat(target - s * jump, s)  # (cells, K) each
+
+        def per_query(lut: Tensor) -> Tensor:
+            """A small (K, cells) table read at each query's cell: (K, N) or, one cell, (K, 1)."""
+            lut = lut.to(_TABLE)
+            return lut if cell is None else torch.gather(lut, 1, cell[None].expand(len(lut), -1))
+
+        cell_base = per_query(_flat(target - s * jump, s) * width)
         if bool((jump == 0).all()):  # the kernel stays inside each block: children alone
-            nb_block = block[:, None].expand(-1, len(offsets))
+            nb_block = block[None, :]
         else:
-            nb_block = self.neighbours(coarse_stride).view(-1)[(block * 27)[:, None] + jump_idx[cell]]
-        # nb_block == n_coarse (a missing block) reads the empty last row of the children table.
-        return children[nb_block * s**3 + cell_idx[cell]]
+            nbrs = self.neighbours(coarse_stride)
+            index = per_query(_flat(jump + 1, 3) * nbrs.shape[1]) + block[None, :]
+            nb_block = nbrs.view(-1).index_select(0, index.view(-1)).view(index.shape)
+        # A missing block (index width - 1) reads the empty last column of the children table.
+        index = cell_base + nb_block
+        return children.view(-1).index_select(0, index.view(-1)).view(index.shape)
 
     def transposed_map(self, coarse_stride: int, fine_stride: int, kernel_size: int) -> KernelMap:
         """Pairs for a transposed conv from ``coarse_stride`` back onto ``fine_stride``."""

@@ -22,8 +22,6 @@ from torch.autograd.function import once_differentiable
 from models.sparse.backend import spconv_conv, use_spconv
 from models.sparse.coords import KernelMap
 
-IM2COL_MAX_CHANNELS = 1
-
 
 class _GatherMatmulScatter(torch.autograd.Function):
     @staticmethod
@@ -71,45 +69,32 @@ class _GatherMatmulScatter(torch.autograd.Function):
         return grad_feats, grad_weight, None
 
 
-def _output_table(kmap: KernelMap) -> Tensor:
-    """int64 (N_out, K): input row read by each output at each offset, n_in where none."""
-    if "out_table" not in kmap.cache:
-        k_of = torch.repeat_interleave(torch.arange(kmap.volume, device=kmap.in_idx.device),
-                                       torch.tensor(kmap.counts, device=kmap.in_idx.device))
-        table = torch.full((kmap.n_out, kmap.volume), kmap.n_in, dtype=torch.int64, device=kmap.in_idx.device)
-        table[kmap.out_idx, k_of] = kmap.in_idx
-        kmap.cache["out_table"] = table
-    return kmap.cache["out_table"]
-
-
 class _Im2colMatmul(torch.autograd.Function):
+    """Single input channel: columns (K, N_out) of the inputs, zero where missing."""
+
     @staticmethod
     def _columns(feats: Tensor, table: Tensor) -> Tensor:
-        padded = torch.cat([feats, feats.new_zeros(1, feats.shape[1])])
-        if feats.shape[1] == 1:  # a flat gather of scalars is several times faster than of rows
-            return padded.view(-1).index_select(0, table.view(-1)).view(table.shape)
-        return padded.index_select(0, table.view(-1)).view(len(table), -1)  # (N_out, K * C_in)
+        padded = torch.cat([feats.view(-1), feats.new_zeros(1)])
+        return padded.index_select(0, table.view(-1)).view(table.shape)
 
     @staticmethod
     def forward(ctx, feats: Tensor, weight: Tensor, kmap: KernelMap) -> Tensor:
-        table = _output_table(kmap)
         ctx.kmap = kmap
         ctx.save_for_backward(feats, weight)
-        return _Im2colMatmul._columns(feats, table) @ weight.reshape(-1, weight.shape[2])
+        return _Im2colMatmul._columns(feats, kmap.table).T @ weight[:, 0]
 
     @staticmethod
     @once_differentiable
     def backward(ctx, grad_out: Tensor):
         feats, weight = ctx.saved_tensors
-        table = _output_table(ctx.kmap)
+        table = ctx.kmap.table
         grad_feats = grad_weight = None
         if ctx.needs_input_grad[1]:
-            grad_weight = (_Im2colMatmul._columns(feats, table).T @ grad_out).view(weight.shape)
+            grad_weight = (_Im2colMatmul._columns(feats, table) @ grad_out).view(weight.shape)
         if ctx.needs_input_grad[0]:
-            grad_cols = (grad_out @ weight.reshape(-1, weight.shape[2]).T).view(-1, feats.shape[1])
-            grad_feats = feats.new_zeros(len(feats) + 1, feats.shape[1])
-            grad_feats.index_add_(0, table.reshape(-1), grad_cols)
-            grad_feats = grad_feats[:-1]
+            grad_cols = weight[:, 0] @ grad_out.T  # (K, N_out), laid out like the table
+            grad_feats = feats.new_zeros(len(feats) + 1).index_add_(0, table.view(-1), grad_cols.reshape(-1))
+            grad_feats = grad_feats[:-1, None]
         return grad_feats, grad_weight, None
 
 
@@ -119,7 +104,7 @@ def sparse_conv(feats: Tensor, weight: Tensor, kmap: KernelMap) -> Tensor:
         raise ValueError(f"weight has {weight.shape[0]} offsets, the kernel map {kmap.volume}")
     if use_spconv(feats):
         return spconv_conv(feats, weight, kmap)
-    if feats.shape[1] <= IM2COL_MAX_CHANNELS and kmap.volume > 1:
+    if feats.shape[1] == 1 and kmap.volume > 1:
         return _Im2colMatmul.apply(feats, weight, kmap)
     return _GatherMatmulScatter.apply(feats, weight, kmap)
 

@@ -10,6 +10,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
+import models.sparse.coords as coords_module
 from datamodules.batch import SceneBatch
 from models.sparse import (
     GlobalAvgPool,
@@ -80,10 +81,18 @@ def coarser(x: SparseTensor, stride: int) -> SparseTensor:
 CHANNELS = [1, 3]
 
 
+@pytest.fixture(params=["search", "hierarchy"])
+def map_builder(request, monkeypatch):
+    """Neighbour tables by search (these grids are small) or all the way through the parents."""
+    if request.param == "hierarchy":
+        monkeypatch.setattr(coords_module, "SEARCH_BELOW", 0)
+    return request.param
+
+
 @pytest.mark.parametrize("k,dilation", [(3, 1), (5, 1), (3, 2), (1, 1)])
 @pytest.mark.parametrize("in_stride", [1, 2])
 @pytest.mark.parametrize("channels", CHANNELS)
-def test_submanifold_conv_matches_dense(k, dilation, in_stride, channels):
+def test_submanifold_conv_matches_dense(k, dilation, in_stride, channels, map_builder):
     x, feats = sparse_leaf(random_sites(), channels)
     if in_stride > 1:
         x = coarser(x, in_stride)
@@ -99,7 +108,7 @@ def test_submanifold_conv_matches_dense(k, dilation, in_stride, channels):
 @pytest.mark.parametrize("k,s", [(2, 2), (3, 2), (5, 2), (3, 3), (1, 2)])
 @pytest.mark.parametrize("in_stride", [1, 2])
 @pytest.mark.parametrize("channels", CHANNELS)
-def test_strided_conv_matches_dense(k, s, in_stride, channels):
+def test_strided_conv_matches_dense(k, s, in_stride, channels, map_builder):
     x, feats = sparse_leaf(random_sites(), channels)
     if in_stride > 1:
         x = coarser(x, in_stride)
@@ -117,7 +126,7 @@ def test_strided_conv_matches_dense(k, s, in_stride, channels):
 
 @pytest.mark.parametrize("in_stride", [1, 2])
 @pytest.mark.parametrize("channels", CHANNELS)
-def test_transposed_conv_matches_dense_on_finer_sites(in_stride, channels):
+def test_transposed_conv_matches_dense_on_finer_sites(in_stride, channels, map_builder):
     fine, feats = sparse_leaf(random_sites(), 3)
     if in_stride > 1:
         fine = coarser(fine, in_stride)
@@ -195,3 +204,24 @@ def test_kernel_offsets_order_matches_conv3d_weight_layout():
     assert offs.shape == (27, 3)
     assert offs[0].tolist() == [-1, -1, -1] and offs[1].tolist() == [-1, -1, 0] and offs[13].tolist() == [0, 0, 0]
     assert kernel_offsets(2).tolist()[:2] == [[0, 0, 0], [0, 0, 1]]
+
+
+@pytest.mark.parametrize("stride", [1, 2])
+def test_hierarchical_tables_equal_search_on_a_surface(stride):
+    """Neighbour and strided tables through the parents equal a direct search (~6k sites)."""
+    g = torch.Generator().manual_seed(3)
+    u, v = torch.rand(2, 6000, generator=g) * 60
+    pts = torch.stack([torch.randint(0, 2, (6000,), generator=g), u, v, 0.3 * u + 5 * torch.sin(v / 7)], 1)
+    x, _ = voxelize(pts.floor().long(), torch.ones(6000, 1))
+    m = x.manager
+    if stride > 1:
+        m.downsample(1, stride)
+    assert m.size(stride) > coords_module.SEARCH_BELOW or stride > 1
+    offsets3 = kernel_offsets(3)
+    by_search = m._search_table(stride, stride, offsets3)
+    torch.testing.assert_close(m._through_parents(stride, 2 * stride, offsets3, fine_query=True), by_search)
+    m.downsample(stride, 2 * stride)
+    for k in (2, 3, 5):
+        offsets = kernel_offsets(k)
+        torch.testing.assert_close(m._through_parents(stride, 2 * stride, offsets),
+                                   m._search_table(stride, 2 * stride, offsets))
