@@ -17,11 +17,9 @@ import sys
 from importlib.resources import files
 from pathlib import Path
 
+from benchmark.errors import UsageError
+
 TOOL_VERBS = ("synth", "prepare", "data", "run", "report", "classify")
-
-
-class UsageError(ValueError):
-    """A fault in what the user asked for; printed as one line."""
 
 
 def configs_dir() -> Path:

@@ -23,7 +23,8 @@ from pathlib import Path
 
 import yaml
 
-from benchmark.cli import UsageError, configs_dir
+from benchmark.cli import configs_dir
+from benchmark.errors import UsageError
 
 
 @dataclass

@@ -139,7 +139,7 @@ def _is_main_process() -> bool:
 
 def check_checkpoint(path: str, model) -> None:
     """A checkpoint of another architecture is a usage error, not a 200-line state-dict diff."""
-    from benchmark.cli import UsageError
+    from benchmark.errors import UsageError
 
     if path in ("best", "last", "hpc", "registry"):
         return

@@ -127,7 +127,7 @@ REPORTS = {"table1": report_table1}
 
 def build_report(name: str, profile: str, out: Path = Path("results"), data: str = "synthetic",
                  seeds: str | None = None) -> int:
-    from benchmark.cli import UsageError
+    from benchmark.errors import UsageError
 
     load_experiment(name)
     if name not in REPORTS:

@@ -39,7 +39,7 @@ def prepare(argv: list[str]) -> int:
     p.add_argument("--workers", type=int, default=2)
     a = p.parse_args(argv)
     if not a.scans.is_dir():
-        from benchmark.cli import UsageError
+        from benchmark.errors import UsageError
 
         raise UsageError(f"{a.scans}: no such scans folder")
     report = run_prepare(a.scans, a.out, workers=a.workers)
@@ -64,7 +64,7 @@ def ensure_data(profile: str, data: str = "synthetic", scannet_root: str | None 
     cfg = profile_settings(profile)
     if data == "scannet":
         if not scannet_root:
-            from benchmark.cli import UsageError
+            from benchmark.errors import UsageError
 
             raise UsageError("DATA=scannet needs SCANNET_ROOT=<folder holding scans/>")
         root = Path(scannet_root)

@@ -43,8 +43,8 @@ def start(rng, srng, w, d, h, *, l_shape=0.0, doors=(1, 1), windows=(0, 1), curt
     return ctx
 
 
-def wall_spot(ctx: Ctx, w, d, h):
-    return ctx.room.wall_spot(ctx.rng, w, d, h)
+def wall_spot(ctx: Ctx, w, d, h, **kw):
+    return ctx.room.wall_spot(ctx.rng, w, d, h, **kw)
 
 
 def put(ctx: Ctx, x, y, w, d, yaw=0.0) -> bool:
@@ -155,11 +155,11 @@ def tv_unit(ctx: Ctx, region=None):
     return True
 
 
-def along(ctx: Ctx, builder, w, d, h, *args, region=None, reserve=0.3, corner=False):
+def along(ctx: Ctx, builder, w, d, h, *args, region=None, reserve=0.3, corner=False, **kw):
     """Put one wall-standing item (cabinet, shelf, fridge, machine) if there is room."""
     spot = wall_spot(ctx, w, d, h, region=region, reserve=reserve, corner=corner)
     if spot is not None:
-        builder(ctx, *spot, *args)
+        builder(ctx, *spot, *args, **kw)
     return spot
 
 

@@ -23,6 +23,7 @@ Kernel maps are built in two ways, both without a hash table or a loop over site
 from __future__ import annotations
 
 import itertools
+
 import torch
 from torch import Tensor
 
@@ -121,7 +122,7 @@ class KernelMap:
             self._split = (torch.split(self.in_idx, self.counts), torch.split(self.out_idx, self.counts))
         return self._split
 
-    def transposed(self) -> "KernelMap":
+    def transposed(self) -> KernelMap:
         """The same pairs read backwards: a transposed conv onto the input's sites."""
         if "transposed" not in self.cache:
             self.cache["transposed"] = KernelMap(self.n_out, self.n_in, self.volume, self.identity,
@@ -247,8 +248,8 @@ class CoordinateManager:
         return self._tables[key]
 
     def neighbours(self, stride: int) -> Tensor:
-        """int32 (27, N + 1): row of each site's 3x3x3 neighbour at each offset, N where the
-        voxel is empty; the last column (a missing site) is empty. Built from the parents' table."""
+        """int32 (27, N): row of each site's 3x3x3 neighbour at each offset, N where the voxel
+        is empty. Built from the parents' table."""
         key = ("neighbours", stride)
         if key not in self._tables:
             n = self.size(stride)
@@ -258,7 +259,7 @@ class CoordinateManager:
                 table = self._search_table(stride, stride, kernel_offsets(3, self.device))
             else:
                 table = self._through_parents(stride, coarse, kernel_offsets(3, self.device), fine_query=True)
-            self._tables[key] = torch.cat([table, table.new_full((27, 1), n)], 1)
+            self._tables[key] = table
         return self._tables[key]
 
     # --- kernel maps ------------------------------------------------------------------------
@@ -285,7 +286,7 @@ class CoordinateManager:
         if in_stride == out_stride:
             centre = len(offsets) // 2
             if kernel_size == 3 and dilation == 1:
-                table = self.neighbours(in_stride)[:, :-1].contiguous()
+                table = self.neighbours(in_stride)
             else:
                 table = self._search_table(in_stride, in_stride, offsets)
             return KernelMap(n_in, n_in, len(offsets), centre, table=table)
@@ -343,7 +344,7 @@ class CoordinateManager:
         cell_base = per_query(_flat(target - s * jump, s) * width)
         if bool((jump == 0).all()):  # the kernel stays inside each block: children alone
             nb_block = block[None, :]
-        else:
+        else:  # blocks are sites, so the neighbour table needs no column for a missing one
             nbrs = self.neighbours(coarse_stride)
             index = per_query(_flat(jump + 1, 3) * nbrs.shape[1]) + block[None, :]
             nb_block = nbrs.view(-1).index_select(0, index.view(-1)).view(index.shape)

@@ -40,7 +40,7 @@ class SparseTensor:
     def num_channels(self) -> int:
         return self.feats.shape[1]
 
-    def replace(self, feats: Tensor) -> "SparseTensor":
+    def replace(self, feats: Tensor) -> SparseTensor:
         """The same sites with other features (the output of a pointwise layer)."""
         return SparseTensor(feats, self.stride, self.manager)
 

@@ -1,0 +1,6 @@
+"""Expected faults that the CLI turns into one line (kept apart from cli.py, which also runs as
+``python -m benchmark.cli``: as ``__main__`` its classes would be other objects)."""
+
+
+class UsageError(ValueError):
+    """A fault in what the user asked for; printed as one line."""
