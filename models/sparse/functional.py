@@ -102,6 +102,13 @@ def sparse_conv(feats: Tensor, weight: Tensor, kmap: KernelMap) -> Tensor:
     """out[o] = sum over pairs (i, o) of offset k of feats[i] @ weight[k]; weight (K, C_in, C_out)."""
     if weight.shape[0] != kmap.volume:
         raise ValueError(f"weight has {weight.shape[0]} offsets, the kernel map {kmap.volume}")
+    device = feats.device.type
+    if torch.is_autocast_enabled(device):
+        # Cast once here (autograd returns the weight's gradient in its own dtype) and run the
+        # functions in one dtype: autocast would make the matmuls bf16 but not the sums.
+        dtype = torch.get_autocast_dtype(device)
+        with torch.autocast(device, enabled=False):
+            return sparse_conv(feats.to(dtype), weight.to(dtype), kmap)
     if use_spconv(feats):
         return spconv_conv(feats, weight, kmap)
     if feats.shape[1] == 1 and kmap.volume > 1:

@@ -225,3 +225,22 @@ def test_hierarchical_tables_equal_search_on_a_surface(stride):
         offsets = kernel_offsets(k)
         torch.testing.assert_close(m._through_parents(stride, 2 * stride, offsets),
                                    m._search_table(stride, 2 * stride, offsets))
+
+
+@pytest.mark.parametrize("channels", CHANNELS)
+def test_conv_under_bf16_autocast_trains_in_float32_weights(channels):
+    x, feats = sparse_leaf(random_sites(), channels)
+    x = x.replace(feats.float())
+    conv = SparseConv3d(channels, 4, 3, stride=2)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        out = SubmanifoldConv3d(4, 4, 3)(conv(x))
+    assert out.feats.dtype == torch.bfloat16
+    out.feats.float().sum().backward()
+    assert conv.weight.grad.dtype == torch.float32 and torch.isfinite(conv.weight.grad).all()
+
+
+def test_empty_batch_passes_through():
+    x, _ = voxelize(torch.zeros(0, 4, dtype=torch.int64), torch.zeros(0, 3), batch_size=2)
+    out = SparseConv3d(3, 4, 3, stride=2)(SubmanifoldConv3d(3, 3, 3)(x))
+    assert out.feats.shape == (0, 4)
+    assert GlobalAvgPool()(out).shape == (2, 4) and GlobalMaxPool()(out).abs().sum() == 0

@@ -56,3 +56,18 @@ def test_classification_only_skips_the_decoder():
         full_scene, _ = net(batch)
     assert semantic is None
     torch.testing.assert_close(scene, full_scene)
+
+
+def test_each_kernel_map_is_built_once_per_forward(monkeypatch):
+    """Down and up convs share maps; every (stride, kernel) map is built once per forward."""
+    from models.sparse.coords import CoordinateManager
+
+    built = []
+    original = CoordinateManager._build
+    monkeypatch.setattr(CoordinateManager, "_build", lambda self, *key: built.append(key) or original(self, *key))
+    net = Res16UNet34C(in_channels=0)
+    scene, semantic = net(room_batch(batch_size=1, points=800, voxel_size=0.1))
+    (scene.sum() + semantic.sum()).backward()
+    assert len(built) == len(set(built))
+    # The four transposed convs reuse the k2 s2 maps of the four down convs.
+    assert sum(1 for key in built if key[2] == 2) == 4
