@@ -31,6 +31,7 @@ from datamodules.batch import SceneBatch
 from models.dgcnn import DGCNN
 from models.heads import MLPHead
 from models.ops import ball_query, farthest_point_sample, gather, knn
+from models.ops.memory import retain_freed_memory
 from models.ops.neighbours import multi_scale_ball_query
 from models.pointnet import PointNet
 from models.pointnet2 import PointNet2
@@ -85,7 +86,7 @@ def step_flops(model: nn.Module, batch: SceneBatch) -> int:
     return counter.get_total_flops()
 
 
-def bench_model(name: str, args, peak: float) -> dict:
+def bench_model(name: str, args) -> dict:
     torch.manual_seed(0)
     batch = random_batch(args.batch, args.points, args.channels)
     model = build(name, args.channels)
@@ -96,7 +97,10 @@ def bench_model(name: str, args, peak: float) -> dict:
         nn.functional.cross_entropy(model(batch), batch.label).backward()
         opt.step()
 
+    # the machine is shared: the matmul rate is measured right before and after the model
+    peak_before = matmul_peak()
     seconds = best_time(train_step, args.steps)
+    peak = (peak_before + matmul_peak()) / 2
     executed = step_flops(model, batch)
     nominal = executed
     if name != "pointnet":  # PointNet has no factorised layer
@@ -107,7 +111,7 @@ def bench_model(name: str, args, peak: float) -> dict:
                step_s=seconds, scenes_per_s=args.batch / seconds,
                nominal_gflop_per_scene=nominal / args.batch / 1e9,
                executed_gflop_per_scene=executed / args.batch / 1e9,
-               mfu=nominal / seconds / peak, executed_utilisation=executed / seconds / peak,
+               matmul_peak_gflops=peak / 1e9, mfu=nominal / seconds / peak, executed_utilisation=executed / seconds / peak,
                params=sum(p.numel() for p in model.parameters()))
     if args.profile:
         from torch.profiler import ProfilerActivity, profile
@@ -204,16 +208,19 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--skip-torch-fps", action="store_true", help="skip the slow pure-torch FPS loop")
     p.add_argument("--profile", action="store_true", help="print a torch.profiler table per model")
     p.add_argument("--profile-rows", type=int, default=25)
+    p.add_argument("--return-memory", action="store_true",
+                   help="leave glibc's default of unmapping freed large blocks (see models/ops/memory.py)")
     p.add_argument("--out", type=Path, help="also write the results as JSON here")
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
-    peak = matmul_peak()
-    out = {"threads": args.threads, "matmul_peak_gflops": peak / 1e9, "models": [], "ops": {}}
-    print(f"fp32 matmul peak ({args.threads} threads): {peak / 1e9:.1f} GFLOP/s")
+    retained = False if args.return_memory else retain_freed_memory()
+    out = {"threads": args.threads, "retain_freed_memory": retained, "models": [], "ops": {}}
+    print(f"{args.threads} threads, freed memory retained: {retained}")
     for name in args.models:
-        row = bench_model(name, args, peak)
+        row = bench_model(name, args)
         out["models"].append(row)
         print(f"{name:10s} {row['scenes_per_s']:6.2f} scenes/s  step {row['step_s']:.2f} s  "
+              f"matmul peak {row['matmul_peak_gflops']:.0f} GFLOP/s  "
               f"nominal {row['nominal_gflop_per_scene']:.1f} GFLOP/scene (MFU {100 * row['mfu']:.0f}%)  "
               f"executed {row['executed_gflop_per_scene']:.1f} ({100 * row['executed_utilisation']:.0f}%)")
     if not args.no_ops:

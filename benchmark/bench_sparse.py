@@ -31,6 +31,7 @@ from datamodules.batch import SceneBatch
 from models.heads import MLPHead
 from models.resnet14 import ResNet14
 from models.sparse import SubmanifoldConv3d, sparse_input, voxelize
+from models.unet import Res16UNet34C
 
 ROOM = (6.0, 5.0, 2.5)
 
@@ -147,6 +148,23 @@ def bench_resnet14(batch_size: int, points: int, repeats: int) -> dict:
     return {"voxels": voxels, "secs": secs, "flops": flops, "maps": _map_time(net, batch, repeats)}
 
 
+def bench_unet(batch_size: int, points: int, repeats: int) -> dict:
+    """Forward + backward of the multi-task U-Net (both heads), xyz only, 5 cm voxels."""
+    batch = room_batch(batch_size, points, 0.05, seed=3)
+    net = Res16UNet34C(in_channels=0)
+    sem = torch.randint(0, 20, (len(batch.xyz),))
+
+    def fwd_bwd():
+        net.zero_grad(set_to_none=True)
+        scene, semantic = net(batch)
+        (torch.nn.functional.cross_entropy(scene, batch.label)
+         + torch.nn.functional.cross_entropy(semantic, sem)).backward()
+
+    with FlopCounterMode(display=False) as counter:
+        fwd_bwd()
+    return {"secs": best_of({"fwd_bwd": fwd_bwd}, repeats)["fwd_bwd"], "flops": counter.get_total_flops()}
+
+
 def _map_time(net: ResNet14, batch: SceneBatch, repeats: int) -> tuple[float, float]:
     """Voxelisation plus every kernel map a ResNet14 forward builds, in the order it builds them."""
     probe, _ = sparse_input(batch)
@@ -192,6 +210,12 @@ def report(args) -> None:
         w = s[key][0]
         print(f"  {name:17} {w:6.2f} s wall {s[key][1]:6.2f} s cpu  {bs / w:5.2f} scenes/s  "
               f"{r['flops'] / w / 1e9:5.1f} GFLOP/s = {r['flops'] / w / 1e9 / rates['square']:.1%} of square mm")
+    if args.unet:
+        u = bench_unet(2, 100_000, max(2, repeats - 3))
+        w = u["secs"][0]
+        print(f"Res16UNet34C fwd + bwd, 5 cm voxels, batch 2 x 100000 points: {w:.2f} s wall "
+              f"{u['secs'][1]:.2f} s cpu, {u['flops'] / 1e9:.0f} GFLOP -> {u['flops'] / w / 1e9:.1f} GFLOP/s = "
+              f"{u['flops'] / w / 1e9 / rates['square']:.1%} of square mm")
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -200,6 +224,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--threads", type=int, nargs="+", default=[2, 1])
     p.add_argument("--conv-voxel", type=float, default=0.09, help="voxel size (m) of the conv benchmark")
     p.add_argument("--no-dense", action="store_true")
+    p.add_argument("--unet", action="store_true", help="also time a multi-task U-Net step")
     args = p.parse_args(argv)
     torch.manual_seed(0)
     print(f"torch {torch.__version__}; sparse conv benchmark (best of interleaved repeats)")

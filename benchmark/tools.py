@@ -74,8 +74,12 @@ def ensure_data(profile: str, data: str = "synthetic", scannet_root: str | None 
         done = root / "scans" / ".complete"
         want = f"{s.get('scans')} {s.get('seed', 0)} {s.get('scale', 1.0)}"
         if not done.exists() or done.read_text() != want:
+            import shutil
+
             from datamodules.synthetic import generate
 
+            if done.exists():  # our own synthetic root with other settings: no stale scans may remain
+                shutil.rmtree(root / "scans")
             generate(root, int(s["scans"]), seed=int(s.get("seed", 0)), scale=float(s.get("scale", 1.0)),
                      workers=workers)
             done.write_text(want)

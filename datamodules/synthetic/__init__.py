@@ -5,40 +5,46 @@
 
 The model
 ---------
-*Dataset.* Scans are allocated to the 21 ScanNet scene types by ScanNet's (imbalanced)
-frequencies after a floor per type (2 scans each from 42 scans on, 1 % of the set each from 200
-on), so that small sets still contain every type. The scans of a type are grouped into
-*spaces* of 1-3 scans (mean about 2, as ScanNet's 1513 scans of 707 spaces); a type with at least
-two scans has at least two spaces, so a room-disjoint split can hold it on both sides. Space
-order is shuffled; ``scene%04d_%02d`` = space, re-scan.
+*Dataset.* Scans are allocated to the 21 ScanNet scene types by ScanNet's imbalanced
+frequencies (many bedrooms, offices, bathrooms and living rooms, few gyms and game rooms) after
+a floor per type: 2 scans each from 42 scans on, 1 % of the set each from 200 on, so that any
+set of 42 or more contains every type twice. A type's scans are grouped into *spaces* of 1-3
+scans (about 2 on average, as ScanNet's 1513 scans of 707 spaces); a type with two scans or
+more has two spaces or more, so a room-disjoint split can put it on both sides. Space order
+is shuffled; ``scene%04d_%02d`` is space, re-scan.
 
-*Space* (random stream seeded by (seed, space)). A recipe per type draws a floor plan
-(rectangle or L, type-specific size and height: narrow long or L-shaped hallways, small
-bathrooms and closets, large libraries, lobbies and classrooms, tall stairwells), doors, windows
-(with curtains or blinds) and furniture from shared building blocks: a desk with its chair, a
-table with chairs around it, a seating group, a bed with nightstands, a counter run with sink and
-wall cabinets, shelves, cabinets, appliances, wall hangings and floor clutter. Types differ in
+*Space* (random stream seeded by (seed, space)). A recipe per type (``scenes.py``) draws a
+floor plan, rectangular or L-shaped, of type-specific size and height (narrow, long or
+L-shaped hallways; small bathrooms, closets and copy rooms; large libraries, classrooms,
+lobbies and gyms; tall stairwells with one or two flights), doors, windows with curtains or
+blinds, and furniture from shared building blocks: a desk with its chair, a table with chairs
+around it, a seating group, a bed with nightstands, a counter run with sink, hob and wall
+cabinets, shelves, cabinets, appliances, wall hangings and floor clutter. Types differ in
 which blocks occur, how often, how many and how they are arranged (chairs in rows facing a
 whiteboard, around one long table, at desks along the walls or in back-to-back clusters;
-shelves in parallel rows or along walls), and are deliberately confusable: an apartment is two
-or three zones of bedroom, living room, kitchen, dining or bath parts, sometimes behind partial
-interior walls; a lounge is a large living room like a lobby; misc is a random mix of blocks or
-a badly covered scan of any other type. Objects are boxes, cylinder mantles and disks labelled
-with NYU40 ids: the 20 benchmark classes plus ignored ones (pillow, clothes, box, books,
-television, otherprop, otherstructure, ...), so that about a tenth of the points is IGNORE.
+shelves in parallel rows or along the walls), and some are confusable on purpose: an apartment
+is two or three zones (bedroom, living room, kitchen, dining, bath parts), sometimes behind
+partial interior walls; a lounge is a large living room with several seating groups, like a
+lobby; misc is a random mix of blocks, or a badly covered scan of any other type; beds,
+tables, sinks, refrigerators and shelves all occur in several types. Objects are boxes,
+cylinder mantles and disks with NYU40 labels: the 20 benchmark classes plus ignored ones
+(ceiling, pillow, clothes, box, books, television, otherstructure, otherprop, ...).
 
-*Scan* (random stream seeded by (seed, space, re-scan)). Each visit moves chairs, opens or
-closes doors, draws the shower curtain differently and drops some clutter; the sensor then
-samples points on the surfaces (multinomial over area with per-surface effort), removes what it
-cannot see (openings, floor and walls behind solid furniture, most of the ceiling, wall tops
-above a per-wall height, missing wall stretches, round holes, an unscanned part of the room, a
-smooth density field), marks some objects and regions unannotated (NYU40 0), adds depth noise
-with a heavy tail and stray points, and colours points from per-class palettes with per-object
-variation, shading, uneven illumination and white balance; wall and floor colours are drawn per
-space from palettes shared by all types. About 20k-150k points per scan at ``scale`` 1 (more
-surface, more points); ``scale`` multiplies the count. Points are written in a frame turned by
-a random yaw and shifted; the ``axisAlignment`` line maps them back to the aligned room (floor
-at z = 0, walls parallel to x and y).
+*Scan* (random stream seeded by (seed, space, re-scan)). A visit moves the chairs, opens or
+closes doors, draws the shower curtain differently and finds some clutter gone. The sensor
+samples points on the surfaces (multinomial over area, with a per-surface effort), removes
+what it cannot see or did not cover (openings, floor and walls behind solid furniture, most of
+the ceiling, wall tops above a per-wall height, missing wall stretches, round holes, an
+unscanned part of the room, a smooth density field), leaves some objects and patches
+unannotated (NYU40 0), adds depth noise with a heavy tail and stray points, and colours the
+points: per-class palettes with per-object variation, shading under the room's light, uneven
+illumination, exposure and white balance. Wall and floor colours are drawn per space from
+palettes shared by all types, with a tendency to the type's usual material (tiles in
+bathrooms, carpet in offices, wood in bedrooms, concrete in storage). About 10k-150k points
+per scan at ``scale`` 1 (more surface, more points; 68k on average); ``scale`` multiplies the
+count and changes nothing else about the scan. Points are written in a frame turned by a
+random yaw and shifted; the ``axisAlignment`` line maps them back to the aligned room (floor
+at z = 0, walls parallel to x and y, plan inside [0, W] x [0, D]).
 
 Same seed, same bytes: every random draw comes from a stream seeded by (seed, space[, scan]),
 so the output does not depend on ``workers``.
@@ -75,6 +81,8 @@ class SyntheticScan:
     meta: dict[str, str]
     labels_nyu40: np.ndarray  # uint16 (N,)
     aligned: np.ndarray  # float64 (N, 3): the same points in the aligned room frame
+    room: tuple[float, float, float]  # W, D, H: the aligned plan lies in [0, W] x [0, D], floor at z = 0
+    floor_area: float  # m^2 (less than W * D for an L-shaped plan)
 
 
 def allocate(num_scans: int) -> dict[int, int]:
@@ -130,31 +138,44 @@ def make_scan(spec: ScanSpec, seed: int = 0, scale: float = 1.0) -> SyntheticSca
     meta["numDepthFrames"] = meta["numColorFrames"]
     scan = Scan(scene_id=spec.scene_id, xyz=raw.astype(np.float32), rgb=cap.rgb,
                 sem=nyu40_to_train(cap.label), scene_type=spec.scene_type)
-    return SyntheticScan(scan=scan, meta=meta, labels_nyu40=cap.label, aligned=cap.xyz)
+    room = (ctx.room.W, ctx.room.D, ctx.room.H)
+    return SyntheticScan(scan=scan, meta=meta, labels_nyu40=cap.label, aligned=cap.xyz, room=room,
+                         floor_area=ctx.room.area)
 
 
-def _write(job: tuple[ScanSpec, int, float, str]) -> str:
-    spec, seed, scale, root = job
-    root_ = Path(root)
+def write(spec: ScanSpec, root: Path, seed: int = 0, scale: float = 1.0) -> Path:
+    """Write one scan folder under ``root`` (the ``scans/`` folder); a folder appears complete
+    or not at all: files go to a hidden temporary folder that is renamed when done."""
+    root = Path(root)
     made = make_scan(spec, seed, scale)
-    final = root_ / spec.scene_id
-    tmp = root_ / f".tmp-{spec.scene_id}-{os.getpid()}"
+    final = root / spec.scene_id
+    tmp = root / f".tmp-{spec.scene_id}-{os.getpid()}"
     if tmp.exists():
         shutil.rmtree(tmp)
     tmp.mkdir()
-    # write_scan names the files after the folder; write under the final name inside tmp.
+    # write_scan names the files after their folder, so write into tmp/<scene id>.
     write_scan(tmp / spec.scene_id, made.scan, made.meta, labels_nyu40=made.labels_nyu40)
     if final.exists():
-        old = root_ / f".old-{spec.scene_id}-{os.getpid()}"
+        old = root / f".old-{spec.scene_id}-{os.getpid()}"
         final.rename(old)
         shutil.rmtree(old)
-    (tmp / spec.scene_id).rename(final)  # a folder appears complete or not at all
+    (tmp / spec.scene_id).rename(final)
     tmp.rmdir()
+    return final
+
+
+def _write(job: tuple[ScanSpec, str, int, float]) -> str:
+    spec, root, seed, scale = job
+    write(spec, Path(root), seed, scale)
     return spec.scene_id
 
 
 def generate(out: Path, num_scans: int, seed: int = 0, scale: float = 1.0, workers: int = 1) -> list[str]:
-    """Write ``num_scans`` scans to ``out/scans/``; return their scene ids (sorted)."""
+    """Write ``num_scans`` scans to ``out/scans/``; return their scene ids (sorted).
+
+    Existing scans of the same ids are replaced; debris of a killed run is removed. With
+    ``workers`` > 1 the scans are written by spawned processes (a calling script needs the
+    usual ``if __name__ == "__main__":`` guard)."""
     if num_scans < 1:
         raise ValueError(f"num_scans must be positive, got {num_scans}")
     if scale <= 0:
@@ -164,7 +185,7 @@ def generate(out: Path, num_scans: int, seed: int = 0, scale: float = 1.0, worke
     for stale in [*root.glob(".tmp-*"), *root.glob(".old-*")]:  # left by a killed run
         shutil.rmtree(stale, ignore_errors=True)
     specs = plan(num_scans, seed)
-    jobs = [(s, seed, float(scale), str(root)) for s in specs]
+    jobs = [(s, str(root), seed, float(scale)) for s in specs]
     if workers > 1:
         # spawn: the caller may hold threads (torch) that fork would copy in a locked state
         with mp.get_context("spawn").Pool(workers) as pool:
@@ -176,4 +197,4 @@ def generate(out: Path, num_scans: int, seed: int = 0, scale: float = 1.0, worke
     return [s.scene_id for s in specs]
 
 
-__all__ = ["ScanSpec", "SyntheticScan", "allocate", "generate", "make_scan", "plan"]
+__all__ = ["ScanSpec", "SyntheticScan", "allocate", "generate", "make_scan", "plan", "write"]

@@ -21,13 +21,14 @@ WHITEBOARD, NIGHTSTAND, TOILET, SINK, LAMP, BATHTUB, BAG, OTHERSTRUCT, OTHERFURN
     30, 32, 33, 34, 35, 36, 37, 38, 39, 40)
 
 _RGB: dict[str, tuple[float, float, float]] = {
-    "white": (0.92, 0.92, 0.9), "offwhite": (0.86, 0.84, 0.78), "beige": (0.8, 0.72, 0.58), "grey": (0.55, 0.55, 0.57),
-    "lightgrey": (0.75, 0.75, 0.76), "darkgrey": (0.3, 0.3, 0.32), "black": (0.12, 0.12, 0.13),
-    "lightwood": (0.74, 0.58, 0.4), "wood": (0.55, 0.38, 0.22), "darkwood": (0.33, 0.21, 0.13),
-    "blue": (0.25, 0.35, 0.6), "lightblue": (0.6, 0.7, 0.85), "navy": (0.15, 0.18, 0.35), "red": (0.65, 0.2, 0.18),
-    "green": (0.3, 0.5, 0.3), "olive": (0.5, 0.5, 0.3), "brown": (0.45, 0.32, 0.24), "orange": (0.85, 0.5, 0.2),
-    "yellow": (0.88, 0.78, 0.35), "steel": (0.68, 0.69, 0.71), "teal": (0.2, 0.5, 0.5), "purple": (0.45, 0.3, 0.5),
-    "pink": (0.85, 0.6, 0.65), "glass": (0.72, 0.8, 0.86),
+    "white": (0.92, 0.92, 0.9), "offwhite": (0.86, 0.84, 0.78), "beige": (0.8, 0.72, 0.58),
+    "grey": (0.55, 0.55, 0.57), "lightgrey": (0.75, 0.75, 0.76), "darkgrey": (0.3, 0.3, 0.32),
+    "black": (0.12, 0.12, 0.13), "lightwood": (0.74, 0.58, 0.4), "wood": (0.55, 0.38, 0.22),
+    "darkwood": (0.33, 0.21, 0.13), "blue": (0.25, 0.35, 0.6), "lightblue": (0.6, 0.7, 0.85),
+    "navy": (0.15, 0.18, 0.35), "red": (0.65, 0.2, 0.18), "green": (0.3, 0.5, 0.3),
+    "olive": (0.5, 0.5, 0.3), "brown": (0.45, 0.32, 0.24), "orange": (0.85, 0.5, 0.2),
+    "yellow": (0.88, 0.78, 0.35), "steel": (0.68, 0.69, 0.71), "teal": (0.2, 0.5, 0.5),
+    "purple": (0.45, 0.3, 0.5), "pink": (0.85, 0.6, 0.65), "glass": (0.72, 0.8, 0.86),
 }
 PALETTES: dict[str, tuple[str, ...]] = {
     "wall": ("white", "white", "offwhite", "offwhite", "beige", "lightgrey", "lightblue", "yellow", "pink",
@@ -61,6 +62,7 @@ class Ctx:
     def __init__(self, room: Room, rng: np.random.Generator, srng: np.random.Generator) -> None:
         self.room, self.rng, self.srng = room, rng, srng
         self.s = Surfaces()
+        self.fragment = False  # a badly covered scan (misc): the sensor loses much of the room
         light = np.array([*rng.normal(0, 0.4, 2), 1.0])  # the room's lighting, for shading
         self.light = light / np.linalg.norm(light)
 
@@ -126,11 +128,14 @@ def partition(ctx: Ctx, x: float | None = None, y: float | None = None, span=(0.
     if x is not None:
         a, b = span[0] * room.D, span[1] * room.D
         o, u = np.array([x, a, 0.0]), np.array([0.0, b - a, 0.0])
-        room.occupy((x - 0.08, a, x + 0.08, b))
+        rect = (x - 0.08, a, x + 0.08, b)
     else:
         a, b = span[0] * room.W, span[1] * room.W
         o, u = np.array([a, y, 0.0]), np.array([b - a, 0.0, 0.0])
-        room.occupy((a, y - 0.08, b, y + 0.08))
+        rect = (a, y - 0.08, b, y + 0.08)
+    if not room.inside(rect, margin=-0.1):  # would run through the notch of an L-shaped plan
+        return
+    room.occupy(rect)
     for off in (-0.06, 0.06):
         shift = np.array([off, 0, 0]) if x is not None else np.array([0, off, 0])
         s.quad(o + shift, u, np.array([0, 0, room.H]), WALL_ID, col, obj, role=WALL, group=len(room.walls))
@@ -217,11 +222,13 @@ def _cut(room: Room, wall, t0, t1, z0, z1) -> None:
 def on_wall(ctx: Ctx, label: int, w: float, h: float, z0: float, colour=None, walls=None) -> bool:
     """A flat item hanging on a wall (picture, whiteboard, mirror, TV), clear of openings."""
     room = ctx.room
-    cand = [i for i in (walls if walls is not None else range(len(room.walls))) if room.walls[i].length > w + 0.3]
+    walls = walls if walls is not None else range(len(room.walls))
+    cand = [i for i in walls if room.walls[i].length > w + 0.3]
     for _ in range(20 if cand else 0):
         wall = room.walls[cand[ctx.rng.integers(len(cand))]]
         t = ctx.u(w / 2 + 0.1, wall.length - w / 2 - 0.1)
-        if any(t - w / 2 < b and a < t + w / 2 and z0 < zb and za < z0 + h for a, b, za, zb, _ in wall.openings):
+        if any(a < t + w / 2 and t - w / 2 < b and za < z0 + h and z0 < zb
+               for a, b, za, zb, _ in wall.openings):
             continue
         wall.openings.append((t - w / 2, t + w / 2, z0, z0 + h, "hung"))
         cx, cy = wall.point(t, 0.015)
@@ -553,12 +560,12 @@ def floor_clutter(ctx: Ctx, k: int, labels=(OTHERPROP, BOX, BAG, OTHERPROP, LAMP
             if ctx.chance(0.4):
                 ctx.s.tube(spot[0], spot[1], 0.0, h, min(w, d) / 2, label, col, ctx.s.new_obj())
             else:
-                ctx.s.box(spot[0], spot[1], 0.0, w, d, h, spot[2] + ctx.u(-0.3, 0.3), label, col, ctx.s.new_obj())
+                ctx.s.box(spot[0], spot[1], 0.0, w, d, h, spot[2] + ctx.u(-0.3, 0.3), label, col,
+                          ctx.s.new_obj())
 
 
 def rug(ctx: Ctx, cx, cy, yaw, w, d) -> None:
-    ctx.s.box(cx, cy, 0.0, w, d, 0.015, yaw, OTHERPROP, ctx.colour("fabric"), ctx.s.new_obj(), skip=("bottom",),
-              solid=False)
+    ctx.s.box(cx, cy, 0.0, w, d, 0.015, yaw, OTHERPROP, ctx.colour("fabric"), ctx.s.new_obj())
 
 
 def column(ctx: Ctx, cx, cy, r: float) -> None:

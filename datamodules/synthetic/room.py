@@ -96,17 +96,21 @@ class Room:
         """Place a w x d footprint with its back against a wall; returns (cx, cy, yaw) or None.
 
         ``reserve`` keeps that much free floor in front of the object (chairs, access)."""
-        cand = [i for i in (walls if walls is not None else range(len(self.walls)))
-                if self.walls[i].length > w + 0.1]
-        if not cand:
+        spans = []  # (wall, t_lo, t_hi): the stretch of each wall usable for the centre
+        for i in walls if walls is not None else range(len(self.walls)):
+            lo, hi = _span_in(self.walls[i], region)
+            lo, hi = lo + w / 2 + 0.02, hi - w / 2 - 0.02
+            if hi > lo:
+                spans.append((self.walls[i], lo, hi))
+        if not spans:
             return None
-        lengths = np.array([self.walls[i].length for i in cand])
+        lengths = np.array([hi - lo + 0.05 for _, lo, hi in spans])
         for _ in range(tries):
-            wall = self.walls[cand[rng.choice(len(cand), p=lengths / lengths.sum())]]
+            wall, lo, hi = spans[rng.choice(len(spans), p=lengths / lengths.sum())]
             if corner:
-                t = w / 2 + 0.02 if rng.random() < 0.5 else wall.length - w / 2 - 0.02
+                t = lo if rng.random() < 0.5 else hi
             else:
-                t = rng.uniform(w / 2 + 0.02, wall.length - w / 2 - 0.02)
+                t = rng.uniform(lo, hi)
             if wall.blocked(t - w / 2, t + w / 2, h):
                 continue
             c = wall.point(t, gap + d / 2)
@@ -147,6 +151,24 @@ class Room:
             if not any(t0 < b + 0.25 and a - 0.25 < t0 + width for a, b, *_ in wall.openings):
                 return i, t0
         return None
+
+
+def _span_in(wall: Wall, region: Rect | None) -> tuple[float, float]:
+    """The part [t_lo, t_hi] of a wall that borders ``region`` (all of it without a region)."""
+    if region is None:
+        return 0.0, wall.length
+    x0, y0, x1, y1 = region
+    p, q = wall.p0, wall.p1
+    if abs(p[1] - q[1]) < 1e-9:  # along x
+        if not y0 - 1e-6 <= p[1] <= y1 + 1e-6:
+            return 0.0, -1.0
+        a, b, start, sign = x0, x1, p[0], np.sign(q[0] - p[0])
+    else:
+        if not x0 - 1e-6 <= p[0] <= x1 + 1e-6:
+            return 0.0, -1.0
+        a, b, start, sign = y0, y1, p[1], np.sign(q[1] - p[1])
+    ta, tb = sorted(((a - start) * sign, (b - start) * sign))
+    return max(ta, 0.0), min(tb, wall.length)
 
 
 def _l_shape(w: float, d: float, notch: Rect):

@@ -81,12 +81,17 @@ def chairs_round(ctx: Ctx, cx, cy, r, n, style=None):
         f.chair(ctx, x, y, a + HALF_PI, style, colour)
 
 
-def table_set(ctx: Ctx, w=(1.2, 2.0), d=(0.8, 1.0), round_=0.3, region=None, h=0.74, spacing=0.7, label=f.TABLE,
-              clutter=1):
+def table_set(ctx: Ctx, w=(1.2, 2.0), d=(0.8, 1.0), round_=0.3, region=None, h=0.74, spacing=0.7,
+              label=f.TABLE, clutter=1):
     is_round = ctx.chance(round_)
     tw, td = (ctx.u(0.8, 1.3),) * 2 if is_round else (ctx.u(*w), ctx.u(*d))
-    spot = ctx.room.free_spot(ctx.rng, tw, td, region=region, margin=0.65, yaws=(0.0, HALF_PI))
-    if spot is None:
+    for shrink in (1.0, 0.85, 0.7):  # a smaller table where the drawn one does not fit
+        spot = ctx.room.free_spot(ctx.rng, tw * shrink, td * shrink, region=region, margin=0.65,
+                                  yaws=(0.0, HALF_PI))
+        if spot is not None:
+            tw, td = tw * shrink, td * shrink
+            break
+    else:
         return False
     f.table(ctx, *spot, tw, td, h, label=label, round_=is_round)
     if is_round:
@@ -138,7 +143,7 @@ def seating(ctx: Ctx, region=None, free=False, coffee=0.8, arm=0.5, wide=(1.6, 2
         if ctx.chance(arm):
             x, y = ctx.here(cx, cy, yaw, side * (sw / 2 + 0.55), 1.0)
             if put(ctx, x, y, 0.85, 0.85):
-                f.chair(ctx, x, y, yaw - side * HALF_PI, "arm")
+                f.chair(ctx, x, y, yaw + side * HALF_PI, "arm")  # facing the table
     return True
 
 
@@ -150,8 +155,8 @@ def tv_unit(ctx: Ctx, region=None):
     h = ctx.u(0.4, 0.7)
     f.cabinet(ctx, *spot, w, 0.45, h)
     x, y = ctx.here(*spot, 0, -0.05)
-    ctx.s.box(x, y, h, min(w, ctx.u(0.9, 1.5)), 0.08, ctx.u(0.5, 0.8), spot[2], f.TV, ctx.colour("metal") * 0.3,
-              ctx.s.new_obj())
+    screen = ctx.colour("metal") * 0.3
+    ctx.s.box(x, y, h, min(w, ctx.u(0.9, 1.5)), 0.08, ctx.u(0.5, 0.8), spot[2], f.TV, screen, ctx.s.new_obj())
     return True
 
 
@@ -243,7 +248,8 @@ def living_core(ctx: Ctx, region=None, groups=1, free=None):
     if ctx.chance(0.35):
         cabinets_along(ctx, 1, region, h=(0.5, 1.2))
     if ctx.chance(0.08):
-        along(ctx, f.machine, 1.5, 0.6, 1.3, 1.5, 0.6, 1.25, colour=ctx.colour("wood"), region=region)  # piano
+        piano = ctx.colour("wood")
+        along(ctx, f.machine, 1.5, 0.6, 1.3, 1.5, 0.6, 1.25, colour=piano, region=region)
     if ctx.chance(0.3):
         spot = ctx.room.free_spot(ctx.rng, 2.0, 1.4, region=region)
         if spot is not None:
@@ -261,20 +267,24 @@ def kitchen_core(ctx: Ctx, region=None, runs=(1, 2)):
 
 
 def bath_core(ctx: Ctx, region=None):
+    # The tub or shower first: it needs a whole wall end, the rest fits around it.
+    if ctx.chance(0.55):
+        bw, bd = ctx.u(1.45, 1.75), ctx.u(0.7, 0.82)
+        along(ctx, f.bathtub, bw, bd, 0.6, bw, bd, region=region, corner=True, reserve=0.2)
+    elif ctx.chance(0.8):
+        sw = ctx.u(0.8, 1.0)
+        along(ctx, f.shower, sw, sw, 2.0, sw, region=region, corner=True, reserve=0.2)
     spot = wall_spot(ctx, 0.45, 0.7, 0.8, region=region, reserve=0.4, corner=ctx.chance(0.5))
     if spot is not None and ctx.chance(0.95):
         f.toilet(ctx, *spot)
     pedestal = ctx.chance(0.3)
-    w = 0.6 if pedestal else ctx.u(0.6, 1.6)
+    w = 0.6 if pedestal else ctx.u(0.6, 1.4)
     spot = wall_spot(ctx, w, 0.5, 0.95, region=region, reserve=0.5)
+    if spot is None:  # no room for a vanity unit: a pedestal basin then
+        pedestal, w = True, 0.6
+        spot = wall_spot(ctx, w, 0.5, 0.95, region=region, reserve=0.4)
     if spot is not None:
         f.vanity(ctx, *spot, w, pedestal)
-    if ctx.chance(0.55):
-        bw, bd = ctx.u(1.45, 1.75), ctx.u(0.7, 0.82)
-        along(ctx, f.bathtub, bw, bd, 0.6, bw, bd, region=region, corner=True, reserve=0.3)
-    elif ctx.chance(0.8):
-        sw = ctx.u(0.8, 1.0)
-        along(ctx, f.shower, sw, sw, 2.0, sw, region=region, corner=True, reserve=0.2)
 
 
 # --- the 21 recipes ------------------------------------------------------------------------
@@ -283,7 +293,8 @@ def apartment(rng, srng):
                 curtains=0.5, floor="timber")
     room = ctx.room
     long_x = room.W >= room.D
-    parts = ["bed", "living"] + (["kitchen"] if ctx.chance(0.75) else []) + (["dining"] if ctx.chance(0.3) else [])
+    parts = ["bed", "living"]
+    parts += (["kitchen"] if ctx.chance(0.75) else []) + (["dining"] if ctx.chance(0.3) else [])
     if ctx.chance(0.15):
         parts.append("bath")
     parts = [parts[i] for i in rng.permutation(len(parts))][:3]
@@ -302,7 +313,8 @@ def apartment(rng, srng):
 
 
 def bathroom(rng, srng):
-    ctx = start(rng, srng, (1.5, 3.0), (1.8, 3.6), (2.3, 2.7), l_shape=0.1, windows=(0, 1), curtains=0.2, floor="tile", wall="tile")
+    ctx = start(rng, srng, (1.5, 3.0), (1.8, 3.6), (2.3, 2.7), l_shape=0.1, windows=(0, 1), curtains=0.2,
+                floor="tile", wall="tile")
     bath_core(ctx)
     if ctx.chance(0.25):
         cabinets_along(ctx, 1, h=(0.8, 2.0), w=(0.4, 0.8), d=(0.3, 0.45))
@@ -325,7 +337,8 @@ def bedroom(rng, srng):
 
 
 def library(rng, srng):
-    ctx = start(rng, srng, (6.0, 12.0), (5.0, 10.0), (2.6, 3.5), l_shape=0.3, doors=(1, 3), windows=(1, 3), floor="carpet")
+    ctx = start(rng, srng, (6.0, 12.0), (5.0, 10.0), (2.6, 3.5), l_shape=0.3, doors=(1, 3), windows=(1, 3),
+                floor="carpet")
     room = ctx.room
     store = ctx.chance(0.3)
     sh = (1.0, 1.5) if store else (1.5, 2.2)
@@ -364,7 +377,8 @@ def library(rng, srng):
 
 
 def classroom(rng, srng):
-    ctx = start(rng, srng, (6.0, 10.0), (5.5, 9.0), (2.7, 3.3), doors=(1, 2), windows=(1, 4), blinds=0.4, floor="carpet")
+    ctx = start(rng, srng, (6.0, 10.0), (5.5, 9.0), (2.7, 3.3), doors=(1, 2), windows=(1, 4), blinds=0.4,
+                floor="carpet")
     room = ctx.room
     front = int(rng.integers(4))  # the class faces this wall
     if ctx.chance(0.9):
@@ -412,10 +426,11 @@ def closet(rng, srng):
             spot = wall_spot(ctx, w, 0.55, 0.5)
             if spot is not None:
                 x, y = ctx.here(*spot, 0, 0)
-                ctx.s.box(x, y, ctx.u(0.7, 1.1), w, 0.55, ctx.u(0.6, 0.9), spot[2], f.CLOTHES, ctx.colour("any"),
-                          ctx.s.new_obj(), skip=("back",))
+                ctx.s.box(x, y, ctx.u(0.7, 1.1), w, 0.55, ctx.u(0.6, 0.9), spot[2], f.CLOTHES,
+                          ctx.colour("any"), ctx.s.new_obj(), skip=("back",))
                 if ctx.chance(0.7):
-                    ctx.s.box(x, y, 1.75, w, 0.4, 0.02, spot[2], f.SHELVES, ctx.colour("wood"), ctx.s.new_obj())
+                    ctx.s.box(x, y, 1.75, w, 0.4, 0.02, spot[2], f.SHELVES, ctx.colour("wood"),
+                              ctx.s.new_obj())
         elif kind == 1:
             h = min(ctx.u(1.5, 2.2), ctx.room.H - 0.1)
             along(ctx, f.bookshelf, w, 0.4, h, w, 0.4, h, label=f.SHELVES if ctx.chance(0.6) else f.BOOKSHELF,
@@ -430,7 +445,8 @@ def closet(rng, srng):
 
 
 def computer_cluster(rng, srng):
-    ctx = start(rng, srng, (5.0, 10.0), (4.5, 8.0), (2.5, 3.2), doors=(1, 2), windows=(0, 2), blinds=0.4, floor="carpet")
+    ctx = start(rng, srng, (5.0, 10.0), (4.5, 8.0), (2.5, 3.2), doors=(1, 2), windows=(0, 2), blinds=0.4,
+                floor="carpet")
     room = ctx.room
     station = ctx.u(0.8, 1.1)
     colour, chair_col = ctx.colour("wood"), ctx.colour("chair")
@@ -471,7 +487,8 @@ def _stations(ctx: Ctx, cx, cy, yaw, n, station, d, chair_col):
         ctx.s.box(mx, my, 0.75, 0.1, 0.1, 0.1, yaw, f.OTHERPROP, ctx.colour("metal") * 0.4, ctx.s.new_obj())
         if ctx.chance(0.5):
             px, py = ctx.here(cx, cy, yaw, lx + station * 0.3, -d / 2 + 0.25)
-            ctx.s.box(px, py, 0.0, 0.2, 0.45, 0.45, yaw, f.OTHERPROP, ctx.colour("metal") * 0.4, ctx.s.new_obj())
+            ctx.s.box(px, py, 0.0, 0.2, 0.45, 0.45, yaw, f.OTHERPROP, ctx.colour("metal") * 0.4,
+                      ctx.s.new_obj())
         x, y = ctx.here(cx, cy, yaw, lx, d / 2 + 0.35)
         f.chair(ctx, x, y, yaw + np.pi, "office", chair_col)
 
@@ -529,7 +546,8 @@ def copy_room(rng, srng):
 
 
 def dining_room(rng, srng):
-    ctx = start(rng, srng, (3.0, 6.0), (3.0, 6.0), (2.4, 3.0), doors=(1, 2), windows=(1, 2), curtains=0.5, floor="timber")
+    ctx = start(rng, srng, (3.0, 6.0), (3.0, 6.0), (2.4, 3.0), doors=(1, 2), windows=(1, 2), curtains=0.5,
+                floor="timber")
     table_set(ctx, w=(1.3, 2.4), d=(0.8, 1.1), round_=0.3, spacing=ctx.u(0.6, 0.75))
     if ctx.chance(0.6):
         cabinets_along(ctx, 1, h=(0.8, 1.0), w=(1.2, 2.0), d=(0.4, 0.5))
@@ -560,7 +578,8 @@ def game_room(rng, srng):
                 ctx.s.box(*spot[:2], 0.0, w - 0.3, d - 0.3, h - 0.1, spot[2], f.TABLE, ctx.colour("wood"),
                           ctx.s.new_obj(), solid=True)
     for _ in range(ctx.n(0, 3)):
-        along(ctx, f.machine, 0.75, 0.8, 1.9, 0.75, 0.8, ctx.u(1.6, 1.9), colour=ctx.colour("any"), reserve=0.6)
+        along(ctx, f.machine, 0.75, 0.8, 1.9, 0.75, 0.8, ctx.u(1.6, 1.9), colour=ctx.colour("any"),
+              reserve=0.6)
     if ctx.chance(0.5):
         seating(ctx, coffee=0.4, arm=0.3)
     if ctx.chance(0.5):
@@ -576,7 +595,8 @@ def game_room(rng, srng):
 
 
 def gym(rng, srng):
-    ctx = start(rng, srng, (5.0, 12.0), (5.0, 10.0), (2.6, 3.5), doors=(1, 2), windows=(0, 3), floor="concrete")
+    ctx = start(rng, srng, (5.0, 12.0), (5.0, 10.0), (2.6, 3.5), doors=(1, 2), windows=(0, 3),
+                floor="concrete")
     for _ in range(ctx.n(1, 5)):
         spot = wall_spot(ctx, 0.9, 2.0, 1.4, reserve=0.4) if ctx.chance(0.6) else \
             ctx.room.free_spot(ctx.rng, 0.9, 2.0, margin=0.3)
@@ -589,7 +609,8 @@ def gym(rng, srng):
     for _ in range(ctx.n(0, 3)):
         spot = ctx.room.free_spot(ctx.rng, 1.0, 2.0, margin=0.1)
         if spot is not None:
-            ctx.s.box(*spot[:2], 0.0, 1.0, 2.0, 0.03, spot[2], f.OTHERPROP, ctx.colour("fabric"), ctx.s.new_obj())
+            ctx.s.box(*spot[:2], 0.0, 1.0, 2.0, 0.03, spot[2], f.OTHERPROP, ctx.colour("fabric"),
+                      ctx.s.new_obj())
     for _ in range(ctx.n(0, 2)):
         w = ctx.u(1.0, 2.0)
         along(ctx, f.bookshelf, w, 0.5, 1.2, w, 0.5, ctx.u(0.8, 1.3), label=f.OTHERFURN, books=0.0)
@@ -605,7 +626,7 @@ def gym(rng, srng):
 def hallway(rng, srng):
     w = float(rng.uniform(1.3, 2.4))
     if rng.random() < 0.35:  # an L-shaped corridor
-        a, b = float(rng.uniform(4.0, 11.0)), float(rng.uniform(2.5, 7.0))
+        a, b = float(rng.uniform(max(4.0, w + 2.5), 11.0)), float(rng.uniform(w + 2.0, 8.0))
         right, top = rng.random() < 0.5, rng.random() < 0.5
         nx, ny = b - w, a - w
         x0, y0 = (b - nx if right else 0.0), (a - ny if top else 0.0)
@@ -621,7 +642,8 @@ def hallway(rng, srng):
     if ctx.chance(0.3):
         cabinets_along(ctx, ctx.n(1, 3), h=(0.8, 1.9), d=(0.35, 0.5))
     if ctx.chance(0.2):
-        along(ctx, f.machine, 1.0, 0.12, 0.6, 1.0, 0.12, 0.5, z0=0.1, colour=ctx.colour("ceramic"), reserve=0.0)
+        along(ctx, f.machine, 1.0, 0.12, 0.6, 1.0, 0.12, 0.5, z0=0.1, colour=ctx.colour("ceramic"),
+              reserve=0.0)
     if ctx.chance(0.15):
         along(ctx, f.bookshelf, 1.0, 0.35, 1.5, 1.0, 0.35, 1.4)
     if ctx.chance(0.1):
@@ -632,7 +654,8 @@ def hallway(rng, srng):
 
 
 def kitchen(rng, srng):
-    ctx = start(rng, srng, (2.4, 5.0), (2.4, 5.5), (2.4, 2.8), l_shape=0.15, doors=(1, 2), windows=(0, 2), floor="tile")
+    ctx = start(rng, srng, (2.4, 5.0), (2.4, 5.5), (2.4, 2.8), l_shape=0.15, doors=(1, 2), windows=(0, 2),
+                floor="tile")
     kitchen_core(ctx, runs=(1, 3))
     if ctx.chance(0.25):
         w = ctx.u(1.2, 2.0)
@@ -688,7 +711,8 @@ def laundry_room(rng, srng):
 def living_room(rng, srng):
     lounge = rng.random() < 0.25
     size = ((6.0, 10.0), (5.0, 8.0)) if lounge else ((3.5, 7.0), (3.5, 6.5))
-    ctx = start(rng, srng, *size, (2.4, 3.0), l_shape=0.2, doors=(1, 2), windows=(1, 3), curtains=0.6, floor="timber")
+    ctx = start(rng, srng, *size, (2.4, 3.0), l_shape=0.2, doors=(1, 2), windows=(1, 3), curtains=0.6,
+                floor="timber")
     living_core(ctx, groups=ctx.n(2, 3) if lounge else 1, free=None)
     if ctx.chance(0.2):
         table_set(ctx, w=(1.2, 1.8), d=(0.8, 1.0))
@@ -700,7 +724,7 @@ def living_room(rng, srng):
 
 def lobby(rng, srng):
     ctx = start(rng, srng, (6.0, 14.0), (5.0, 11.0), (2.7, 4.0), l_shape=0.4, doors=(2, 5),
-                door_width=None, windows=(1, 4), floor="tile")
+                windows=(1, 4), floor="tile")
     if ctx.chance(0.5):
         f.door(ctx, width=ctx.u(1.5, 2.0))
     for _ in range(ctx.n(1, 3)):
@@ -732,7 +756,8 @@ def lobby(rng, srng):
 def office(rng, srng):
     open_plan = rng.random() < 0.2
     size = ((5.5, 10.0), (5.0, 8.0)) if open_plan else ((2.5, 5.5), (2.5, 5.5))
-    ctx = start(rng, srng, *size, (2.4, 3.0), l_shape=0.1, doors=(1, 2), windows=(0, 2), blinds=0.4, floor="carpet")
+    ctx = start(rng, srng, *size, (2.4, 3.0), l_shape=0.1, doors=(1, 2), windows=(0, 2), blinds=0.4,
+                floor="carpet")
     if open_plan:
         for _ in range(ctx.n(2, 4)):
             dw, dd = ctx.u(1.2, 1.6), ctx.u(0.7, 0.8)
@@ -813,8 +838,8 @@ def stairs(rng, srng):
     if u_turn:
         z = n * rise
         cx, cy = xy(landing + 0.45, other / 2)
-        ctx.s.box(cx, cy, z - 0.1, *xy(0.9, other - 0.1), 0.1, 0.0, f.FLOOR_ID if ctx.chance(0.5) else f.OTHERSTRUCT,
-                  col, obj)
+        label = f.FLOOR_ID if ctx.chance(0.5) else f.OTHERSTRUCT
+        ctx.s.box(cx, cy, z - 0.1, *xy(0.9, other - 0.1), 0.1, 0.0, label, col, obj)
         room.occupy(footprint(cx, cy, *xy(0.9, other - 0.1), 0.0))
     if ctx.chance(0.2):
         cabinets_along(ctx, 1, h=(0.8, 1.5))
@@ -904,7 +929,4 @@ RECIPES = {
 
 
 def build(scene_type: int, rng: np.random.Generator, srng: np.random.Generator) -> Ctx:
-    ctx = RECIPES[scene_type](rng, srng)
-    if not hasattr(ctx, "fragment"):
-        ctx.fragment = False
-    return ctx
+    return RECIPES[scene_type](rng, srng)

@@ -55,8 +55,11 @@ def _field(rng: np.random.Generator, xyz: np.ndarray, waves: int = 3, wavelength
 
 
 def capture(ctx: Ctx, rng: np.random.Generator, scale: float = 1.0) -> Capture:
+    """One visit. ``rng`` draws what the visit is (effort, coverage, holes, lighting, pose), a
+    stream seeded from it draws the points, so ``scale`` changes the density of the same scan."""
     room = ctx.room
     prims = ctx.s.finish()
+    prng = np.random.default_rng(rng.integers(2**63))
     area = prims.area() * prims.weight
     role = prims.role
 
@@ -66,7 +69,7 @@ def capture(ctx: Ctx, rng: np.random.Generator, scale: float = 1.0) -> Capture:
     density = rng.uniform(700, 1400)  # points per m^2 before thinning
     target = np.clip(density * area[role != CEILING].sum(), MIN_POINTS, MAX_POINTS) * scale
     n = max(200, int(target / 0.7))  # thinning below keeps about 70 %
-    pts = sample(prims, weights, n, rng)
+    pts = sample(prims, weights, n, prng)
     xyz, prim = pts.xyz, pts.prim
     prole = role[prim]
     keep = np.ones(n, bool)
@@ -82,24 +85,22 @@ def capture(ctx: Ctx, rng: np.random.Generator, scale: float = 1.0) -> Capture:
     top = room.H * np.where(rng.random(n_walls) < 0.6, rng.uniform(0.55, 0.95, n_walls), 1.0)
     gap0 = rng.uniform(0, 1, n_walls)
     gap_len = np.where(rng.random(n_walls) < 0.3, rng.uniform(0.1, 0.6, n_walls), 0.0)
-    s = pts.s
-    in_gap = (s >= gap0[group]) & (s <= gap0[group] + gap_len[group])
+    in_gap = (pts.s >= gap0[group]) & (pts.s <= gap0[group] + gap_len[group])
     keep &= ~(walls & ((xyz[:, 2] > top[group]) | in_gap))
     ceiling = np.flatnonzero(prole == CEILING)
     keep[ceiling[_field(rng, xyz[ceiling]) < 0]] = False
 
     # Holes (unseen or reflective patches), partial coverage, uneven density.
     k = rng.poisson(2 + room.area / 6)
-    keep &= ~_in_balls(xyz, xyz[rng.integers(0, n, k)], rng.uniform(0.1, 0.6, k))
-    fragment = getattr(ctx, "fragment", False)
-    if fragment or rng.random() < 0.5:
-        theta = rng.uniform(0, 2 * np.pi)
+    keep &= ~_in_balls(xyz, sample(prims, weights, k, rng).xyz, rng.uniform(0.1, 0.6, k))
+    theta = rng.uniform(0, 2 * np.pi)
+    lost = rng.uniform(0.3, 0.65) if ctx.fragment else rng.uniform(0.03, 0.25) * (rng.random() < 0.5)
+    if lost > 0:
         proj = xyz[:, :2] @ np.array([np.cos(theta), np.sin(theta)])
-        lost = rng.uniform(0.3, 0.65) if fragment else rng.uniform(0.03, 0.25)
         keep &= proj < np.quantile(proj, 1 - lost)
-    keep &= rng.random(n) < np.clip(0.65 + 0.35 * _field(rng, xyz, 4, (1.0, 5.0)), 0.15, 1.0)
+    keep &= prng.random(n) < np.clip(0.65 + 0.35 * _field(rng, xyz, 4, (1.0, 5.0)), 0.15, 1.0)
     if not keep.any():
-        keep[rng.integers(n)] = True
+        keep[0] = True
     xyz, prim, normal = xyz[keep], prim[keep], pts.normal[keep]
     n = len(xyz)
 
@@ -109,28 +110,27 @@ def capture(ctx: Ctx, rng: np.random.Generator, scale: float = 1.0) -> Capture:
     unlabelled = objs[rng.random(len(objs)) < 0.04]
     label[np.isin(prims.obj[prim], unlabelled) & (prims.role[prim] == OBJECT)] = 0
     k = rng.poisson(2)
-    label[_in_balls(xyz, xyz[rng.integers(0, n, k)], rng.uniform(0.2, 0.8, k))] = 0
+    label[_in_balls(xyz, sample(prims, weights, k, rng).xyz, rng.uniform(0.2, 0.8, k))] = 0
 
     # Colour: base colour, shading by surface orientation, uneven illumination, white balance.
     shade = 0.6 + 0.4 * np.abs(normal @ ctx.light)
     illum = rng.uniform(0.9, 1.1) * (1 + 0.1 * _field(rng, xyz, 2, (2.0, 8.0)))
     balance = 1 + rng.normal(0, 0.03, 3)
-    rgb = prims.colour[prim] * (shade * illum)[:, None] * balance + rng.normal(0, 0.025, (n, 3))
+    rgb = prims.colour[prim] * (shade * illum)[:, None] * balance + prng.normal(0, 0.025, (n, 3))
     rgb = np.clip(rgb * 255 + 0.5, 0, 255).astype(np.uint8)
 
     # Depth noise with a heavy tail, and a few stray points.
     sigma = rng.uniform(0.002, 0.01)
-    xyz = xyz + rng.normal(0, sigma, (n, 3)) * np.where(rng.random(n) < 0.03, 4.0, 1.0)[:, None]
-    stray = rng.random(n) < 0.001
+    xyz = xyz + prng.normal(0, sigma, (n, 3)) * np.where(prng.random(n) < 0.03, 4.0, 1.0)[:, None]
+    stray = prng.random(n) < 0.001
     if stray.any():
-        lo, hi = xyz.min(0), xyz.max(0)
-        xyz[stray] = rng.uniform(lo, hi, (int(stray.sum()), 3))
+        xyz[stray] = prng.uniform(xyz.min(0), xyz.max(0), (int(stray.sum()), 3))
         label[stray] = 0
 
     # The sensor's frame: a random yaw about z and a random offset.
     yaw = rng.uniform(0, 2 * np.pi)
-    c, s_ = np.cos(yaw), np.sin(yaw)
+    c, s = np.cos(yaw), np.sin(yaw)
     pose = np.eye(4)
-    pose[:3, :3] = [[c, -s_, 0], [s_, c, 0], [0, 0, 1]]
+    pose[:3, :3] = [[c, -s, 0], [s, c, 0], [0, 0, 1]]
     pose[:3, 3] = [rng.uniform(-3, 6), rng.uniform(-3, 6), rng.uniform(-0.3, 1.5)]
     return Capture(xyz=xyz, rgb=rgb, label=label.astype(np.uint16), pose=pose)

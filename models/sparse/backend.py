@@ -36,9 +36,9 @@ def get_backend() -> str:
 
 def _spconv():
     try:
+        from spconv.constants import ALL_WEIGHT_IS_KRSC, FILTER_HWIO
         from spconv.core import ConvAlgo
         from spconv.pytorch import functional
-        from spconv.pytorch.constants import ALL_WEIGHT_IS_KRSC, FILTER_HWIO
     except ImportError as e:
         raise ImportError("the spconv backend needs spconv 2.x (pip install spconv-cu12x)") from e
     return functional, ConvAlgo, ALL_WEIGHT_IS_KRSC, FILTER_HWIO

@@ -12,8 +12,8 @@ of each stride are kept sorted by key.
 Kernel maps are built in two ways, both without a hash table or a loop over sites:
 
 - search: ``searchsorted`` of the shifted keys of every output in the sorted input keys. Used
-  for small sets, for 5x5x5 or dilated submanifold kernels and for kernels wider than two
-  strides.
+  for small sets, for 5x5x5 or dilated submanifold kernels and for strided kernels reaching
+  further than the neighbouring coarse sites.
 - hierarchy: the 3x3x3 neighbours of a site lie in the 2x2x2 blocks (parents) next to its
   own block, so a site's neighbour table is two gathers through the parent's neighbour table
   and the parents' children tables; likewise every strided map with a kernel reaching at most
@@ -27,8 +27,8 @@ import itertools
 import torch
 from torch import Tensor
 
-# Kernel reach plus output stride must stay below this many voxels (ResNet14's conv5, k3 s3
-# at stride 64, reaches 256); radix**3 * batch stays far below 2**63 for room-sized scenes.
+# Strides and searched kernel reaches must stay below this many voxels (ResNet14's conv5, k3
+# s3 at stride 64, reaches 256); radix**3 * batch stays far below 2**63 for room-sized scenes.
 PAD = 2048
 # Sets up to this size get their neighbour table by search; larger ones from their parents.
 SEARCH_BELOW = 4096
@@ -61,7 +61,7 @@ class KernelMap:
 
     Two views of the same map, each made from the other on first use:
     - pairs (``in_idx``, ``out_idx``, int64), concatenated offset after offset with ``counts``
-      per offset, ascending output rows within an offset (the per-offset convolution);
+      per offset (the per-offset convolution);
     - ``table``, (K, N_out), the input row or ``n_in`` where there is none (im2col, spconv).
     Within one offset every input and every output row occurs at most once. ``identity``
     marks the offset whose pairs are (i, i) for all rows (the centre of a submanifold
@@ -214,6 +214,8 @@ class CoordinateManager:
         if key not in self._tables:
             if out_stride % stride:
                 raise ValueError(f"stride {out_stride} is not a multiple of {stride}")
+            if out_stride >= PAD:  # quantised sites must stay inside the key padding
+                raise ValueError(f"stride {out_stride} exceeds the key padding {PAD}")
             c = self.coords(stride)
             q = self.key(torch.cat([c[:, :1], torch.div(c[:, 1:], out_stride, rounding_mode="floor") * out_stride], 1))
             if out_stride in self._keys:  # made from another stride: same sites, find the rows
@@ -279,9 +281,6 @@ class CoordinateManager:
 
     def _build(self, in_stride: int, out_stride: int, kernel_size: int, dilation: int) -> KernelMap:
         offsets = kernel_offsets(kernel_size, self.device) * dilation
-        reach = (int(offsets.abs().max()) + 1) * in_stride + out_stride
-        if reach >= PAD:
-            raise ValueError(f"kernel reach {reach} voxels exceeds the key padding {PAD}")
         n_in = self.size(in_stride)
         if in_stride == out_stride:
             centre = len(offsets) // 2
@@ -300,6 +299,9 @@ class CoordinateManager:
 
     def _search_table(self, in_stride: int, out_stride: int, offsets: Tensor) -> Tensor:
         """(K, N_out) table by searchsorted of each output's shifted keys in the input keys."""
+        reach = int(offsets.abs().max()) * in_stride + out_stride
+        if reach >= PAD:
+            raise ValueError(f"kernel reach {reach} voxels exceeds the key padding {PAD}")
         keys_in, keys_out = self._keys[in_stride], self._keys[out_stride]
         n_in, n_out = len(keys_in), len(keys_out)
         deltas = self.offset_keys(offsets * in_stride)

@@ -11,7 +11,8 @@ Two schedules of the same sum:
 - im2col, for a single input channel (the xyz-only stem): one (N_out, K) matrix of each
   output's inputs (zero where a neighbour is missing) and one matmul, because K rank-1
   products and K scatters of C_out-wide rows cost more than one flat gather of K scalars per
-  output. (With 3 channels the row gather loses that advantage: measured in bench_sparse.)
+  output (2x faster on the stem of a 5 cm room batch; with 3 channels the row gather made
+  it 2x slower instead, so colour takes the per-offset schedule).
 """
 from __future__ import annotations
 
@@ -117,11 +118,10 @@ def sparse_conv(feats: Tensor, weight: Tensor, kmap: KernelMap) -> Tensor:
 
 
 def sparse_max_pool(feats: Tensor, kmap: KernelMap) -> Tensor:
-    """Max over each output's inputs (every output site has at least one by construction)."""
-    ins, outs = kmap.in_idx, kmap.out_idx
-    src = feats.index_select(0, ins)
-    out = feats.new_full((kmap.n_out, feats.shape[1]), float("-inf"))
-    return out.scatter_reduce(0, outs[:, None].expand_as(src), src, reduce="amax", include_self=False)
+    """Max over each output's inputs; 0 at an output no input reaches (kernel smaller than stride)."""
+    src = feats.index_select(0, kmap.in_idx)
+    out = feats.new_zeros(kmap.n_out, feats.shape[1])  # include_self=False: kept only where empty
+    return out.scatter_reduce(0, kmap.out_idx[:, None].expand_as(src), src, reduce="amax", include_self=False)
 
 
 def sparse_avg_pool(feats: Tensor, kmap: KernelMap) -> Tensor:

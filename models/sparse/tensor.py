@@ -44,18 +44,6 @@ class SparseTensor:
         """The same sites with other features (the output of a pointwise layer)."""
         return SparseTensor(feats, self.stride, self.manager)
 
-    def dense(self, shape: tuple[int, int, int] | None = None) -> Tensor:
-        """(B, C, X, Y, Z) grid in units of the stride, origin at 0 (for tests and debugging)."""
-        c = self.coords
-        grid = torch.div(c[:, 1:], self.stride, rounding_mode="floor")
-        if len(c) and bool((grid < 0).any()):
-            raise ValueError("dense() needs non-negative coordinates")
-        if shape is None:
-            shape = tuple(int(v) + 1 for v in grid.max(0).values.tolist()) if len(c) else (1, 1, 1)
-        out = self.feats.new_zeros(self.batch_size, self.num_channels, *shape)
-        out[c[:, 0], :, grid[:, 0], grid[:, 1], grid[:, 2]] = self.feats
-        return out
-
 
 def voxelize(coords: Tensor, feats: Tensor, batch_size: int | None = None) -> tuple[SparseTensor, Tensor]:
     """Sites of integer points ``coords`` (P, 4) = [b, i, j, k]; features averaged per voxel.

@@ -244,3 +244,18 @@ def test_empty_batch_passes_through():
     out = SparseConv3d(3, 4, 3, stride=2)(SubmanifoldConv3d(3, 3, 3)(x))
     assert out.feats.shape == (0, 4)
     assert GlobalAvgPool()(out).shape == (2, 4) and GlobalMaxPool()(out).abs().sum() == 0
+
+
+def test_backend_switch_defaults_to_torch_and_is_guarded():
+    from models.sparse import backend
+
+    assert backend.get_backend() == "torch"
+    with pytest.raises(ValueError):
+        backend.set_backend("minkowski")
+    try:
+        import spconv  # noqa: F401
+    except ImportError:
+        with pytest.raises(ImportError):
+            backend.set_backend("spconv")
+        assert backend.get_backend() == "torch"
+    assert not backend.use_spconv(torch.zeros(1, 1))  # CPU features never leave the torch path

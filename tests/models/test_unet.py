@@ -66,7 +66,7 @@ def test_each_kernel_map_is_built_once_per_forward(monkeypatch):
     original = CoordinateManager._build
     monkeypatch.setattr(CoordinateManager, "_build", lambda self, *key: built.append(key) or original(self, *key))
     net = Res16UNet34C(in_channels=0)
-    scene, semantic = net(room_batch(batch_size=1, points=800, voxel_size=0.1))
+    scene, semantic = net(room_batch(batch_size=2, points=800, voxel_size=0.1))
     (scene.sum() + semantic.sum()).backward()
     assert len(built) == len(set(built))
     # The four transposed convs reuse the k2 s2 maps of the four down convs.

@@ -1,0 +1,28 @@
+"""Keep freed memory in the process instead of returning it to the OS (glibc only).
+
+A training step allocates and frees the same few hundred MB-sized activations every step. glibc
+serves allocations above 32 MB with fresh ``mmap`` pages and unmaps them on free, so each step
+pays a page fault (and a kernel zeroing) per 4 KB of activation: on CPU that is a third of
+PointNet++'s step time. Disabling ``mmap`` for large blocks and heap trimming makes the second
+and later steps reuse the pages the first step faulted in. The same effect as
+``MALLOC_MMAP_MAX_=0 MALLOC_TRIM_THRESHOLD_=...`` in the environment, or jemalloc/tcmalloc.
+The cost: the process keeps its peak memory until it exits.
+"""
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+
+_M_TRIM_THRESHOLD = -1
+_M_MMAP_MAX = -4
+
+
+def retain_freed_memory() -> bool:
+    """Apply the setting to this process; False where the C library is not glibc."""
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        mallopt = libc.mallopt
+    except (OSError, AttributeError):
+        return False
+    mallopt.argtypes, mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
+    return bool(mallopt(_M_MMAP_MAX, 0)) and bool(mallopt(_M_TRIM_THRESHOLD, 2**31 - 1))
