@@ -166,18 +166,18 @@ def bench_unet(batch_size: int, points: int, repeats: int) -> dict:
 
 
 def _map_time(net: ResNet14, batch: SceneBatch, repeats: int) -> tuple[float, float]:
-    """Voxelisation plus every kernel map a ResNet14 forward builds, in the order it builds them."""
-    probe, _ = sparse_input(batch)
-    with torch.no_grad():
-        net.pool(net.conv5(net.stages(net.stem(probe))))
-    keys = list(probe.manager._maps)
+    """Voxelisation plus every kernel map of a ResNet14 forward: a forward on a fresh batch
+    minus one on sites whose maps are already cached (so each map is built in the form the
+    convolution reads it)."""
+    def trunk(x):
+        with torch.no_grad():
+            net.pool(net.conv5(net.stages(net.stem(x))))
 
-    def build():
-        x, _ = sparse_input(batch)
-        for key in keys:
-            x.manager.kernel_map(*key).pairs()
-
-    return best_of({"maps": build}, repeats)["maps"]
+    cached, _ = sparse_input(batch)
+    net.eval()  # batch statistics must not drift between the two
+    secs = best_of({"fresh": lambda: trunk(sparse_input(batch)[0]), "cached": lambda: trunk(cached)}, repeats)
+    net.train()
+    return secs["fresh"][0] - secs["cached"][0], secs["fresh"][1] - secs["cached"][1]
 
 
 def report(args) -> None:

@@ -46,6 +46,14 @@ class SceneClassifier(LightningModule):
         self._outputs: dict[str, list] = {"val": [], "test": []}
         self.last_predictions: dict[str, list] = {}  # stage -> rows of the last finished epoch
 
+    # The resolved model and input settings, set by the CLI and stored in every checkpoint, so a
+    # checkpoint alone rebuilds its model (``scenebench classify``) without pickled objects.
+    scenebench_config: dict | None = None
+
+    def on_save_checkpoint(self, checkpoint: dict) -> None:
+        if self.scenebench_config is not None:
+            checkpoint["scenebench"] = self.scenebench_config
+
     def forward(self, batch: SceneBatch) -> Tensor:
         return self.head(self.backbone(batch))
 

@@ -1,0 +1,101 @@
+"""``scenebench classify SCAN --checkpoint CKPT``: the scene type of one new scan (robot use).
+
+The checkpoint carries its model and input settings (``scenebench`` entry, plain data), so
+it is loaded with ``torch.load(weights_only=True)``: no pickled code from the file runs.
+"""
+from __future__ import annotations
+
+import importlib
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from benchmark.errors import UsageError
+from datamodules.batch import collate
+from datamodules.scannet import IGNORE, SCENE_TYPES, ScanError, read_scan
+
+
+def _instantiate(spec: dict):
+    module, name = spec["class_path"].rsplit(".", 1)
+    if module.split(".")[0] != "models":  # a checkpoint names classes: only our own may be built
+        raise UsageError(f"checkpoint names class {spec['class_path']!r} outside the models package")
+    cls = getattr(importlib.import_module(module), name)
+    args = dict(spec.get("init_args") or {})
+    for k, v in args.items():
+        if isinstance(v, dict) and "class_path" in v:
+            args[k] = _instantiate(v)
+    return cls(**args)
+
+
+def load_model(checkpoint: Path):
+    if not checkpoint.is_file():
+        raise UsageError(f"{checkpoint}: no such checkpoint")
+    try:
+        ckpt = torch.load(checkpoint, map_location="cpu", weights_only=True)
+    except Exception as e:  # noqa: BLE001 - any unreadable file is the same fault for the user
+        raise UsageError(f"{checkpoint}: not a readable checkpoint ({type(e).__name__})") from None
+    cfg = ckpt.get("scenebench")
+    if not cfg:
+        raise UsageError(f"{checkpoint}: not a scenebench checkpoint (no model settings inside)")
+    model = _instantiate(cfg["model"])
+    model.load_state_dict(ckpt["state_dict"])
+    return model.eval(), cfg["data"]
+
+
+def read_any(path: Path) -> tuple[np.ndarray, np.ndarray | None, str]:
+    """(xyz, rgb or None, name) from a ScanNet scan folder, a ScanNet mesh inside one, or any PLY."""
+    if path.is_dir():
+        scan = read_scan(path)
+        return scan.xyz, scan.rgb, scan.scene_id
+    if not path.is_file():
+        raise UsageError(f"{path}: no such file")
+    if path.name == f"{path.parent.name}_vh_clean_2.ply":  # inside a ScanNet folder: use its .txt too
+        scan = read_scan(path.parent)
+        return scan.xyz, scan.rgb, scan.scene_id
+    from plyfile import PlyData
+
+    try:
+        v = PlyData.read(str(path))["vertex"].data
+    except Exception as e:  # noqa: BLE001
+        raise ScanError(f"{path}: not a readable PLY file ({type(e).__name__}: {e})") from None
+    names = v.dtype.names
+    if not {"x", "y", "z"} <= set(names):
+        raise ScanError(f"{path}: vertex properties x, y, z missing")
+    xyz = np.stack([v["x"], v["y"], v["z"]], 1).astype(np.float32)
+    rgb = np.stack([v[c] for c in ("red", "green", "blue")], 1).astype(np.uint8) \
+        if {"red", "green", "blue"} <= set(names) else None
+    if len(xyz) == 0 or not np.isfinite(xyz).all():
+        raise ScanError(f"{path}: empty cloud or non-finite coordinates")
+    return xyz, rgb, path.stem
+
+
+def model_input(xyz: np.ndarray, rgb: np.ndarray | None, data: dict, name: str) -> dict:
+    from datamodules.datamodule import voxelize_random
+    from datamodules.sampling import fps_order
+
+    if data.get("use_color") and rgb is None:
+        raise UsageError(f"{name}: the model needs colour, the scan has none (use an xyz model)")
+    if data.get("input") == "voxels":
+        idx = voxelize_random(xyz, float(data["voxel_size"]), np.random.default_rng(0))
+    elif data.get("num_points") and data["num_points"] < len(xyz):
+        idx = fps_order(xyz, int(data["num_points"]))
+    else:
+        idx = np.arange(len(xyz))
+    feats = (rgb[idx].astype(np.float32) / 255 - 0.5) if data.get("use_color") else np.zeros((len(idx), 0), np.float32)
+    return {"xyz": xyz[idx], "feats": feats, "sem": np.full(len(idx), IGNORE), "label": IGNORE, "scene_id": name,
+            "voxel_size": float(data["voxel_size"]) if data.get("input") == "voxels" else None}
+
+
+def classify_scan(path: Path, checkpoint: Path, top: int = 3) -> list[str]:
+    model, data = load_model(checkpoint)
+    xyz, rgb, name = read_any(path)
+    batch = collate([model_input(xyz, rgb, data, name)])
+    with torch.no_grad():
+        out = model(batch)
+        logits = out[0] if isinstance(out, tuple) else out
+        probs = logits.softmax(1)[0]
+    order = torch.argsort(probs, descending=True)[:top].tolist()
+    lines = [f"{name}: {SCENE_TYPES[order[0]]}"]
+    lines += [f"  {i + 1:2d} {SCENE_TYPES[i]:<26s} {probs[i]:.3f}" for i in order]
+    return lines
