@@ -418,18 +418,6 @@ def evaluate_baseline(name: str, data: dict, seed: int, params: dict | None = No
 
 
 # --- MLflow ------------------------------------------------------------------------------------------
-def _experiment_id(client, name: str) -> str:
-    from mlflow.exceptions import MlflowException
-
-    exp = client.get_experiment_by_name(name)
-    if exp is not None:
-        return exp.experiment_id
-    try:
-        return client.create_experiment(name)
-    except MlflowException:  # created by a concurrent runner in between
-        return client.get_experiment_by_name(name).experiment_id
-
-
 def _log_evaluation(client, run_id: str, ev: Evaluation, tmp: Path, suffix: str = "") -> None:
     from benchmark.provenance import predictions_frame
 
@@ -511,7 +499,8 @@ def run_baseline(spec, data_root: Path) -> str:
     """
     from mlflow.tracking import MlflowClient
 
-    from benchmark.provenance import config_hash, data_fingerprint, environment_tags, git_state, tracking_uri
+    from benchmark.provenance import (config_hash, data_fingerprint, environment_tags, experiment_id, git_state,
+                                      tracking_uri)
 
     params = dict(spec.params or {})
     data = data_settings(spec.profile, Path(data_root), spec.overrides, params.pop("data", None))
@@ -525,7 +514,7 @@ def run_baseline(spec, data_root: Path) -> str:
             "stage": "baseline", "params_m": "-", "baseline": spec.baseline, "method": spec.method,
             "input": spec.input, **environment_tags()}
     client = MlflowClient(tracking_uri())
-    run = client.create_run(_experiment_id(client, spec.experiment), run_name=spec.row, tags=tags)
+    run = client.create_run(experiment_id(client, spec.experiment), run_name=spec.row, tags=tags)
     run_id = run.info.run_id
     try:
         client.log_text(run_id, yaml.safe_dump({"baseline": spec.baseline, "params": params, "data": data},

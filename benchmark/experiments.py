@@ -42,6 +42,10 @@ class RunSpec:
     params: dict = field(default_factory=dict)
 
     @property
+    def is_evaluation(self) -> bool:
+        return "source" in self.params
+
+    @property
     def config_paths(self) -> list[Path]:
         base = configs_dir()
         paths = [base / "profile" / f"{self.profile}.yaml"]
@@ -60,6 +64,8 @@ class RunSpec:
                              self.baseline, self.params], sort_keys=True).encode())
         for p in self.config_paths:
             h.update(p.read_bytes())
+        if self.is_evaluation:  # a retrained source model makes its evaluations new runs too
+            h.update(source_spec(self).run_key.encode())
         return h.hexdigest()[:16]
 
 
@@ -71,17 +77,52 @@ def load_experiment(name: str) -> dict:
     return yaml.safe_load(path.read_text())
 
 
+def _label(value) -> str:
+    return "full" if value is None else str(value)
+
+
 def run_specs(name: str, profile: str, seeds: str | None = None) -> list[RunSpec]:
+    """Every run of an experiment for a profile, in order.
+
+    An experiment lists ``rows``; ``vary`` (training runs: one per value of a row's
+    ``vary_key``) and ``evaluate`` (evaluation-only runs of the ``source`` experiment's trained
+    rows, one per value of ``evaluate.key``) expand them; values are given per profile.
+    """
     exp = load_experiment(name)
     seed_list = [int(s) for s in seeds.split(",")] if seeds else exp.get("seeds", {}).get(profile, [0])
+    if "source" in exp and not seeds:
+        seed_list = load_experiment(exp["source"]).get("seeds", {}).get(profile, [0])
+    mlflow_name = exp.get("mlflow_experiment", name)
     specs = []
     for r in exp["rows"]:
+        base = dict(row=r["row"], method=r["method"], input=r.get("input", ""), profile=profile,
+                    configs=r.get("configs", []), overrides=[str(o) for o in r.get("overrides", [])],
+                    baseline=r.get("baseline"), after=r.get("after", []), params=dict(r.get("params", {})))
         for s in seed_list:
-            specs.append(RunSpec(experiment=exp.get("mlflow_experiment", name), row=r["row"], method=r["method"],
-                                 input=r.get("input", ""), seed=s, profile=profile, configs=r.get("configs", []),
-                                 overrides=[str(o) for o in r.get("overrides", [])], baseline=r.get("baseline"),
-                                 after=r.get("after", []), params=r.get("params", {})))
+            if "vary" in exp:
+                for v in exp["vary"][profile]:
+                    specs.append(RunSpec(experiment=mlflow_name, seed=s, **{
+                        **base, "row": f"{r['row']}@{_label(v)}",
+                        "overrides": base["overrides"] + [f"--{r['vary_key']}", "null" if v is None else str(v)],
+                        "params": {**base["params"], "vary_key": r["vary_key"], "value": v, "base_row": r["row"]}}))
+            elif "evaluate" in exp:
+                key = exp["evaluate"]["key"]
+                for v in exp["evaluate"]["values"][profile]:
+                    specs.append(RunSpec(experiment=mlflow_name, seed=s, **{
+                        **base, "row": f"{r['row']}@{_label(v)}", "configs": [],
+                        "params": {**base["params"], "source": exp["source"], "source_row": r["row"], "key": key,
+                                   "value": v, "base_row": r["row"]}}))
+            else:
+                specs.append(RunSpec(experiment=mlflow_name, seed=s, **base))
     return specs
+
+
+def source_spec(spec: RunSpec) -> RunSpec:
+    """The training run whose model an evaluation-only run evaluates."""
+    for s in run_specs(spec.params["source"], spec.profile, str(spec.seed)):
+        if s.row == spec.params["source_row"]:
+            return s
+    raise UsageError(f"experiment {spec.params['source']} has no row {spec.params['source_row']!r}")
 
 
 # --- MLflow look-ups -------------------------------------------------------------------------
@@ -150,6 +191,28 @@ def _train(spec: RunSpec, data_root: Path, devices: str | None) -> bool:
     return ok
 
 
+def _evaluate(spec: RunSpec, data_root: Path) -> bool:
+    """Evaluation-only run: the finished source run's best checkpoint on edited evaluation scenes."""
+    from benchmark.baselines import data_settings
+    from benchmark.evaluate import evaluate_checkpoint, log_evaluation_run
+
+    src = finished_run(source_spec(spec))
+    if src is None:
+        return False
+    ckpt = Path(src.data.tags["run_dir"]) / "best.ckpt"
+    data = data_settings(spec.profile, data_root)
+    data.pop("synth", None)
+    variant = {spec.params["key"].split(".", 1)[1]: spec.params["value"]}
+    print(f"[{spec.experiment}] evaluating {spec.params['source_row']} with {variant} seed {spec.seed}", flush=True)
+    try:
+        [(metrics, rows)] = evaluate_checkpoint(ckpt, data, [variant])
+        log_evaluation_run(spec, variant, metrics, rows, src, data_root)
+    except Exception as e:  # noqa: BLE001 - one failed run must not stop the others
+        print(f"[{spec.experiment}] {spec.row} seed {spec.seed}: FAILED: {type(e).__name__}: {e}", file=sys.stderr)
+        return False
+    return True
+
+
 def _baseline(spec: RunSpec, data_root: Path) -> bool:
     from benchmark.baselines import run_baseline
 
@@ -163,11 +226,18 @@ def _baseline(spec: RunSpec, data_root: Path) -> bool:
 
 
 def run_experiment(name: str, profile: str, data: str = "synthetic", scannet_root: str | None = None,
-                   seeds: str | None = None, devices: str | None = None, retries: int = 1) -> int:
+                   seeds: str | None = None, devices: str | None = None, retries: int = 1,
+                   only_rows: set[str] | None = None) -> int:
     from benchmark.tools import ensure_data
 
-    specs = run_specs(name, profile, seeds)
+    specs = [s for s in run_specs(name, profile, seeds) if only_rows is None or s.row in only_rows]
     data_root = ensure_data(profile, data, scannet_root)
+    exp = load_experiment(name)
+    if "source" in exp:  # the trained models come first (they are that experiment's runs)
+        rows = {s.params["source_row"] for s in specs}
+        status = run_experiment(exp["source"], profile, data, scannet_root, seeds, devices, retries, only_rows=rows)
+        if status:
+            return status
     pending = list(specs)
     failures: dict[str, int] = {}
     while pending:
@@ -183,7 +253,12 @@ def run_experiment(name: str, profile: str, data: str = "synthetic", scannet_roo
             with claim(spec) as mine:
                 if not mine or finished_run(spec) is not None:
                     continue  # another runner trains it: look again on the next pass
-                ok = _baseline(spec, data_root) if spec.baseline else _train(spec, data_root, devices)
+                if spec.is_evaluation:
+                    ok = _evaluate(spec, data_root)
+                elif spec.baseline:
+                    ok = _baseline(spec, data_root)
+                else:
+                    ok = _train(spec, data_root, devices)
             if ok:
                 pending.remove(spec)
                 progressed = True

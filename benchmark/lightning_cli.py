@@ -102,7 +102,7 @@ class SceneCLI(LightningCLI):
                 "run_dir": str(run_dir), "params_m": f"{sum(p.numel() for p in self.model.parameters()) / 1e6:.4f}",
                 **environment_tags()}
         logger.set_tags(tags)
-        data_keys = ("input", "num_points", "voxel_size", "use_color")
+        data_keys = ("input", "num_points", "voxel_size", "use_color", "voxel_num_points")
         self.model.scenebench_config = {"model": cfg["model"],
                                         "data": {k: cfg["data"].get(k) for k in data_keys}}
         logger.log_config(flatten({k: v for k, v in cfg.items() if k != "config"}),

@@ -30,6 +30,19 @@ def tracking_uri() -> str:
     return os.environ.get("MLFLOW_TRACKING_URI") or DEFAULT_TRACKING_URI
 
 
+def experiment_id(client, name: str) -> str:
+    """The MLflow experiment's id, created when missing (safe against a concurrent creator)."""
+    from mlflow.exceptions import MlflowException
+
+    exp = client.get_experiment_by_name(name)
+    if exp is not None:
+        return exp.experiment_id
+    try:
+        return client.create_experiment(name)
+    except MlflowException:
+        return client.get_experiment_by_name(name).experiment_id
+
+
 def config_hash(config: dict) -> str:
     """Hash of what determines a run's numbers (the seed is tagged separately)."""
     blob = json.dumps(config, sort_keys=True, default=str)

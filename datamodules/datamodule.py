@@ -86,7 +86,7 @@ class SceneDataset(Dataset):
         self._load = load_cached
         # Point inputs only ever need a prefix of the cached FPS order: keep just that in memory.
         self._prefix: list[dict] | None = None
-        if num_points is not None and voxel_size is None:
+        if num_points is not None:
             self._prefix = [self._read(i, prefix_only=True) for i in range(len(self.scene_ids))]
 
     def _read(self, i: int, prefix_only: bool = False) -> dict:
@@ -106,7 +106,7 @@ class SceneDataset(Dataset):
         # Evaluation draws do not depend on the epoch: the same scene is the same input every time.
         rng = np.random.default_rng([self.seed, epoch if self.train else 0, i, int(self.train)])
         scene = self._prefix[i] if self._prefix is not None else self._read(i)
-        if self._prefix is None and self.num_points is not None and self.voxel_size is None:
+        if "fps" in scene and self.num_points is not None:  # more points asked than the FPS order holds
             scene = self._subsample(scene, rng)
         scene = {k: scene[k] for k in ("xyz", "rgb", "sem", "scene_type")}
         if not self.train:
@@ -161,6 +161,8 @@ class ScanNetDataModule(L.LightningDataModule):
         batch_size: global batch; divided by the number of processes under DDP.
         augment: which augmentations and their arguments (see transforms.build_augmentation).
         crop_ratio, remove_class: evaluation-scene edits of the crop and class-removal studies.
+        voxel_num_points: sparse input of the sparsity study: first this many FPS points, then
+            voxelise (the paper: "for Resnet14 we first downsample, then voxelise"); None = all.
     """
 
     def __init__(self, data_root: str = "data/synthetic", cache_dir: str | None = None, split: str = "rooms",
@@ -169,7 +171,7 @@ class ScanNetDataModule(L.LightningDataModule):
                  voxel_size: float | None = None, use_color: bool = False, batch_size: int = 16,
                  num_workers: int = 0, augment: dict | None = None, seed: int = 0,
                  crop_ratio: float = 1.0, remove_class: int | None = None, prepare_workers: int = 2,
-                 eval_split: str = "val"):
+                 eval_split: str = "val", voxel_num_points: int | None = None):
         super().__init__()
         if input not in ("points", "voxels"):
             raise DataError(f"data.input must be 'points' or 'voxels', not {input!r}")
@@ -219,7 +221,7 @@ class ScanNetDataModule(L.LightningDataModule):
         if not ids:
             raise DataError(f"split {hp.split}/{part} is empty for {self.cache_dir}")
         voxels = hp.input == "voxels"
-        return SceneDataset(ids, self.cache_dir, num_points=None if voxels else hp.num_points,
+        return SceneDataset(ids, self.cache_dir, num_points=hp.voxel_num_points if voxels else hp.num_points,
                             voxel_size=hp.voxel_size if voxels else None,
                             use_color=hp.use_color, augment=hp.augment, seed=hp.seed, train=train,
                             crop_ratio=1.0 if train else hp.crop_ratio,

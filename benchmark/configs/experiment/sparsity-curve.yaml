@@ -1,0 +1,14 @@
+# The sparsity study (paper section "Sparsity", Fig. vary_points): accuracy vs number of input
+# points, trained and evaluated at each count. PointNet++ takes a prefix of the cached FPS
+# order; ResNet14 first takes that prefix, then voxelises (as the paper). `null` = all points.
+name: sparsity-curve
+rows:
+  - {row: pointnet2_xyz, method: PointNet++, input: XYZ only, configs: [model/pointnet2_xyz.yaml], vary_key: data.num_points}
+  - {row: pointnet2_color, method: PointNet++, input: XYZ+colour, configs: [model/pointnet2_color.yaml], vary_key: data.num_points}
+  - {row: resnet14_xyz, method: ResNet14, input: XYZ only, configs: [model/resnet14_xyz.yaml], vary_key: data.voxel_num_points}
+  - {row: resnet14_color, method: ResNet14, input: XYZ+colour, configs: [model/resnet14_color.yaml], vary_key: data.voxel_num_points}
+vary:
+  smoke: [32, 128]
+  quick: [32, 128, 512]
+  paper: [32, 64, 128, 256, 512, 1024, 2048, 4096, 8192, 16384, null]
+seeds: {smoke: [0], quick: [0], paper: [0]}

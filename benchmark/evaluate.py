@@ -1,0 +1,70 @@
+"""Evaluation-only runs: a trained model on edited evaluation scenes (crop, class removal).
+
+The models are those of finished training runs (trained on complete scenes); only the
+evaluation scenes change. Each variant is one MLflow run with the deep rows' tags and the same
+``val/*`` metrics and ``predictions.csv``, so reports read every run alike. Evaluation runs in
+this process with a Lightning Trainer (no logger, no checkpoints): loading the model once for
+all variants costs a fraction of a subprocess per variant.
+"""
+from __future__ import annotations
+
+import tempfile
+import time
+from pathlib import Path
+
+import torch
+import yaml
+
+from benchmark.provenance import (data_fingerprint, environment_tags, experiment_id, git_state, predictions_frame,
+                                  tracking_uri)
+
+
+def evaluate_checkpoint(checkpoint: Path, data_kwargs: dict, variants: list[dict]) -> list[tuple[dict, list]]:
+    """[(metrics, prediction rows)] of one checkpoint on each data variant (dict of datamodule kwargs)."""
+    import lightning as L
+
+    from benchmark.classify import load_model
+    from datamodules.datamodule import ScanNetDataModule
+
+    model, data = load_model(checkpoint)
+    out = []
+    for v in variants:
+        dm = ScanNetDataModule(**{**data_kwargs, **{k: x for k, x in data.items() if x is not None}, **v})
+        dm.prepared = True  # the source run prepared this cache
+        trainer = L.Trainer(logger=False, enable_checkpointing=False, enable_progress_bar=False,
+                            enable_model_summary=False, accelerator="auto", devices=1)
+        trainer.validate(model, datamodule=dm, verbose=False)
+        metrics = {k: float(x) for k, x in trainer.callback_metrics.items()
+                   if k.startswith("val/") and torch.is_tensor(x) and x.ndim == 0}
+        out.append((metrics, model.last_predictions.get("val", [])))
+    return out
+
+
+def log_evaluation_run(spec, variant: dict, metrics: dict, rows: list, source_run, data_root: Path) -> str:
+    from mlflow.entities import Metric
+    from mlflow.tracking import MlflowClient
+
+    client = MlflowClient(tracking_uri())
+    commit, dirty = git_state()
+    tags = {"experiment": spec.experiment, "row": spec.row, "profile": spec.profile, "seed": str(spec.seed),
+            "run_key": spec.run_key, "config_hash": spec.run_key, "git_commit": commit, "git_dirty": str(dirty),
+            "data_fingerprint": data_fingerprint(Path(data_root) / "cache"), "data_root": str(data_root),
+            "stage": "evaluate", "source_row": spec.params.get("source_row", ""),
+            "source_run_id": source_run.info.run_id, "params_m": source_run.data.tags.get("params_m", "-"),
+            "method": spec.method, "input": spec.input, **{f"variant.{k}": str(x) for k, x in variant.items()},
+            **environment_tags()}
+    run = client.create_run(experiment_id(client, spec.experiment), run_name=spec.row, tags=tags)
+    try:
+        now = int(time.time() * 1000)
+        client.log_batch(run.info.run_id, metrics=[Metric(k, v, now, 0) for k, v in metrics.items()])
+        client.log_text(run.info.run_id, yaml.safe_dump({"variant": variant, "source_run": source_run.info.run_id}),
+                        "config.yaml")
+        with tempfile.TemporaryDirectory() as tmp:
+            path = Path(tmp) / "predictions.csv"
+            predictions_frame(rows).to_csv(path, index=False)
+            client.log_artifact(run.info.run_id, str(path))
+    except BaseException:
+        client.set_terminated(run.info.run_id, "FAILED")
+        raise
+    client.set_terminated(run.info.run_id, "FINISHED")
+    return run.info.run_id
