@@ -38,9 +38,9 @@ from models.pointnet2 import PointNet2
 
 ROOM = (5.5, 5.1, 2.4)  # metres: a typical ScanNet scan's extent (REFERENCE.md section 1)
 MODELS: dict[str, tuple[Callable[..., nn.Module], dict]] = {
-    "pointnet": (PointNet, dict(hidden=[512])),
-    "pointnet2": (PointNet2, dict(hidden=[512, 256])),
-    "dgcnn": (DGCNN, dict(hidden=[512, 256], activation="leaky_relu")),
+    "pointnet": (PointNet, {"hidden": [512]}),
+    "pointnet2": (PointNet2, {"hidden": [512, 256]}),
+    "dgcnn": (DGCNN, {"hidden": [512, 256], "activation": "leaky_relu"}),
 }
 
 
@@ -107,12 +107,12 @@ def bench_model(name: str, args) -> dict:
         literal = build(name, args.channels, factorized=False)
         literal.load_state_dict(model.state_dict())
         nominal = step_flops(literal, batch)
-    row = dict(model=name, channels=args.channels, batch=args.batch, points=args.points,
-               step_s=seconds, scenes_per_s=args.batch / seconds,
-               nominal_gflop_per_scene=nominal / args.batch / 1e9,
-               executed_gflop_per_scene=executed / args.batch / 1e9,
-               matmul_peak_gflops=peak / 1e9, mfu=nominal / seconds / peak, executed_utilisation=executed / seconds / peak,
-               params=sum(p.numel() for p in model.parameters()))
+    row = {"model": name, "channels": args.channels, "batch": args.batch, "points": args.points,
+               "step_s": seconds, "scenes_per_s": args.batch / seconds,
+               "nominal_gflop_per_scene": nominal / args.batch / 1e9,
+               "executed_gflop_per_scene": executed / args.batch / 1e9,
+               "matmul_peak_gflops": peak / 1e9, "mfu": nominal / seconds / peak, "executed_utilisation": executed / seconds / peak,
+               "params": sum(p.numel() for p in model.parameters())}
     if args.profile:
         from torch.profiler import ProfilerActivity, profile
         with profile(activities=[ProfilerActivity.CPU]) as prof:
@@ -167,8 +167,8 @@ def bench_ops(args) -> dict:
     }
     for c in (6, 16, 64):  # where the k-d tree stops paying: the kNN backend's cut-off
         xc = torch.rand(16, 4096, c)
-        res["knn_k20_16x4096_s"][f"dim{c}_kdtree"] = best_time(lambda: knn(xc, 20, backend="kdtree"), 1)
-        res["knn_k20_16x4096_s"][f"dim{c}_torch"] = best_time(lambda: knn(xc, 20, backend="torch"), 1)
+        res["knn_k20_16x4096_s"][f"dim{c}_kdtree"] = best_time(lambda xc=xc: knn(xc, 20, backend="kdtree"), 1)
+        res["knn_k20_16x4096_s"][f"dim{c}_torch"] = best_time(lambda xc=xc: knn(xc, 20, backend="torch"), 1)
     xs = x * 0.25  # PointNet++ units
     centres = gather(xs, farthest_point_sample(xs, 512))
     radii, ns = (0.1, 0.2, 0.4), (16, 32, 128)
@@ -189,8 +189,10 @@ def bench_ops(args) -> dict:
         fps["open3d"] = best_time(lambda: pcd.farthest_point_down_sample(16384), 1, warmup=0)
     except ImportError:
         fps["open3d"] = None
-    if not args.skip_torch_fps:
-        fps["pure_torch_loop"] = best_time(lambda: torch_fps_loop(big, 16384), 1, warmup=0)
+    if args.torch_fps_samples:
+        # one vectorised step per sample, each O(N): time a prefix and scale to 16384 samples
+        part = best_time(lambda: torch_fps_loop(big, args.torch_fps_samples), 1, warmup=0)
+        fps["pure_torch_loop_extrapolated"] = part * 16384 / args.torch_fps_samples
     res["fps_16384_of_150k_s"] = fps
     return res
 
@@ -205,7 +207,8 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--steps", type=int, default=2, help="timed training steps per model (best is kept)")
     p.add_argument("--op-repeats", type=int, default=3)
     p.add_argument("--no-ops", action="store_true", help="skip the op benchmarks")
-    p.add_argument("--skip-torch-fps", action="store_true", help="skip the slow pure-torch FPS loop")
+    p.add_argument("--torch-fps-samples", type=int, default=1024,
+                   help="samples the pure-torch FPS loop is timed for (0: skip), scaled to 16384")
     p.add_argument("--profile", action="store_true", help="print a torch.profiler table per model")
     p.add_argument("--profile-rows", type=int, default=25)
     p.add_argument("--return-memory", action="store_true",

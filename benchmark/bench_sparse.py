@@ -10,7 +10,10 @@ choose the thread counts; each is measured in the same run).
    made of.
 2. A ResNet14 training step at 5 cm voxels, batch 8 of ~100k-point rooms: scenes per second
    and FLOP utilisation (FlopCounterMode FLOPs / step time / the square-mm rate), with the
-   time split into voxelisation + kernel maps, forward + backward, and the Adam step.
+   time split into voxelisation + kernel maps, forward + backward, and the Adam step. FLOPs
+   are counted with the per-offset schedule, i.e. the products of existing voxel pairs only:
+   the im2col stem multiplies zeros too, which FlopCounterMode would count as work.
+3. With ``--unet``, forward + backward of the multi-task U-Net (batch 2), the same way.
 
 The CPU is shared with other work, so every number of one run is measured in that run,
 repeats are interleaved, and the fastest repeat is reported (the least disturbed one). Wall
@@ -31,6 +34,7 @@ from datamodules.batch import SceneBatch
 from models.heads import MLPHead
 from models.resnet14 import ResNet14
 from models.sparse import SubmanifoldConv3d, sparse_input, voxelize
+from models.sparse.functional import per_offset_only
 from models.unet import Res16UNet34C
 
 ROOM = (6.0, 5.0, 2.5)
@@ -140,7 +144,7 @@ def bench_resnet14(batch_size: int, points: int, repeats: int) -> dict:
         fwd_bwd()
         opt.step()
 
-    with FlopCounterMode(display=False) as counter:
+    with per_offset_only(), FlopCounterMode(display=False) as counter:
         fwd_bwd()
     flops = counter.get_total_flops()
     voxels = len(sparse_input(batch)[0].coords)
@@ -160,7 +164,7 @@ def bench_unet(batch_size: int, points: int, repeats: int) -> dict:
         (torch.nn.functional.cross_entropy(scene, batch.label)
          + torch.nn.functional.cross_entropy(semantic, sem)).backward()
 
-    with FlopCounterMode(display=False) as counter:
+    with per_offset_only(), FlopCounterMode(display=False) as counter:
         fwd_bwd()
     return {"secs": best_of({"fwd_bwd": fwd_bwd}, repeats)["fwd_bwd"], "flops": counter.get_total_flops()}
 

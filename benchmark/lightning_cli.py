@@ -18,7 +18,7 @@ from lightning.pytorch.cli import LightningCLI
 from benchmark.provenance import (BestLastTracker, StepSeeder, ScenebenchLogger, config_hash, data_fingerprint,
                                   environment_tags, flatten, git_state, tracking_uri)
 from datamodules.datamodule import ScanNetDataModule
-from models.lit import SceneClassifier
+from models.lit import SceneModule
 
 # Keys that say how or where a run executes, not what it computes: left out of the config hash.
 _RUN_KEYS = ("experiment", "row", "profile", "run_root", "ckpt_path", "config", "seed_everything", "synth", "run_key")
@@ -99,7 +99,8 @@ class SceneCLI(LightningCLI):
                 "seed": seed, "config_hash": h, "run_key": cfg.get("run_key") or h, "git_commit": commit, "git_dirty": dirty,
                 "data_fingerprint": data_fingerprint(dm.cache_dir) if dm is not None else "none",
                 "data_root": str(dm.data_root) if dm is not None else "", "stage": self.subcommand,
-                "run_dir": str(run_dir), "params_m": f"{sum(p.numel() for p in self.model.parameters()) / 1e6:.4f}",
+                "run_dir": str(run_dir), "params_m": f"{self.model.reported_parameters() / 1e6:.4f}",
+                "params_total_m": f"{self.model.num_parameters() / 1e6:.4f}",
                 **environment_tags()}
         logger.set_tags(tags)
         data_keys = ("input", "num_points", "voxel_size", "use_color", "voxel_num_points")
@@ -170,7 +171,7 @@ def run_lightning_cli(args: list[str]) -> SceneCLI:
     warnings.filterwarnings("ignore", message=".*isinstance.treespec, LeafSpec.*")
     # Through sys.argv rather than args=: DDP's launcher re-runs sys.argv in its child processes.
     sys.argv = sys.argv[:1] + list(args)
-    return SceneCLI(SceneClassifier, ScanNetDataModule, subclass_mode_model=True,
+    return SceneCLI(SceneModule, ScanNetDataModule, subclass_mode_model=True,
                     save_config_callback=None, seed_everything_default=0,
                     trainer_defaults={"deterministic": "warn", "use_distributed_sampler": False,
                                       "enable_model_summary": False, "log_every_n_steps": 1},

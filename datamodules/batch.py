@@ -66,8 +66,9 @@ class SceneBatch:
             raise ValueError("sparse view needs a voxel size")
         grid = torch.floor(self.xyz / vs).to(torch.int64)
         b = self.batch_index
-        mins = torch.full((self.batch_size, 3), torch.iinfo(torch.int64).max, device=grid.device)
-        mins = mins.scatter_reduce(0, b[:, None].expand(-1, 3), grid, reduce="amin")
+        # Scenes are contiguous slices: a min per slice is far cheaper than a scatter-reduce.
+        bounds = self.offsets.tolist()
+        mins = torch.stack([grid[lo:hi].min(0).values for lo, hi in zip(bounds[:-1], bounds[1:])])
         grid = grid - mins[b]
         coords = torch.cat([b[:, None], grid], dim=1).to(torch.int32)
         feats = self.feats if self.feats.shape[1] else torch.ones(len(self.xyz), 1, device=self.xyz.device)

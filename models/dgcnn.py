@@ -13,6 +13,8 @@ channels, as DGCNN's classification code literally does.
 """
 from __future__ import annotations
 
+import itertools
+
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
@@ -66,7 +68,7 @@ class DGCNN(nn.Module):
         self.in_channels, self.k = in_channels, k
         self.graph_on_input, self.knn_backend = graph_on_input, knn_backend
         dims = [3 + in_channels, *EDGE_WIDTHS]
-        self.convs = nn.ModuleList(EdgeConv(a, b, factorized) for a, b in zip(dims[:-1], dims[1:]))
+        self.convs = nn.ModuleList(EdgeConv(a, b, factorized) for a, b in itertools.pairwise(dims))
         self.embed = PointLinear(sum(EDGE_WIDTHS), EMB_DIM, "leaky_relu")
         self.out_dim = 2 * EMB_DIM
 

@@ -13,7 +13,9 @@ from lightning import LightningModule
 from torch import Tensor, nn
 
 from datamodules.batch import SceneBatch
-from datamodules.scannet import IGNORE, NUM_SCENE_TYPES
+from torchmetrics.classification import MulticlassJaccardIndex
+
+from datamodules.scannet import IGNORE, NUM_SCENE_TYPES, NUM_SEMANTIC_CLASSES, SEMANTIC_CLASSES
 from models.heads import MLPHead
 from models.metrics import SceneTypeMetrics
 
@@ -26,21 +28,15 @@ def _gather_objects(obj):
     return list(obj)
 
 
-class SceneClassifier(LightningModule):
-    """Args:
-        backbone: an nn.Module with ``out_dim`` mapping a batch to (B, out_dim) features.
-        head: keyword arguments of :class:`MLPHead` (hidden sizes, dropout, activation).
-        lr, weight_decay: Adam (the paper: Adam, lr 1e-3).
-        scheduler: ``cosine`` (annealed over max_epochs, the paper for PointNet and DGCNN) or ``none``.
-        label_smoothing: cross-entropy label smoothing (0 in the paper).
+class SceneModule(LightningModule):
+    """What every scene-type model shares: evaluation over the whole set, predictions, Adam.
+
+    Subclasses define ``forward(batch)`` returning scene logits (B, 21), or a tuple whose first
+    element they are, and ``training_step``.
     """
 
-    def __init__(self, backbone: nn.Module, head: dict | None = None, lr: float = 1e-3,
-                 weight_decay: float = 0.0, scheduler: str = "cosine", label_smoothing: float = 0.0):
+    def __init__(self):
         super().__init__()
-        self.save_hyperparameters(ignore=["backbone"])
-        self.backbone = backbone
-        self.head = MLPHead(backbone.out_dim, num_classes=NUM_SCENE_TYPES, **(head or {}))
         self.val_metrics = SceneTypeMetrics()
         self.test_metrics = SceneTypeMetrics()
         self._outputs: dict[str, list] = {"val": [], "test": []}
@@ -54,24 +50,23 @@ class SceneClassifier(LightningModule):
         if self.scenebench_config is not None:
             checkpoint["scenebench"] = self.scenebench_config
 
-    def forward(self, batch: SceneBatch) -> Tensor:
-        return self.head(self.backbone(batch))
-
     def num_parameters(self) -> int:
         return sum(p.numel() for p in self.parameters())
 
+    def reported_parameters(self) -> int:
+        """The parameter count Table 1 reports for this model (all of them by default)."""
+        return self.num_parameters()
+
+    def scene_logits(self, batch: SceneBatch) -> Tensor:
+        out = self(batch)
+        return out[0] if isinstance(out, tuple) else out
+
     def _loss(self, logits: Tensor, batch: SceneBatch) -> Tensor:
         return F.cross_entropy(logits, batch.label, ignore_index=IGNORE,
-                               label_smoothing=self.hparams.label_smoothing)
-
-    def training_step(self, batch: SceneBatch, batch_idx: int) -> Tensor:
-        logits = self(batch)
-        loss = self._loss(logits, batch)
-        self.log("train/loss", loss, on_step=False, on_epoch=True, batch_size=batch.batch_size, sync_dist=True)
-        return loss
+                               label_smoothing=self.hparams.get("label_smoothing", 0.0))
 
     def _eval_step(self, batch: SceneBatch, stage: str) -> None:
-        logits = self(batch)
+        logits = self.scene_logits(batch)
         known = batch.label != IGNORE
         if known.any():
             self.log(f"{stage}/loss", self._loss(logits, batch), on_step=False, on_epoch=True,
@@ -89,7 +84,7 @@ class SceneClassifier(LightningModule):
         self._eval_step(batch, "test")
 
     def predict_step(self, batch: SceneBatch, batch_idx: int) -> list:
-        probs = self(batch).float().softmax(1).cpu()
+        probs = self.scene_logits(batch).float().softmax(1).cpu()
         return [(sid, t + 1 if t != IGNORE else 0, p.tolist())
                 for sid, t, p in zip(batch.scene_id, batch.label.tolist(), probs)]
 
@@ -117,7 +112,9 @@ class SceneClassifier(LightningModule):
         self._eval_epoch_end("test")
 
     def configure_optimizers(self):
-        params = [p for p in self.parameters() if p.requires_grad]
+        return self._adam([p for p in self.parameters() if p.requires_grad])
+
+    def _adam(self, params):
         opt = torch.optim.Adam(params, lr=self.hparams.lr, weight_decay=self.hparams.weight_decay)
         if self.hparams.scheduler == "none":
             return opt
@@ -128,3 +125,107 @@ class SceneClassifier(LightningModule):
         steps = max(1, int(self.trainer.estimated_stepping_batches))
         sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=steps)
         return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}
+
+
+class SceneClassifier(SceneModule):
+    """Args:
+        backbone: an nn.Module with ``out_dim`` mapping a batch to (B, out_dim) features.
+        head: keyword arguments of :class:`MLPHead` (hidden sizes, dropout, activation).
+        lr, weight_decay: Adam (the paper: Adam, lr 1e-3).
+        scheduler: ``cosine`` (annealed over the run, the paper for PointNet and DGCNN) or ``none``.
+        label_smoothing: cross-entropy label smoothing (0 in the paper).
+    """
+
+    def __init__(self, backbone: nn.Module, head: dict | None = None, lr: float = 1e-3,
+                 weight_decay: float = 0.0, scheduler: str = "cosine", label_smoothing: float = 0.0):
+        super().__init__()
+        self.save_hyperparameters(ignore=["backbone"])
+        self.backbone = backbone
+        self.head = MLPHead(backbone.out_dim, num_classes=NUM_SCENE_TYPES, **(head or {}))
+
+    def forward(self, batch: SceneBatch) -> Tensor:
+        return self.head(self.backbone(batch))
+
+    def training_step(self, batch: SceneBatch, batch_idx: int) -> Tensor:
+        loss = self._loss(self(batch), batch)
+        self.log("train/loss", loss, on_step=False, on_epoch=True, batch_size=batch.batch_size, sync_dist=True)
+        return loss
+
+
+class MultiTaskSceneNet(SceneModule):
+    """Scene classification with auxiliary semantic segmentation: L = alpha L_cls + (1 - alpha) L_sem.
+
+    Args:
+        network: returns (scene logits (B, 21), semantic logits (P, 20)) and has the parts
+            ``encoder``, ``decoder``, ``seg_head``, ``cls_head`` (models.unet.Res16UNet34C).
+        alpha: the loss weight when no schedule sets it (StagedMultiTaskSchedule sets it per stage).
+        lr, weight_decay, scheduler: the optimiser when no schedule gives one (Adam).
+    """
+
+    def __init__(self, network: nn.Module, alpha: float = 0.5, lr: float = 1e-3, weight_decay: float = 0.0,
+                 scheduler: str = "none", label_smoothing: float = 0.0):
+        super().__init__()
+        self.save_hyperparameters(ignore=["network"])
+        self.network = network
+        self.alpha = alpha
+        self.stage_schedule = None  # set by benchmark.callbacks.StagedMultiTaskSchedule.setup
+        self.stage_index = 0
+        self.seg_metrics = nn.ModuleDict({s: MulticlassJaccardIndex(NUM_SEMANTIC_CLASSES, average="none",
+                                                                   ignore_index=IGNORE) for s in ("val", "test")})
+
+    def reported_parameters(self) -> int:
+        # The paper's 35.3 M counts the encoder and the classification head, not the decoder.
+        parts = (self.network.encoder, self.network.cls_head)
+        return sum(p.numel() for part in parts for p in part.parameters())
+
+    def forward(self, batch: SceneBatch) -> tuple[Tensor, Tensor | None]:
+        # Stage 2 (alpha = 1, decoder frozen) needs no segmentation: skip the decoder's cost.
+        return self.network(batch, segment=self.alpha < 1.0 or not self.training)
+
+    def training_step(self, batch: SceneBatch, batch_idx: int) -> Tensor:
+        scene, sem = self(batch)
+        loss = scene.new_zeros(())
+        if self.alpha > 0:
+            l_cls = self._loss(scene, batch)
+            loss = loss + self.alpha * l_cls
+            self.log("train/loss_cls", l_cls, on_step=False, on_epoch=True, batch_size=batch.batch_size)
+        if self.alpha < 1 and sem is not None and bool((batch.sem != IGNORE).any()):
+            l_sem = F.cross_entropy(sem, batch.sem, ignore_index=IGNORE)
+            loss = loss + (1 - self.alpha) * l_sem
+            self.log("train/loss_sem", l_sem, on_step=False, on_epoch=True, batch_size=batch.batch_size)
+        self.log("train/loss", loss, on_step=False, on_epoch=True, batch_size=batch.batch_size, sync_dist=True)
+        self.log("train/alpha", float(self.alpha), on_step=False, on_epoch=True, batch_size=batch.batch_size)
+        return loss
+
+    def _eval_step(self, batch: SceneBatch, stage: str) -> None:
+        super()._eval_step(batch, stage)
+        _, sem = self._cached
+        if sem is not None and bool((batch.sem != IGNORE).any()):
+            self.seg_metrics[stage].update(sem.argmax(1), batch.sem)
+
+    def scene_logits(self, batch: SceneBatch) -> Tensor:
+        self._cached = self(batch)
+        return self._cached[0]
+
+    def _eval_epoch_end(self, stage: str) -> None:
+        super()._eval_epoch_end(stage)
+        metric = self.seg_metrics[stage]
+        if metric.update_called and not self.trainer.sanity_checking:
+            iou = metric.compute()
+            self.log(f"{stage}/seg_miou", float(iou.mean()))
+            for name, v in zip(SEMANTIC_CLASSES, iou.tolist()):
+                self.log(f"{stage}/seg_iou/{name}", v)
+        metric.reset()
+
+    def on_save_checkpoint(self, checkpoint: dict) -> None:
+        super().on_save_checkpoint(checkpoint)
+        checkpoint["scenebench_stage"] = self.stage_index
+
+    def on_load_checkpoint(self, checkpoint: dict) -> None:
+        # Before the optimiser is built on resume: configure_optimizers then builds the stage's own.
+        self.stage_index = int(checkpoint.get("scenebench_stage", 0))
+
+    def configure_optimizers(self):
+        if self.stage_schedule is None:
+            return self._adam([p for p in self.parameters() if p.requires_grad])
+        return self.stage_schedule.optimizer_for(self, self.stage_index)

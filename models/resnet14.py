@@ -51,5 +51,5 @@ class ResNet14(nn.Module):
         self.out_dim = width
 
     def forward(self, batch: SceneBatch) -> Tensor:
-        x, _ = sparse_input(batch, self.voxel_size)
+        x, _ = sparse_input(batch, self.voxel_size, self.in_channels)
         return self.pool(self.conv5(self.stages(self.stem(x))))

@@ -119,7 +119,7 @@ class Res16UNet34C(nn.Module):
         self.cls_head = ClassificationHead(self.encoder.out_dims[-1], num_classes=num_classes)
 
     def forward(self, batch: SceneBatch, segment: bool = True) -> tuple[Tensor, Tensor | None]:
-        x, point_rows = sparse_input(batch, self.voxel_size)
+        x, point_rows = sparse_input(batch, self.voxel_size, self.in_channels)
         skips = self.encoder(x)
         scene_logits = self.cls_head(skips[-1])
         if not segment:

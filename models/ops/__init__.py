@@ -8,5 +8,13 @@ from models.ops.gather import gather
 from models.ops.mlp import PointLinear, SharedMLP
 from models.ops.neighbours import ball_query, knn, pairwise_sqdist
 
-__all__ = ["farthest_point_sample", "farthest_point_sample_torch", "gather", "PointLinear", "SharedMLP",
-           "ball_query", "knn", "pairwise_sqdist"]
+__all__ = [
+           "PointLinear",
+           "SharedMLP",
+           "ball_query",
+           "farthest_point_sample",
+           "farthest_point_sample_torch",
+           "gather",
+           "knn",
+           "pairwise_sqdist",
+]

@@ -20,15 +20,20 @@ except ImportError:  # optional: the pure-torch loop is the fallback everywhere
 
 def farthest_point_sample_torch(xyz: Tensor, k: int, start_idx: int = 0) -> Tensor:
     """(B, N, C) -> (B, k) int64 indices. One vectorised step per sample, none per point."""
-    b, n, _ = xyz.shape
+    b, n, c = xyz.shape
     rows = torch.arange(b, device=xyz.device)
+    coords = xyz.transpose(1, 2).contiguous()  # (B, C, N): a reduction over C=3 is slow, C adds are not
     out = torch.empty(b, k, dtype=torch.long, device=xyz.device)
     nearest = torch.full((b, n), float("inf"), dtype=xyz.dtype, device=xyz.device)
     far = torch.full((b,), start_idx, dtype=torch.long, device=xyz.device)
     for i in range(k):
         out[:, i] = far
-        centre = xyz[rows, far].unsqueeze(1)
-        torch.minimum(nearest, (xyz - centre).square().sum(-1), out=nearest)
+        centre = coords[rows, :, far].unsqueeze(-1)  # (B, C, 1)
+        d = (coords[:, 0] - centre[:, 0]).square_()
+        for j in range(1, c):  # the coordinates, summed in order like a plain sum over them
+            diff = coords[:, j] - centre[:, j]
+            d.addcmul_(diff, diff)
+        torch.minimum(nearest, d, out=nearest)
         far = nearest.argmax(1)
     return out
 

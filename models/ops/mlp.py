@@ -7,6 +7,7 @@ single large GEMM. The bias is dropped because the BatchNorm after it cancels it
 """
 from __future__ import annotations
 
+import itertools
 from collections.abc import Sequence
 
 from torch import Tensor, nn
@@ -44,7 +45,7 @@ class SharedMLP(nn.Module):
     def __init__(self, in_dim: int, widths: Sequence[int], act: str = "relu"):
         super().__init__()
         dims = [in_dim, *widths]
-        self.layers = nn.ModuleList(PointLinear(a, b, act) for a, b in zip(dims[:-1], dims[1:]))
+        self.layers = nn.ModuleList(PointLinear(a, b, act) for a, b in itertools.pairwise(dims))
         self.out_dim = dims[-1]
 
     def forward(self, x: Tensor, start: int = 0) -> Tensor:

@@ -58,8 +58,8 @@ def _knn_kdtree(query: Tensor, ref: Tensor, k: int) -> tuple[Tensor, Tensor]:
     for i in range(len(q)):  # per cloud: scipy has no batched tree
         d, j = cKDTree(r[i]).query(q[i], k, workers=-1)
         dist[i], idx[i] = np.asarray(d).reshape(-1, k), np.asarray(j).reshape(-1, k)
-    return (torch.from_numpy(dist).square_().to(query.dtype),
-            torch.from_numpy(idx))
+    return (torch.from_numpy(dist).square_().to(device=query.device, dtype=query.dtype),
+            torch.from_numpy(idx).to(query.device))
 
 
 def knn(x: Tensor, k: int, query: Tensor | None = None, backend: str = "auto", exact: bool = False,
@@ -111,16 +111,17 @@ def multi_scale_ball_query(centres: Tensor, xyz: Tensor, radii: Sequence[float],
     b, m, _ = centres.shape
     n = xyz.shape[1]
     outs = [torch.empty(b, m, s, dtype=torch.long, device=xyz.device) for s in nsamples]
+    count_type = torch.int16 if n < 2**15 else torch.int32  # half the bytes of the running count
     with torch.no_grad():
-        # distances (4 bytes) + mask (1) + running count (4) per pair
+        # distances (4 bytes) + mask (1) + running count (2 or 4) per pair
         for bs, ms in _blocks(b, m, n, 12, max_bytes):
             dist = torch.cdist(centres[bs, ms].detach(), xyz[bs].detach(),
                                compute_mode="donot_use_mm_for_euclid_dist")
             nearest = None
             for out, r, s in zip(outs, radii, nsamples):
-                count = (dist < r).cumsum(-1, dtype=torch.int32)
+                count = (dist < r).cumsum(-1, dtype=count_type)
                 # the j-th point inside the ball is the first index where the running count reaches j
-                want = torch.arange(1, s + 1, dtype=torch.int32, device=xyz.device)
+                want = torch.arange(1, s + 1, dtype=count_type, device=xyz.device)
                 idx = torch.searchsorted(count, want.expand(*count.shape[:-1], s).contiguous())
                 idx = torch.where(idx < n, idx, idx[..., :1])  # fewer than s inside: repeat the first
                 empty = idx[..., 0] == n

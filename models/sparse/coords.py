@@ -23,6 +23,8 @@ Kernel maps are built in two ways, both without a hash table or a loop over site
 from __future__ import annotations
 
 import itertools
+from collections.abc import Callable
+from dataclasses import dataclass
 
 import torch
 from torch import Tensor
@@ -56,25 +58,41 @@ def _flat(cube: Tensor, side: int) -> Tensor:
     return (cube[..., 0] * side + cube[..., 1]) * side + cube[..., 2]
 
 
+@dataclass
+class Blocks:
+    """A strided map as blocks: output ``u`` reads, for each used jump ``j``, the s x s x s
+    block of input cells of the coarse site ``rows[u, j]``; kernel offset ``d`` is entry
+    ``weight_rows[d]`` of the flattened (jump, cell) grid."""
+
+    children: Tensor  # int32 (s**3, N_out + 1): input row per cell, n_in where empty
+    rows: Tensor  # int32 (N_out, J): coarse neighbour per used jump, N_out where missing
+    weight_rows: Tensor  # int64 (K,): each offset's row in the (J * s**3) block layout
+
+
 class KernelMap:
     """Which input row each output row reads at each kernel offset.
 
-    Two views of the same map, each made from the other on first use:
+    Two views of the same map, each made on first use (from the other, or from a builder):
     - pairs (``in_idx``, ``out_idx``, int64), concatenated offset after offset with ``counts``
       per offset (the per-offset convolution);
-    - ``table``, (K, N_out), the input row or ``n_in`` where there is none (im2col, spconv).
+    - ``table``, (K, N_out), the input row or ``n_in`` where there is none (im2col).
+    A strided map built through the coarse blocks also has ``blocks`` (:class:`Blocks`): the
+    same map as whole 2x2x2 (or 3x3x3) blocks of inputs, for the single-channel stem.
     Within one offset every input and every output row occurs at most once. ``identity``
     marks the offset whose pairs are (i, i) for all rows (the centre of a submanifold
     kernel), which the convolution applies as a plain matmul.
     """
 
     def __init__(self, n_in: int, n_out: int, volume: int, identity: int | None = None, *,
-                 table: Tensor | None = None, in_idx: Tensor | None = None, out_idx: Tensor | None = None,
-                 counts: list[int] | None = None):
+                 table: Tensor | Callable[[], Tensor] | None = None, in_idx: Tensor | None = None,
+                 out_idx: Tensor | None = None, counts: list[int] | None = None, blocks: Blocks | None = None):
         if table is None and in_idx is None:
             raise ValueError("a kernel map needs a table or pairs")
         self.n_in, self.n_out, self.volume, self.identity = n_in, n_out, volume, identity
-        self._table, self._in, self._out, self._counts = table, in_idx, out_idx, counts
+        self._build_table = table if callable(table) else None
+        self._table = None if callable(table) else table
+        self._in, self._out, self._counts = in_idx, out_idx, counts
+        self.blocks = blocks
         self._split = None
         self.cache: dict = {}  # derived formats (transposed map, backends)
 
@@ -82,9 +100,10 @@ class KernelMap:
         return f"KernelMap(n_in={self.n_in}, n_out={self.n_out}, volume={self.volume})"
 
     def _from_table(self) -> None:
-        flat = (self._table.view(-1) < self.n_in).nonzero().squeeze(1)  # grouped by offset
+        table = self.table.view(-1)
+        flat = (table < self.n_in).nonzero().squeeze(1)  # grouped by offset
         k = torch.div(flat, max(self.n_out, 1), rounding_mode="floor")
-        self._in = self._table.view(-1).index_select(0, flat).long()
+        self._in = table.index_select(0, flat).long()
         self._out = flat - k * self.n_out
         self._counts = torch.bincount(k, minlength=self.volume).tolist()
 
@@ -108,7 +127,9 @@ class KernelMap:
 
     @property
     def table(self) -> Tensor:
-        if self._table is None:
+        if self._table is None and self._build_table is not None:
+            self._table, self._build_table = self._build_table(), None
+        elif self._table is None:
             dev = self._in.device
             k_of = torch.repeat_interleave(torch.arange(self.volume, device=dev), torch.tensor(self._counts, device=dev))
             table = torch.full((self.volume, self.n_out), self.n_in, dtype=_TABLE, device=dev)
@@ -290,12 +311,20 @@ class CoordinateManager:
                 table = self._search_table(in_stride, in_stride, offsets)
             return KernelMap(n_in, n_in, len(offsets), centre, table=table)
         self.downsample(in_stride, out_stride)
-        coarse = torch.div(offsets, out_stride // in_stride, rounding_mode="floor")
-        if int(coarse.abs().max()) <= 1:
-            table = self._through_parents(in_stride, out_stride, offsets)
+        n_out = self.size(out_stride)
+        s = out_stride // in_stride
+        jump = torch.div(offsets, s, rounding_mode="floor")
+        if int(jump.abs().max()) > 1:
+            return KernelMap(n_in, n_out, len(offsets), table=self._search_table(in_stride, out_stride, offsets))
+        jumps = _flat(jump + 1, 3)
+        used, pos = torch.unique(jumps, return_inverse=True)
+        if bool((jump == 0).all()):  # the kernel stays inside each block (k <= s): the site's own
+            rows = torch.arange(n_out, dtype=_TABLE, device=self.device)[:, None]
         else:
-            table = self._search_table(in_stride, out_stride, offsets)
-        return KernelMap(n_in, self.size(out_stride), len(offsets), table=table)
+            rows = self.neighbours(out_stride).index_select(0, used).T.contiguous()
+        blocks = Blocks(self.children(in_stride, out_stride), rows, pos * s**3 + _flat(offsets - s * jump, s))
+        return KernelMap(n_in, n_out, len(offsets), blocks=blocks,
+                         table=lambda: self._through_parents(in_stride, out_stride, offsets))
 
     def _search_table(self, in_stride: int, out_stride: int, offsets: Tensor) -> Tensor:
         """(K, N_out) table by searchsorted of each output's shifted keys in the input keys."""

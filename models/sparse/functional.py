@@ -5,16 +5,25 @@ tensor op. The autograd functions keep only the input features and the map for b
 and gather again there, instead of autograd storing one gathered copy of the input per
 offset (27 copies for a 3x3x3 kernel).
 
-Two schedules of the same sum:
+Schedules of the same sum:
 - per offset (the default): gather the offset's input rows, one matmul with W[k], index_add
-  into the output rows; the centre of a submanifold kernel is a plain matmul.
-- im2col, for a single input channel (the xyz-only stem): one (N_out, K) matrix of each
-  output's inputs (zero where a neighbour is missing) and one matmul, because K rank-1
-  products and K scatters of C_out-wide rows cost more than one flat gather of K scalars per
-  output (2x faster on the stem of a 5 cm room batch; with 3 channels the row gather made
-  it 2x slower instead, so colour takes the per-offset schedule).
+  into the output rows; the centre of a submanifold kernel is a plain matmul. It multiplies
+  exactly the existing pairs.
+- im2col, for a single input channel (the xyz-only stem, conv0 of an xyz-only U-Net): one
+  (N_out, K) matrix of each output's inputs (zero where a neighbour is missing) and one
+  matmul, because K rank-1 products and K scatters of C_out-wide rows cost more than one
+  flat gather of K scalars per output (2x faster on the stem of a 5 cm room batch; with 3
+  channels the row gather made it 2x slower instead, so colour stays per offset). A strided
+  map built through the coarse blocks gathers whole blocks instead (one row of s**3 inputs
+  per neighbouring coarse site), which needs no (K, N_out) index table at all: the k5 s2
+  stem reads 27 blocks of 8 rather than 125 single voxels. Both multiply zeros where voxels
+  are empty, so their FLOPs overstate the work; :func:`per_offset_only` counts exact FLOPs.
+
 """
 from __future__ import annotations
+
+from collections.abc import Iterator
+from contextlib import contextmanager
 
 import torch
 from torch import Tensor
@@ -70,6 +79,20 @@ class _GatherMatmulScatter(torch.autograd.Function):
         return grad_feats, grad_weight, None
 
 
+_IM2COL = True
+
+
+@contextmanager
+def per_offset_only() -> Iterator[None]:
+    """Run every conv per offset, e.g. to count FLOPs of the existing pairs only."""
+    global _IM2COL
+    saved, _IM2COL = _IM2COL, False
+    try:
+        yield
+    finally:
+        _IM2COL = saved
+
+
 class _Im2colMatmul(torch.autograd.Function):
     """Single input channel: columns (K, N_out) of the inputs, zero where missing."""
 
@@ -99,6 +122,46 @@ class _Im2colMatmul(torch.autograd.Function):
         return grad_feats, grad_weight, None
 
 
+class _BlockIm2colMatmul(torch.autograd.Function):
+    """Single input channel, strided map with blocks: (N_out, J * s**3) columns of whole blocks."""
+
+    @staticmethod
+    def _columns(feats: Tensor, kmap: KernelMap) -> Tensor:
+        blocks = kmap.blocks
+        padded = torch.cat([feats.view(-1), feats.new_zeros(1)])
+        per_block = padded.index_select(0, blocks.children.T.reshape(-1)).view(blocks.children.shape[1], -1)
+        return per_block.index_select(0, blocks.rows.view(-1)).view(len(blocks.rows), -1)
+
+    @staticmethod
+    def _block_weight(weight: Tensor, kmap: KernelMap) -> Tensor:
+        width = kmap.blocks.rows.shape[1] * kmap.blocks.children.shape[0]
+        return weight.new_zeros(width, weight.shape[2]).index_copy_(0, kmap.blocks.weight_rows, weight[:, 0])
+
+    @staticmethod
+    def forward(ctx, feats: Tensor, weight: Tensor, kmap: KernelMap) -> Tensor:
+        ctx.kmap = kmap
+        ctx.save_for_backward(feats, weight)
+        return _BlockIm2colMatmul._columns(feats, kmap) @ _BlockIm2colMatmul._block_weight(weight, kmap)
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx, grad_out: Tensor):
+        feats, weight = ctx.saved_tensors
+        kmap: KernelMap = ctx.kmap
+        grad_feats = grad_weight = None
+        if ctx.needs_input_grad[1]:
+            grad_blocks = _BlockIm2colMatmul._columns(feats, kmap).T @ grad_out
+            grad_weight = grad_blocks.index_select(0, kmap.blocks.weight_rows).view(weight.shape)
+        if ctx.needs_input_grad[0]:  # the first layer's input never needs it; kept exact anyway
+            grad_cols = grad_out @ _BlockIm2colMatmul._block_weight(weight, kmap).T  # (N_out, J * s**3)
+            children, rows = kmap.blocks.children, kmap.blocks.rows
+            per_block = grad_out.new_zeros(children.shape[1], children.shape[0])
+            per_block.index_add_(0, rows.view(-1), grad_cols.view(-1, children.shape[0]))
+            grad_feats = feats.new_zeros(len(feats) + 1).index_add_(0, children.T.reshape(-1), per_block.view(-1))
+            grad_feats = grad_feats[:-1, None]
+        return grad_feats, grad_weight, None
+
+
 def sparse_conv(feats: Tensor, weight: Tensor, kmap: KernelMap) -> Tensor:
     """out[o] = sum over pairs (i, o) of offset k of feats[i] @ weight[k]; weight (K, C_in, C_out)."""
     if weight.shape[0] != kmap.volume:
@@ -112,7 +175,9 @@ def sparse_conv(feats: Tensor, weight: Tensor, kmap: KernelMap) -> Tensor:
             return sparse_conv(feats.to(dtype), weight.to(dtype), kmap)
     if use_spconv(feats):
         return spconv_conv(feats, weight, kmap)
-    if feats.shape[1] == 1 and kmap.volume > 1:
+    if _IM2COL and feats.shape[1] == 1 and kmap.volume > 1:
+        if kmap.blocks is not None:
+            return _BlockIm2colMatmul.apply(feats, weight, kmap)
         return _Im2colMatmul.apply(feats, weight, kmap)
     return _GatherMatmulScatter.apply(feats, weight, kmap)
 

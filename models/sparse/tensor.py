@@ -62,11 +62,16 @@ def voxelize(coords: Tensor, feats: Tensor, batch_size: int | None = None) -> tu
     return SparseTensor(vfeats, 1, manager), inverse
 
 
-def sparse_input(batch: SceneBatch, voxel_size: float | None = None) -> tuple[SparseTensor, Tensor]:
+def sparse_input(batch: SceneBatch, voxel_size: float | None = None,
+                 in_channels: int | None = None) -> tuple[SparseTensor, Tensor]:
     """A batch as a sparse tensor: ``batch.sparse()`` voxelised, plus the point -> voxel rows.
 
     The batch's own ``voxel_size`` (set when the datamodule voxelised) wins over the model's,
-    so that the grid the data was thinned on is the grid the network sees.
+    so that the grid the data was thinned on is the grid the network sees. ``in_channels``
+    (0 or 3, the backbone convention) is checked against the batch's features.
     """
+    if in_channels is not None and batch.feats.shape[1] != in_channels:
+        raise ValueError(f"the network expects {in_channels} feature channels, the batch has "
+                         f"{batch.feats.shape[1]} (colour on in the data but not in the model, or back)")
     coords, feats = batch.sparse(batch.voxel_size or voxel_size)
     return voxelize(coords, feats, batch.batch_size)

@@ -10,7 +10,7 @@ from models.ops import knn
 from models.ops.edge import neighbour_sum_max
 from tests.models.test_pointnet import check_forward_backward, count_with_head, random_batch
 
-HEAD = dict(hidden=[512, 256], dropout=0.5, activation="leaky_relu")
+HEAD = {"hidden": [512, 256], "dropout": 0.5, "activation": "leaky_relu"}
 
 
 @pytest.mark.parametrize("channels,paper", [(0, 1.80e6), (3, 1.81e6)])

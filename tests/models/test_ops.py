@@ -6,8 +6,16 @@ import pytest
 import torch
 from torch import nn
 
-from models.ops import (PointLinear, SharedMLP, ball_query, farthest_point_sample, farthest_point_sample_torch,
-                        gather, knn, pairwise_sqdist)
+from models.ops import (
+    PointLinear,
+    SharedMLP,
+    ball_query,
+    farthest_point_sample,
+    farthest_point_sample_torch,
+    gather,
+    knn,
+    pairwise_sqdist,
+)
 from models.ops.neighbours import multi_scale_ball_query
 
 DEVICES = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])

@@ -4,12 +4,12 @@ from __future__ import annotations
 import pytest
 import torch
 
-import models.pointnet2 as pointnet2
+from models import pointnet2
 from models.pointnet2 import PointNet2
 from tests.models.test_pointnet import check_forward_backward, count_with_head, random_batch
 
-HEAD = dict(hidden=[512, 256], dropout=0.5)
-CHEAP = dict(npoint=(64, 16), nsample=((8, 8, 16), (8, 8, 16)))
+HEAD = {"hidden": [512, 256], "dropout": 0.5}
+CHEAP = {"npoint": (64, 16), "nsample": ((8, 8, 16), (8, 8, 16))}
 
 
 @pytest.mark.parametrize("channels", [0, 3])

@@ -61,3 +61,8 @@ def test_samples_do_not_mix():
         first = net(SceneBatch(batch.xyz[:3000], batch.feats[:3000], torch.tensor([0, 3000]), batch.label[:1],
                                batch.sem[:3000], voxel_size=batch.voxel_size))
     torch.testing.assert_close(both[:1], first, rtol=1e-4, atol=1e-5)
+
+
+def test_colour_mismatch_is_a_clear_error():
+    with pytest.raises(ValueError, match="feature channels"):
+        ResNet14(in_channels=3)(room_batch(colour=False))

@@ -259,3 +259,19 @@ def test_backend_switch_defaults_to_torch_and_is_guarded():
             backend.set_backend("spconv")
         assert backend.get_backend() == "torch"
     assert not backend.use_spconv(torch.zeros(1, 1))  # CPU features never leave the torch path
+
+
+def test_per_offset_only_gives_the_same_conv_with_exact_flops():
+    from torch.utils.flop_counter import FlopCounterMode
+
+    from models.sparse.functional import per_offset_only
+
+    x, _ = sparse_leaf(random_sites(), 1)
+    conv = SparseConv3d(1, 8, 5, stride=2).double()
+    with FlopCounterMode(display=False) as blocks:
+        out = conv(x).feats
+    with per_offset_only(), FlopCounterMode(display=False) as exact:
+        ref = conv(x).feats
+    torch.testing.assert_close(out, ref)
+    pairs = sum(x.manager.kernel_map(1, 2, 5).counts)
+    assert exact.get_total_flops() == 2 * pairs * 1 * 8 < blocks.get_total_flops()
