@@ -70,7 +70,8 @@ class RunSpec:
 
 
 def load_experiment(name: str) -> dict:
-    path = configs_dir() / "experiment" / f"{name}.yaml"
+    """A packaged experiment by name, or any experiment YAML by path (``my/exp.yaml``)."""
+    path = Path(name) if name.endswith((".yaml", ".yml")) else configs_dir() / "experiment" / f"{name}.yaml"
     if not path.is_file():
         known = sorted(p.stem for p in (configs_dir() / "experiment").glob("*.yaml"))
         raise UsageError(f"unknown experiment {name!r}; choose one of {', '.join(known)}")
@@ -89,6 +90,7 @@ def run_specs(name: str, profile: str, seeds: str | None = None) -> list[RunSpec
     rows, one per value of ``evaluate.key``) expand them; values are given per profile.
     """
     exp = load_experiment(name)
+    name = exp.get("name", name)
     seed_list = [int(s) for s in seeds.split(",")] if seeds else exp.get("seeds", {}).get(profile, [0])
     if "source" in exp and not seeds:
         seed_list = load_experiment(exp["source"]).get("seeds", {}).get(profile, [0])

@@ -1,13 +1,15 @@
 # quick (default): every target on the embedded dataset in under 45 minutes on 2 CPU cores,
-# every deep row trained well above chance. Scans at 0.3 of ScanNet's density (tens of
-# thousands of points), 1024 points per scene (the paper's sparsity study shows accuracy
-# saturates at 512-1024 points), 5 cm voxels instead of 2 cm, tens of epochs instead of 300.
+# every deep row trained well above chance. 600 scans at 0.1 of ScanNet's density (about 7k
+# points each), 1024 points per scene (the paper's sparsity study shows accuracy saturates at
+# 512-1024 points), 10 cm voxels instead of 2 cm (about the same number of sites as 1024
+# points at this density), 20 epochs instead of 300. Cheaper PointNet++ sampling and shorter
+# multi-task stages are in profile/quick/.
 # Layer widths and depths are the paper's: parameter counts never change with the profile.
 profile: quick
-synth: {scans: 600, seed: 0, scale: 0.3}
+synth: {scans: 600, seed: 0, scale: 0.1}
 seed_everything: 0
 trainer:
-  max_epochs: 30
+  max_epochs: 20
   accelerator: auto
   devices: 1
   enable_progress_bar: false
@@ -16,7 +18,7 @@ data:
   data_root: data/quick
   split: rooms
   num_points: 1024
-  voxel_size: 0.05
+  voxel_size: 0.1
   batch_size: 16
   num_workers: 0
   augment:
