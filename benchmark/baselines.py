@@ -39,6 +39,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import torch
 import yaml
 
 from datamodules.scannet import IGNORE, NUM_SCENE_TYPES, NUM_SEMANTIC_CLASSES
@@ -222,6 +223,13 @@ def _multitask_class():
     return MultiTaskSceneNet
 
 
+def _checkpoint_keys(path: Path) -> set[str]:
+    try:
+        return set(torch.load(path, map_location="cpu", weights_only=True))
+    except Exception:  # noqa: BLE001 - not loadable as plain data: not one of ours
+        return set()
+
+
 def load_segmentation_model(checkpoint_path: str | Path, model_cls=None, trusted: bool = False,
                             map_location="cpu"):
     """A LightningModule from a checkpoint, loaded with ``weights_only=True`` first.
@@ -232,10 +240,17 @@ def load_segmentation_model(checkpoint_path: str | Path, model_cls=None, trusted
     (used for checkpoints found through our own MLflow runs) then retries with
     ``weights_only=False``, which can run arbitrary code from the file.
     """
-    cls = model_cls or _multitask_class()
     path = Path(checkpoint_path)
     if not path.is_file():
         raise BaselineError(f"{path}: no such checkpoint")
+    if model_cls is None and "scenebench" in _checkpoint_keys(path):
+        # Our own checkpoints carry their model settings as plain data (the CLI stores them):
+        # rebuilt with weights_only=True, nothing from the file is unpickled as code.
+        from benchmark.classify import load_model
+
+        model, _ = load_model(path)
+        return model.to(map_location)
+    cls = model_cls or _multitask_class()
     try:
         return cls.load_from_checkpoint(path, map_location=map_location, weights_only=True)
     except pickle.UnpicklingError as e:

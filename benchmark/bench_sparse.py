@@ -25,8 +25,15 @@ within one run, not numbers across runs.
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
+import numpy as np
 import torch
 from torch.utils.flop_counter import FlopCounterMode
 
@@ -91,8 +98,11 @@ def mm_rates(repeats: int) -> dict[str, float]:
     return {"square": 2 * 2048**3 / secs["square"][0] / 1e9, "thin": 2 * 16384 * 32 * 32 / secs["thin"][0] / 1e9}
 
 
-def bench_conv(voxel_size: float, repeats: int, dense: bool) -> dict:
-    batch = room_batch(2, 100_000, voxel_size, seed=1)
+def bench_conv(voxel_size: float, repeats: int, dense: bool, points: int = 100_000) -> dict:
+    """Two rooms of ``points`` points each; returns sizes, best (wall, cpu) seconds of the kernel
+    map, the sparse fwd + bwd and the dense one, the conv's FLOPs and the voxel coordinates
+    (for the same conv in other libraries: :func:`bench_ocnn`)."""
+    batch = room_batch(2, points, voxel_size, seed=1)
     coords, feats = batch.sparse()
     x, _ = voxelize(coords, feats, 2)
     n = len(x.coords)
@@ -125,7 +135,80 @@ def bench_conv(voxel_size: float, repeats: int, dense: bool) -> dict:
         fns["dense"] = dense_step
     secs = best_of(fns, repeats)
     # fwd: one (n_k x 32) @ (32 x 32) per offset; bwd: the same for the input and the weight.
-    return {"voxels": n, "pairs": pairs, "grid": shape, "secs": secs, "flops": 3 * 2 * pairs * 32 * 32}
+    return {"voxels": n, "pairs": pairs, "grid": shape, "secs": secs, "flops": 3 * 2 * pairs * 32 * 32,
+            "coords": x.coords}
+
+
+# --- the same conv in O-CNN (ocnn), which is no dependency of the suite ------------------------
+OCNN_VENV = Path(os.environ.get("SCENEBENCH_OCNN_VENV", "/tmp/ocnn-venv"))
+
+# Runs with the Python of O-CNN's own venv. ocnn imports torchvision at import time for one
+# image model only; a stub stands in for it, so that venv needs no torchvision (nor its torch pin).
+_OCNN_WORKER = r"""
+import json, sys, time, types
+tv, tvm = types.ModuleType("torchvision"), types.ModuleType("torchvision.models")
+tvm.resnet18, tv.models = None, tvm
+sys.modules.update({"torchvision": tv, "torchvision.models": tvm})
+import numpy as np, torch, ocnn
+coords_path, repeats, threads = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+torch.set_num_threads(threads)
+torch.manual_seed(0)
+c = torch.from_numpy(np.load(coords_path)).long()
+batch_size = int(c[:, 0].max()) + 1
+depth = max(2, int(np.ceil(np.log2(int(c[:, 1:].max()) + 1))))
+# voxel centres scaled into [-1, 1]: the octree's cells at this depth are exactly our voxels
+pts = (c[:, 1:].double() + 0.5) / 2 ** (depth - 1) - 1
+octree = ocnn.octree.Octree(depth, full_depth=2, batch_size=batch_size)
+octree.build_octree(ocnn.octree.Points(pts.float(), batch_id=c[:, :1].float(), batch_size=batch_size))
+octree.construct_all_neigh()
+n = int(octree.nnum_nempty[depth])
+best = {}
+for method in ("block_gemm", "explicit_gemm"):  # its two CPU paths (triton needs CUDA)
+    conv = ocnn.nn.OctreeConv(32, 32, [3], nempty=True, method=method)
+    f, g = torch.randn(n, 32, requires_grad=True), torch.randn(n, 32)
+    times = []
+    for _ in range(repeats + 1):  # the first is a warm-up
+        t, c = time.perf_counter(), time.process_time()
+        conv(f, octree, depth).backward(g)
+        times.append((time.perf_counter() - t, (time.process_time() - c) / threads))
+    best[method] = [min(w for w, _ in times[1:]), min(c for _, c in times[1:])]
+print(json.dumps({"version": ocnn.__version__, "voxels": n, "depth": depth, "secs": best}))
+"""
+
+
+class OcnnUnavailable(RuntimeError):
+    """ocnn cannot be run here; the message says why."""
+
+
+def setup_ocnn(venv: Path = OCNN_VENV, torch_requirement: str = f"torch=={torch.__version__.split('+')[0]}") -> None:
+    """A scratch venv with torch and ocnn (``--no-deps``: its pins would replace torch)."""
+    subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
+    pip = [str(venv / "bin" / "python"), "-m", "pip", "install", "-q"]
+    subprocess.run(pip + [torch_requirement], check=True)
+    subprocess.run(pip + ["--no-deps", "ocnn", "numpy", "packaging"], check=True)
+
+
+def bench_ocnn(coords: torch.Tensor, repeats: int, threads: int, venv: Path = OCNN_VENV,
+               timeout: float = 600) -> dict:
+    """Submanifold-equivalent octree conv (3x3x3, 32 -> 32, non-empty nodes only) of ocnn on the
+    same voxels, fwd + bwd, in a subprocess of ocnn's venv: {version, voxels, depth, secs: per
+    method the best (wall s, CPU s per thread)}. Raises :class:`OcnnUnavailable` when that venv or ocnn is missing or fails."""
+    python = venv / "bin" / "python"
+    if not python.is_file():
+        raise OcnnUnavailable(f"no venv at {venv} (python -m benchmark.bench --setup-ocnn makes one)")
+    with tempfile.TemporaryDirectory(prefix="bench_ocnn_") as tmp:
+        path = Path(tmp) / "coords.npy"
+        np.save(path, coords.numpy())
+        env = dict(os.environ, OMP_NUM_THREADS=str(threads))
+        try:
+            proc = subprocess.run([str(python), "-c", _OCNN_WORKER, str(path), str(repeats), str(threads)],
+                                  check=False, capture_output=True, text=True, timeout=timeout, env=env)
+        except subprocess.TimeoutExpired:
+            raise OcnnUnavailable(f"ocnn run exceeded {timeout:.0f} s") from None
+    if proc.returncode != 0:
+        last = (proc.stderr.strip().splitlines() or ["no output"])[-1]
+        raise OcnnUnavailable(f"ocnn run failed: {last}")
+    return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
 def bench_resnet14(batch_size: int, points: int, repeats: int) -> dict:
@@ -203,6 +286,13 @@ def report(args) -> None:
     if "dense" in s:
         print(f"  dense conv3d      {s['dense'][0] * 1e3:7.1f} ms wall {s['dense'][1] * 1e3:7.1f} ms cpu  "
               f"(sparse {s['dense'][0] / s['sparse'][0]:.1f}x faster)")
+    try:
+        o = bench_ocnn(c["coords"], repeats, torch.get_num_threads())
+        method, (wall, cpu) = min(o["secs"].items(), key=lambda kv: kv[1][0])
+        print(f"  ocnn {o['version']:7s}      {wall * 1e3:7.1f} ms wall {cpu * 1e3:7.1f} ms cpu  ({method}, "
+              f"{o['voxels']} voxels; sparse {wall / s['sparse'][0]:.1f}x faster)")
+    except OcnnUnavailable as e:
+        print(f"  ocnn: skipped ({e})")
 
     bs, pts = (2, 100_000) if args.quick else (8, 100_000)
     r = bench_resnet14(bs, pts, max(2, repeats - 2))

@@ -13,6 +13,7 @@ import torch
 from lightning import LightningModule
 
 from benchmark import baselines as B
+from benchmark.provenance import experiment_id
 from benchmark.experiments import RunSpec, finished_run
 from datamodules.scannet import IGNORE, NUM_SCENE_TYPES, NUM_SEMANTIC_CLASSES, Scan, write_scan
 from tests.conftest import make_room
@@ -279,7 +280,7 @@ def test_predicted_baseline_uses_the_finished_multitask_run(dataset, store, chec
 
     root, _ = dataset
     client = MlflowClient(f"sqlite:///{store}/mlflow.db")
-    exp = B._experiment_id(client, "table1")
+    exp = experiment_id(client, "table1")
     src = client.create_run(exp, run_name="multitask_color", tags={
         "row": "multitask_color", "profile": "smoke", "seed": "0", "run_dir": str(checkpoint.parent)})
     for k, v in {"input": "voxels", "voxel_size": 0.1, "use_color": True}.items():

@@ -1,0 +1,620 @@
+"""``make bench``: the suite's speed, memory and utilisation on this machine, against alternatives.
+
+    python -m benchmark.bench [--quick] [--out results/bench] [--threads 2] [--sections fps ...]
+    python -m benchmark.bench --setup-ocnn     # once: a scratch venv with ocnn, for the sparse-conv row
+
+Writes ``<out>/bench.csv`` and ``<out>/bench.md``. One CSV row per side-by-side comparison
+(``benchmark, ours, alternative, ours_value, alternative_value, unit, speedup``, then
+``target, met, note``) and one per single figure (``alternative`` empty). ``speedup`` is the
+alternative's cost over ours for times and memory, ours over the alternative's for throughputs:
+above 1 means ours is better either way. What is measured, all in one run:
+
+- FPS order of 16384 of a 150k-point room (surfaces, as a mesh's vertices): ours
+  (``datamodules.sampling.fps_order``) vs open3d's ``farthest_point_down_sample`` vs the
+  pure-torch loop (``fps_order_torch``).
+- kNN (k = 20, 16 x 4096) and PointNet++ SA1 ball query (512 centres, radii 0.1/0.2/0.4 with
+  16/32/128 samples, coordinates x 0.25): ``models.ops`` vs scipy's cKDTree vs brute-force
+  torch (one cdist + topk); time and the peak extra RSS of one call.
+- Submanifold 3x3x3 conv, 32 -> 32, fwd + bwd, ~30k voxels of two surface rooms: ``models.sparse``
+  vs a dense conv3d on the same grids vs ocnn's octree conv on the same voxels (in its own venv).
+- Data loading: augmented training scenes per second of ``ScanNetDataModule`` (quick-profile
+  settings, main process as in the profile) for point and voxel input, on a synthetic set made
+  here, over each model's training consumption (target: at least 3x).
+- Training step of each model with the quick profile's model and data settings, in a
+  subprocess of its own: scenes/s, peak RSS (ru_maxrss) and FLOP utilisation
+  (``FlopCounterMode`` FLOPs of one step over the step time and the fp32 rate of a large
+  ``torch.mm`` measured in that process before and after).
+- Inference latency of every model at batch 1, one thread, 1024 and 4096 points (median).
+- Wall time of ``make table1 PROFILE=quick``: not run here (up to 45 min); read from
+  ``results/bench/table1_quick_wall.txt`` when someone wrote it.
+
+The machine may be shared: every comparison is measured side by side in one run, times are
+the best of the repeats (the least disturbed one) except latency (median), and the load
+average before and after is recorded. Compare ratios within a run, not numbers across runs.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import ctypes
+import datetime as dt
+import gc
+import json
+import os
+import platform
+import re
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+import warnings
+from collections.abc import Callable
+from contextlib import nullcontext
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from benchmark.bench_points import best_time, brute_ball, brute_knn, kdtree_ball, kdtree_knn, matmul_peak, room_cloud
+from benchmark.bench_prepare import surface_room
+
+COLUMNS = ["benchmark", "ours", "alternative", "ours_value", "alternative_value", "unit", "speedup",
+           "target", "met", "note"]
+SECTIONS = ("fps", "neighbours", "conv", "models", "table1")
+TABLE1_WALL = Path("results/bench/table1_quick_wall.txt")
+PROFILE = "quick"
+
+# The Table 1 networks as the quick profile trains them (colour input, the paper's best rows).
+MODELS = {
+    "PointNet": "model/pointnet_color.yaml",
+    "DGCNN": "model/dgcnn_color.yaml",
+    "PointNet++": "model/pointnet2_color.yaml",
+    "ResNet14": "model/resnet14_color.yaml",
+    "multi-task": "model/multitask_color.yaml",
+}
+MIN_MFU = {"PointNet": 0.20, "DGCNN": 0.20, "PointNet++": 0.20, "ResNet14": 0.10, "multi-task": 0.10}
+LATENCY_TARGET_MS = {("PointNet++", 1024): 30.0}
+MAX_RSS_GIB = 4.0
+MIN_LOADING_RATIO = 3.0
+
+
+@dataclass(frozen=True)
+class Sizes:
+    fps_points: int = 150_000
+    fps_k: int = 16384
+    fps_repeats: int = 3
+    knn_clouds: int = 16
+    knn_points: int = 4096
+    knn_k: int = 20
+    ball_centres: int = 512
+    op_repeats: int = 3
+    conv_points: int = 100_000  # per room; ~33k voxels of 9 cm over both
+    conv_voxel: float = 0.09
+    conv_repeats: int = 5
+    data_scans: int = 48
+    data_scale: float = 0.3  # the quick profile's point density
+    loader_epochs: int = 2
+    train_batch: int | None = None  # None: the profile's
+    train_steps: int = 3
+    latency_points: tuple[int, ...] = (1024, 4096)
+    latency_runs: int = 10
+    mm_n: int = 2048
+
+
+FULL = Sizes()
+QUICK = Sizes(fps_points=20_000, fps_k=2048, fps_repeats=1, knn_clouds=2, knn_points=1024, ball_centres=128,
+              op_repeats=1, conv_points=8000, conv_repeats=1, data_scans=12, data_scale=0.1, loader_epochs=1,
+              train_batch=2, train_steps=1, latency_points=(1024,), latency_runs=2, mm_n=512)
+
+
+# --- rows ----------------------------------------------------------------------------------------
+@dataclass
+class Row:
+    benchmark: str
+    ours: str
+    ours_value: float | None
+    unit: str
+    alternative: str = ""
+    alternative_value: float | None = None
+    higher_is_better: bool = False  # throughputs; times and memory: lower is better
+    target: str = ""
+    met: bool | None = None
+    note: str = ""
+
+    @property
+    def speedup(self) -> float | None:
+        a, b = self.ours_value, self.alternative_value
+        if a is None or b is None or a <= 0 or b <= 0:
+            return None
+        return a / b if self.higher_is_better else b / a
+
+
+def compare(benchmark: str, ours: str, ours_value: float | None, alternative: str, alternative_value: float | None,
+            unit: str, *, higher_is_better: bool = False, min_speedup: float | None = None, note: str = "") -> Row:
+    row = Row(benchmark, ours, ours_value, unit, alternative, alternative_value, higher_is_better, note=note)
+    if min_speedup is not None:
+        row.target = f"speedup >= {min_speedup:g}"
+        row.met = None if row.speedup is None else row.speedup >= min_speedup
+    return row
+
+
+def single(benchmark: str, ours: str, value: float | None, unit: str, *, below: float | None = None,
+           at_least: float | None = None, note: str = "") -> Row:
+    row = Row(benchmark, ours, value, unit, note=note)
+    if below is not None:
+        row.target, row.met = f"< {below:g} {unit}", None if value is None else value < below
+    elif at_least is not None:
+        row.target, row.met = f">= {at_least:g} {unit}", None if value is None else value >= at_least
+    return row
+
+
+def _fmt(v: float | None) -> str:
+    return "" if v is None else f"{v:.4g}"
+
+
+def row_values(r: Row) -> dict[str, str]:
+    return {"benchmark": r.benchmark, "ours": r.ours, "alternative": r.alternative, "ours_value": _fmt(r.ours_value),
+            "alternative_value": _fmt(r.alternative_value), "unit": r.unit, "speedup": _fmt(r.speedup),
+            "target": r.target, "met": "" if r.met is None else ("yes" if r.met else "no"), "note": r.note}
+
+
+# --- memory --------------------------------------------------------------------------------------
+def _status_kib(key: str) -> int:
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith(key + ":"):
+            return int(line.split()[1])
+    raise KeyError(key)
+
+
+def _malloc_trim() -> None:
+    try:
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):
+        pass
+
+
+def peak_extra_mib(fn: Callable[[], object]) -> float | None:
+    """Peak RSS above the current one during one call of ``fn`` (MiB), or None off Linux.
+
+    Freed heap pages are handed back first and the kernel's high-water mark is reset
+    (``clear_refs`` 5), so what ``fn`` touches shows up whatever ran before it; RSS sees numpy,
+    scipy and torch allocations alike, which torch's own memory profiler would not.
+    """
+    gc.collect()
+    _malloc_trim()
+    try:
+        base = _status_kib("VmRSS")
+        Path("/proc/self/clear_refs").write_text("5")
+    except (OSError, KeyError):
+        return None
+    out = fn()
+    peak = _status_kib("VmHWM")
+    del out
+    return max(peak - base, 0) / 1024
+
+
+# --- ops -----------------------------------------------------------------------------------------
+def bench_fps(s: Sizes) -> list[Row]:
+    from datamodules.sampling import fps_order, fps_order_torch
+
+    xyz = surface_room(np.random.default_rng(0), s.fps_points)
+    what = f"FPS order, {s.fps_k} of {s.fps_points // 1000}k points"
+    ours = best_time(lambda: fps_order(xyz, s.fps_k), s.fps_repeats)
+    rows = []
+    try:
+        import open3d as o3d
+
+        pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(xyz.astype(np.float64)))
+        o3d_s = best_time(lambda: pcd.farthest_point_down_sample(s.fps_k), 1, warmup=0)
+        rows.append(compare(what, "fps_order (torch_quickfps)", ours, f"open3d {o3d.__version__} "
+                            "farthest_point_down_sample", o3d_s, "s", min_speedup=10))
+    except ImportError:
+        rows.append(Row(what, "fps_order (torch_quickfps)", ours, "s", "open3d", None, note="open3d not installed"))
+    loop = best_time(lambda: fps_order_torch(xyz, s.fps_k), 1, warmup=0)
+    rows.append(compare(what, "fps_order (torch_quickfps)", ours, "fps_order_torch (pure-torch loop)", loop, "s"))
+    return rows
+
+
+def bench_neighbours(s: Sizes) -> list[Row]:
+    from models.ops import farthest_point_sample, gather, knn
+    from models.ops.neighbours import multi_scale_ball_query
+
+    rows = []
+    x = room_cloud(s.knn_clouds, s.knn_points)
+    xn = x.double().numpy()
+    k = s.knn_k
+    what = f"kNN k={k}, {s.knn_clouds} x {s.knn_points}"
+    fns = {"ours": lambda: knn(x, k), "scipy": lambda: kdtree_knn(xn, k), "brute": lambda: brute_knn(x, k)}
+    rows += _neighbour_rows(what, fns, s.op_repeats, "models.ops.knn (auto)")
+
+    xs = x * 0.25  # PointNet++ works in coordinates x 0.25 (the authors' code)
+    centres = gather(xs, farthest_point_sample(xs, s.ball_centres))
+    radii, ns = (0.1, 0.2, 0.4), (16, 32, 128)
+    cn, xsn = centres.double().numpy(), xs.double().numpy()
+    what = f"ball query SA1, {s.knn_clouds} x {s.ball_centres} of {s.knn_points}, radii 0.1/0.2/0.4"
+    fns = {"ours": lambda: multi_scale_ball_query(centres, xs, radii, ns),
+           "scipy": lambda: [kdtree_ball(cn, xsn, r, n) for r, n in zip(radii, ns)],
+           "brute": lambda: [brute_ball(centres, xs, r, n) for r, n in zip(radii, ns)]}
+    rows += _neighbour_rows(what, fns, s.op_repeats, "models.ops multi_scale_ball_query")
+    return rows
+
+
+def _neighbour_rows(what: str, fns: dict, repeats: int, ours_name: str) -> list[Row]:
+    import scipy
+
+    # scipy's ball query is a Python loop over the centres: one repeat is plenty
+    secs = {name: best_time(fn, 1 if name == "scipy" and "ball" in what else repeats) for name, fn in fns.items()}
+    mem = {name: peak_extra_mib(fn) for name, fn in fns.items()}
+    scipy_name, brute_name = f"scipy {scipy.__version__} cKDTree", "brute-force torch (cdist + topk)"
+    return [compare(what, ours_name, secs["ours"], scipy_name, secs["scipy"], "s", min_speedup=1),
+            compare(what, ours_name, secs["ours"], brute_name, secs["brute"], "s"),
+            compare(f"{what}: peak extra RSS", ours_name, mem["ours"], scipy_name, mem["scipy"], "MiB"),
+            compare(f"{what}: peak extra RSS", ours_name, mem["ours"], brute_name, mem["brute"], "MiB")]
+
+
+def bench_conv(s: Sizes, threads: int) -> list[Row]:
+    from benchmark.bench_sparse import OcnnUnavailable, bench_ocnn
+    from benchmark.bench_sparse import bench_conv as conv_times
+
+    c = conv_times(s.conv_voxel, s.conv_repeats, dense=True, points=s.conv_points)
+    secs = c["secs"]
+    what = f"submanifold conv 3x3x3 32->32 fwd+bwd, {c['voxels']} voxels"
+    ours = "models.sparse SubmanifoldConv3d"
+    cpu = f"CPU s per thread: ours {secs['sparse'][1]:.3g}"
+    rows = [compare(what, ours, secs["sparse"][0], f"dense conv3d on the {'x'.join(map(str, c['grid']))} grids",
+                    secs["dense"][0], "s", note=f"{cpu}, dense {secs['dense'][1]:.3g}"),
+            single(f"{what}: kernel map build (once per stride)", ours, secs["map"][0], "s")]
+    try:
+        o = bench_ocnn(c["coords"], s.conv_repeats, threads)
+        method, (wall, ocpu) = min(o["secs"].items(), key=lambda kv: kv[1][0])
+        rows.append(compare(what, ours, secs["sparse"][0], f"ocnn {o['version']} OctreeConv ({method})", wall, "s",
+                            min_speedup=2, note=f"{cpu}, ocnn {ocpu:.3g}; ocnn nodes {o['voxels']} at depth "
+                                                f"{o['depth']}; its own venv and process"))
+    except OcnnUnavailable as e:
+        rows.append(Row(what, ours, secs["sparse"][0], "s", "ocnn", None, target="speedup >= 2",
+                        note=f"not measured: {e}"))
+    return rows
+
+
+# --- configs and data ----------------------------------------------------------------------------
+def _merge(a: dict, b: dict) -> dict:
+    out = dict(a)
+    for k, v in b.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def model_config(name: str, profile: str = PROFILE) -> dict:
+    """The merged config a ``scenebench run`` of this model in ``profile`` trains with."""
+    import yaml
+
+    from benchmark.experiments import RunSpec
+
+    spec = RunSpec(experiment="bench", row=name, method=name, input="", seed=0, profile=profile,
+                   configs=[MODELS[name]])
+    cfg: dict = {}
+    for path in spec.config_paths:
+        cfg = _merge(cfg, yaml.safe_load(path.read_text()) or {})
+    return cfg
+
+
+def datamodule(cfg: dict, data_root: Path, batch_size: int | None):
+    from datamodules.datamodule import ScanNetDataModule
+
+    data = {**cfg["data"], "data_root": str(data_root), "prepare_workers": 1}
+    if batch_size:
+        data["batch_size"] = batch_size
+    dm = ScanNetDataModule(**data)
+    dm.setup()
+    return dm
+
+
+def make_dataset(root: Path, s: Sizes) -> Path:
+    from datamodules.prepare import prepare
+    from datamodules.synthetic import generate
+
+    generate(root, s.data_scans, seed=0, scale=s.data_scale, workers=1)
+    report = prepare(root / "scans", root / "cache", workers=1, progress=False)
+    if report.failed:
+        raise RuntimeError(f"prepare failed: {report.summary()}")
+    return root
+
+
+def loading_rate(cfg: dict, data_root: Path, s: Sizes) -> tuple[float, float]:
+    """(augmented training scenes per second, mean points per scene) of the train loader."""
+    dm = datamodule(cfg, data_root, s.train_batch)
+    loader = dm.train_dataloader()  # builds the dataset: what a fit pays once, not per scene
+    scenes, points = 0, 0
+    t = time.perf_counter()
+    for epoch in range(s.loader_epochs):
+        loader.sampler.set_epoch(epoch)
+        for batch in loader:
+            scenes += batch.batch_size
+            points += len(batch.xyz)
+    return scenes / (time.perf_counter() - t), points / scenes
+
+
+# --- one model, in its own process ---------------------------------------------------------------
+def _count_flops(model, batch, sparse: bool) -> int:
+    from torch.utils.flop_counter import FlopCounterMode
+
+    from models.sparse.functional import per_offset_only
+
+    # Sparse nets: count products of existing voxel pairs only (the im2col stem multiplies zeros).
+    ctx = per_offset_only() if sparse else nullcontext()
+    with ctx, FlopCounterMode(display=False) as counter:
+        model.training_step(batch, 0).backward()
+    model.zero_grad(set_to_none=True)
+    return counter.get_total_flops()
+
+
+def _latency_input(data_root: Path, cfg: dict, n: int) -> dict:
+    """The largest cached scene's first ``n`` FPS points as one sample, voxelised for sparse nets."""
+    from datamodules.datamodule import voxelize_random
+    from datamodules.prepare import load_cached
+    from datamodules.scannet import IGNORE
+
+    scenes = [load_cached(p) for p in sorted((data_root / "cache").glob("*.npz"))]
+    d = max(scenes, key=lambda d: len(d["fps"]))
+    idx = d["fps"][:n]
+    data = cfg["data"]
+    if data.get("input") == "voxels":
+        idx = idx[voxelize_random(d["xyz"][idx], float(data["voxel_size"]), np.random.default_rng(0))]
+    feats = (d["rgb"][idx].astype(np.float32) / 255 - 0.5) if data.get("use_color") \
+        else np.zeros((len(idx), 0), np.float32)
+    return {"xyz": d["xyz"][idx], "feats": feats, "sem": np.full(len(idx), IGNORE), "label": IGNORE,
+            "scene_id": d["scene_id"],
+            "voxel_size": float(data["voxel_size"]) if data.get("input") == "voxels" else None}
+
+
+def model_worker(name: str, data_root: Path, s: Sizes, threads: int) -> dict:
+    """Training step, FLOPs and peak RSS at ``threads`` threads, then latency at one thread."""
+    from benchmark.classify import _instantiate
+    from datamodules.batch import collate
+
+    torch.set_num_threads(threads)
+    cfg = model_config(name)
+    dm = datamodule(cfg, data_root, s.train_batch)
+    batch = next(iter(dm.train_dataloader()))
+    torch.manual_seed(0)
+    model = _instantiate(cfg["model"]).train()
+    params = [p for p in model.parameters() if p.requires_grad]
+    opt = torch.optim.Adam(params, lr=float(model.hparams.get("lr", 1e-3)))
+    sparse = cfg["data"].get("input") == "voxels"
+    warnings.filterwarnings("ignore", message=r".*self\.log\(\)")  # no Trainer here: logging is a no-op
+
+    def train_step():
+        opt.zero_grad(set_to_none=True)
+        model.training_step(batch, 0).backward()
+        opt.step()
+
+    peak_before = matmul_peak(s.mm_n, 3)
+    step_s = best_time(train_step, s.train_steps, warmup=1)
+    peak = (peak_before + matmul_peak(s.mm_n, 3)) / 2
+    executed = _count_flops(model, batch, sparse)
+    nominal = executed
+    backbone = cfg["model"]["init_args"].get("backbone")
+    if backbone and backbone["class_path"].endswith(("PointNet2", "DGCNN")):
+        # model FLOPs of the architecture as written (PaLM's MFU), not of the factorised shortcut
+        literal_cfg = _merge(cfg["model"], {"init_args": {"backbone": {"init_args": {"factorized": False}}}})
+        literal = _instantiate(literal_cfg).train()
+        literal.load_state_dict(model.state_dict())
+        nominal = _count_flops(literal, batch, sparse)
+        del literal
+    rss_gib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20  # KiB on Linux
+
+    torch.set_num_threads(1)
+    model.eval()
+    latency = {}
+    with torch.inference_mode():
+        for n in s.latency_points:
+            one = collate([_latency_input(data_root, cfg, n)])
+            model.scene_logits(one)  # warm-up
+            times = []
+            for _ in range(s.latency_runs):
+                t = time.perf_counter()
+                model.scene_logits(one)
+                times.append(time.perf_counter() - t)
+            latency[str(n)] = {"ms": float(np.median(times)) * 1e3, "inputs": len(one.xyz)}
+    b = batch.batch_size
+    return {"model": name, "batch": b, "inputs_per_scene": len(batch.xyz) / b, "step_s": step_s,
+            "scenes_per_s": b / step_s, "executed_gflop_per_scene": executed / b / 1e9,
+            "nominal_gflop_per_scene": nominal / b / 1e9, "matmul_gflops": peak / 1e9,
+            "mfu": nominal / step_s / peak, "executed_utilisation": executed / step_s / peak,
+            "rss_gib": rss_gib, "latency": latency, "params_m": sum(p.numel() for p in model.parameters()) / 1e6,
+            "input": cfg["data"].get("input", "points")}
+
+
+def run_model(name: str, data_root: Path, quick: bool, threads: int, timeout: float = 900) -> dict:
+    """:func:`model_worker` in a fresh interpreter, so that ru_maxrss is this model's alone."""
+    with tempfile.NamedTemporaryFile(suffix=".json") as f:
+        cmd = [sys.executable, "-m", "benchmark.bench", "--worker", name, "--data-root", str(data_root),
+               "--threads", str(threads), "--worker-out", f.name] + (["--quick"] if quick else [])
+        env = dict(os.environ, OMP_NUM_THREADS=str(threads))
+        proc = subprocess.run(cmd, check=False, capture_output=True, text=True, timeout=timeout, env=env)
+        if proc.returncode != 0:
+            last = (proc.stderr.strip().splitlines() or ["no output"])[-1]
+            raise RuntimeError(f"{name} worker failed ({proc.returncode}): {last}")
+        return json.loads(Path(f.name).read_text())
+
+
+def bench_models(s: Sizes, quick: bool, threads: int, log: Callable[[str], None]) -> tuple[list[Row], bool]:
+    rows: list[Row] = []
+    ok = True
+    with tempfile.TemporaryDirectory(prefix="bench_data_") as tmp:
+        t = time.perf_counter()
+        data_root = make_dataset(Path(tmp), s)
+        log(f"synthetic set: {s.data_scans} scans at scale {s.data_scale} in {time.perf_counter() - t:.1f} s")
+        loading = {}
+        for inp, name in (("points", "PointNet"), ("voxels", "ResNet14")):
+            loading[inp] = loading_rate(model_config(name), data_root, s)
+            log(f"loader {inp}: {loading[inp][0]:.1f} scenes/s ({loading[inp][1]:.0f} inputs per scene)")
+        results = {}
+        for name in MODELS:
+            t = time.perf_counter()
+            try:
+                results[name] = run_model(name, data_root, quick, threads)
+                log(f"{name}: {results[name]['scenes_per_s']:.2f} scenes/s, MFU {results[name]['mfu']:.1%}, "
+                    f"RSS {results[name]['rss_gib']:.2f} GiB ({time.perf_counter() - t:.0f} s)")
+            except (RuntimeError, subprocess.TimeoutExpired) as e:
+                ok = False
+                log(f"{name}: FAILED {e}")
+                rows.append(Row(f"training step {name}", name, None, "scenes/s", note=f"not measured: {e}"))
+    for name, r in results.items():
+        inp = r["input"]
+        per = "voxels" if inp == "voxels" else "points"
+        where = f"batch {r['batch']}, {r['inputs_per_scene']:.0f} {per}/scene"
+        rows.append(single(f"training step {name} ({where})", name, r["scenes_per_s"], "scenes/s",
+                           note=f"step {r['step_s']:.3g} s, {threads} threads, {r['params_m']:.2f} M parameters"))
+        rows.append(single(f"training FLOP utilisation {name}", name, 100 * r["mfu"], "%",
+                           at_least=100 * MIN_MFU[name],
+                           note=f"{r['nominal_gflop_per_scene']:.3g} GFLOP/scene model FLOPs "
+                                f"({r['executed_gflop_per_scene']:.3g} executed: {100 * r['executed_utilisation']:.1f}%)"
+                                f" over torch.mm {r['matmul_gflops']:.0f} GFLOP/s"))
+        rows.append(single(f"peak RSS training {name}", name, r["rss_gib"], "GiB", below=MAX_RSS_GIB,
+                           note="ru_maxrss of a process with the data module, model, Adam and its steps "
+                                "(no Trainer, no MLflow)"))
+        lrate, linputs = loading[inp]
+        rows.append(compare(f"data loading vs training consumption, {name}",
+                            f"ScanNetDataModule {inp} (augmented, {linputs:.0f} {per}/scene)", lrate,
+                            f"{name} training step", r["scenes_per_s"], "scenes/s", higher_is_better=True,
+                            min_speedup=MIN_LOADING_RATIO))
+    for name, r in results.items():
+        for n, lat in r["latency"].items():
+            target = LATENCY_TARGET_MS.get((name, int(n)))
+            unit_note = f"{lat['inputs']} voxels at {5:g} cm" if r["input"] == "voxels" else f"{lat['inputs']} points"
+            rows.append(single(f"inference latency {name}, {n} points", name, lat["ms"], "ms", below=target,
+                               note=f"batch 1, 1 thread, eval, median of {s.latency_runs}; {unit_note}"))
+    return rows, ok
+
+
+# --- make table1 ---------------------------------------------------------------------------------
+def parse_wall_time(text: str) -> float:
+    """Seconds from ``2712``, ``2712 s``, ``45.2 min``, ``0.75 h``, ``45:12``, ``1:02:03`` or
+    bash's ``real 45m12.3s``; raises ValueError otherwise."""
+    m = re.search(r"(\d+)m([\d.]+)s", text)
+    if m:
+        return int(m.group(1)) * 60 + float(m.group(2))
+    m = re.search(r"\b(\d+(?::\d{1,2}){1,2}(?:\.\d+)?)\b", text)
+    if m:
+        secs = 0.0
+        for part in m.group(1).split(":"):
+            secs = secs * 60 + float(part)
+        return secs
+    m = re.search(r"(\d+(?:\.\d+)?)\s*(s|sec|seconds?|m|min|minutes?|h|hours?)?\b", text)
+    if not m:
+        raise ValueError(f"no wall time in {text!r}")
+    scale = {"m": 60, "h": 3600}.get((m.group(2) or "s")[0], 1)
+    return float(m.group(1)) * scale
+
+
+def table1_row(path: Path) -> Row:
+    what, ours = "wall time of make table1 PROFILE=quick (warm install)", "make table1"
+    if not path.is_file():
+        return Row(what, ours, None, "min", target="< 45 min", note=f"not measured ({path} absent)")
+    try:
+        minutes = parse_wall_time(path.read_text()) / 60
+    except ValueError as e:
+        return Row(what, ours, None, "min", target="< 45 min", note=f"not measured ({e})")
+    return single(what, ours, minutes, "min", below=45, note=f"read from {path}")
+
+
+# --- machine and output --------------------------------------------------------------------------
+def machine(threads: int) -> dict[str, str]:
+    cpu = platform.processor() or "unknown"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    usable = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return {"CPU": cpu, "cores": f"{os.cpu_count()} ({usable} usable)", "torch": torch.__version__,
+            "threads": f"{threads} (training and ops; inference latency: 1)", "python": platform.python_version(),
+            "date": dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")}
+
+
+def write_outputs(out: Path, rows: list[Row], info: dict[str, str]) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / "bench.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=COLUMNS)
+        w.writeheader()
+        for r in rows:
+            w.writerow(row_values(r))
+    lines = ["# scenebench performance (`make bench`)", ""]
+    lines += [f"- {k}: {v}" for k, v in info.items()]
+    lines += ["", ("`speedup`: the alternative's time (or memory) over ours; for throughputs ours over the "
+                   "alternative's. Above 1: ours is better. Times are the best of the repeats (latency: the "
+                   "median); the cores are shared, so compare ratios within this run."), "",
+              "| benchmark | ours | alternative | ours | alternative | unit | speedup | target | met | note |",
+              "|---|---|---|---:|---:|---|---:|---|---|---|"]
+    for r in rows:
+        v = row_values(r)
+        lines.append("| " + " | ".join(v[c].replace("|", "/") for c in COLUMNS) + " |")
+    targets = [r for r in rows if r.target]
+    met = sum(r.met is True for r in targets)
+    lines += ["", f"Targets met: {met} of {len(targets)} ({sum(r.met is None for r in targets)} not measured)."]
+    (out / "bench.md").write_text("\n".join(lines) + "\n")
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--quick", action="store_true", help="tiny sizes, one repeat: checks the pipeline, not speed")
+    p.add_argument("--out", type=Path, default=Path("results/bench"))
+    p.add_argument("--threads", type=int, default=min(2, os.cpu_count() or 1), help="torch threads")
+    p.add_argument("--sections", nargs="+", choices=SECTIONS, default=list(SECTIONS))
+    p.add_argument("--table1-wall", type=Path, default=TABLE1_WALL, help="file holding make table1's wall time")
+    p.add_argument("--setup-ocnn", action="store_true", help="create the scratch venv with ocnn and exit")
+    p.add_argument("--worker", help=argparse.SUPPRESS)
+    p.add_argument("--data-root", type=Path, help=argparse.SUPPRESS)
+    p.add_argument("--worker-out", type=Path, help=argparse.SUPPRESS)
+    a = p.parse_args(argv)
+    s = QUICK if a.quick else FULL
+    if a.worker:
+        a.worker_out.write_text(json.dumps(model_worker(a.worker, a.data_root, s, a.threads)))
+        return 0
+    if a.setup_ocnn:
+        from benchmark.bench_sparse import OCNN_VENV, setup_ocnn
+
+        setup_ocnn()
+        print(f"ocnn venv ready: {OCNN_VENV}")
+        return 0
+
+    torch.set_num_threads(a.threads)
+    t0 = time.perf_counter()
+    load_before = os.getloadavg()
+
+    def log(msg: str) -> None:
+        print(f"[bench {time.perf_counter() - t0:6.0f} s] {msg}", flush=True)
+
+    log(f"{'quick' if a.quick else 'full'} run, {a.threads} threads, load average {load_before[0]:.2f}")
+    rows = [single("fp32 torch.mm rate", f"torch.mm {s.mm_n}^2", matmul_peak(s.mm_n, 3) / 1e9, "GFLOP/s",
+                   note=f"{a.threads} threads")]
+    ok = True
+    steps = [("fps", lambda: bench_fps(s)), ("neighbours", lambda: bench_neighbours(s)),
+             ("conv", lambda: bench_conv(s, a.threads))]
+    for name, fn in steps:
+        if name in a.sections:
+            t = time.perf_counter()
+            rows += fn()
+            log(f"{name} done in {time.perf_counter() - t:.0f} s")
+    if "models" in a.sections:
+        model_rows, ok = bench_models(s, a.quick, a.threads, log)
+        rows += model_rows
+    if "table1" in a.sections:
+        rows.append(table1_row(a.table1_wall))
+    load_after = os.getloadavg()
+    info = machine(a.threads)
+    info["load average (1, 5, 15 min)"] = (f"before {', '.join(f'{v:.2f}' for v in load_before)}; "
+                                           f"after {', '.join(f'{v:.2f}' for v in load_after)}")
+    info["bench wall time"] = f"{time.perf_counter() - t0:.0f} s ({'--quick' if a.quick else 'full'} sizes)"
+    write_outputs(a.out, rows, info)
+    log(f"wrote {a.out / 'bench.csv'} and {a.out / 'bench.md'}")
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
