@@ -3,10 +3,10 @@
 # handful of epochs: enough to show every row learns (well above chance), nothing more.
 # Layer widths and depths are never changed by a profile: parameter counts stay the paper's.
 profile: smoke
-synth: {scans: 160, seed: 0, scale: 0.05}
+synth: {scans: 120, seed: 0, scale: 0.05}
 seed_everything: 0
 trainer:
-  max_epochs: 4
+  max_epochs: 3
   accelerator: cpu
   devices: 1
   enable_progress_bar: false

@@ -1,12 +1,12 @@
-# smoke: the three stages in 2 + 2 + 1 epochs (the paper profile: 100 each).
+# smoke: the three stages in 1 + 1 + 1 epochs (the paper profile: 100 each).
 trainer:
   callbacks:
     - class_path: benchmark.callbacks.StagedMultiTaskSchedule
       init_args:
         stages:
-          - {name: segmentation, epochs: 2, alpha: 0.0, freeze: [],
+          - {name: segmentation, epochs: 1, alpha: 0.0, freeze: [],
              optimizer: {name: sgd, lr: 0.1, momentum: 0.9, weight_decay: 0.0001}, scheduler: poly}
-          - {name: classifier, epochs: 2, alpha: 1.0, freeze: [encoder, decoder, seg_head],
+          - {name: classifier, epochs: 1, alpha: 1.0, freeze: [encoder, decoder, seg_head],
              optimizer: {name: adam, lr: 0.001}, scheduler: none}
           - {name: finetune, epochs: 1, alpha: 0.5, freeze: [],
              optimizer: {name: adam, lr: 0.00001}, scheduler: none}
