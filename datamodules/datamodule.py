@@ -35,6 +35,18 @@ def voxelize_random(xyz: np.ndarray, voxel_size: float, rng: np.random.Generator
     return np.sort(perm[first])
 
 
+def centre_xy(xyz: np.ndarray) -> np.ndarray:
+    """Move the xy bounding-box centre to the origin (z untouched: the floor stays at 0).
+
+    ScanNet's aligned frame has its origin at a room corner; centred, a rotation about z turns
+    the room in place, and networks that see absolute xyz see the same room wherever it was.
+    """
+    lo, hi = xyz[:, :2].min(0), xyz[:, :2].max(0)
+    out = xyz.copy()
+    out[:, :2] -= (lo + hi) / 2
+    return out
+
+
 def crop_corner(xyz: np.ndarray, ratio: float) -> np.ndarray:
     """Mask of an axis-aligned box spanning ``ratio`` of the xy extent, anchored at the min corner
     (REFERENCE.md section 7: the crop study keeps full height)."""
@@ -111,6 +123,7 @@ class SceneDataset(Dataset):
         scene = {k: scene[k] for k in ("xyz", "rgb", "sem", "scene_type")}
         if not self.train:
             scene = self._evaluation_edits(scene)
+        scene = {**scene, "xyz": centre_xy(scene["xyz"])}
         scene = self.transform(scene, rng)
         if self.voxel_size is not None:
             keep = voxelize_random(scene["xyz"], self.voxel_size, rng)
@@ -206,6 +219,9 @@ class ScanNetDataModule(L.LightningDataModule):
             scans = json.loads(manifest.read_text())["scans"]
         except (ValueError, KeyError) as e:
             raise DataError(f"{manifest}: unreadable manifest ({e})") from None
+        odd = [sid for sid in scans if Path(sid).name != sid or sid.startswith(".")]
+        if odd:  # ids become file names in the cache folder: never a path out of it
+            raise DataError(f"{manifest}: invalid scan id {odd[0]!r} (rebuild the cache with `scenebench prepare`)")
         return {sid: int(s["scene_type"]) for sid, s in scans.items() if s.get("status") == "ok"}
 
     def setup(self, stage: str | None = None) -> None:

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 import torch
 
-from datamodules.datamodule import DataError, EpochSampler, ScanNetDataModule, crop_corner, voxelize_random
+from datamodules.datamodule import DataError, EpochSampler, ScanNetDataModule, centre_xy, crop_corner, voxelize_random
 from datamodules.splits import shared_space_count
 
 AUG = {"rotation": True, "scale": True, "translation": True, "jitter": True, "dropout": True, "cutout": True}
@@ -32,7 +32,11 @@ def test_point_batches_are_fps_prefixes_and_eval_is_deterministic(tiny_dataset):
     assert batch.xyz.shape == (4 * 256, 3) and batch.feats.shape == (4 * 256, 0)
     sid = batch.scene_id[0]
     d = load_cached(root / "cache" / f"{sid}.npz")
-    np.testing.assert_array_equal(batch.xyz[:256].numpy(), d["xyz"][d["fps"][:256]])
+    first = d["xyz"][d["fps"][:256]]
+    np.testing.assert_allclose(batch.xyz[:256].numpy(), centre_xy(first), atol=1e-6)
+    xy = batch.xyz[:256, :2].numpy()
+    np.testing.assert_allclose(xy.min(0) + xy.max(0), 0, atol=1e-5)  # centred in xy, z untouched
+    np.testing.assert_array_equal(batch.xyz[:256, 2].numpy(), first[:, 2])
     assert batch.label[0] == d["scene_type"] - 1
     again = next(iter(dm.val_dataloader()))
     torch.testing.assert_close(again.xyz, batch.xyz)
