@@ -50,6 +50,7 @@ import tempfile
 import time
 import warnings
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from contextlib import nullcontext
 from dataclasses import dataclass
 from pathlib import Path
@@ -94,19 +95,22 @@ class Sizes:
     conv_voxel: float = 0.09
     conv_repeats: int = 5
     data_scans: int = 48
-    data_scale: float = 0.3  # the quick profile's point density
+    data_scale: float | None = None  # points per scan relative to ScanNet; None: the profile's
     loader_epochs: int = 2
     train_batch: int | None = None  # None: the profile's
-    train_steps: int = 3
+    train_steps: int = 5
+    step_budget_s: float = 15.0  # no further timed step once this is spent (one at least)
     latency_points: tuple[int, ...] = (1024, 4096)
     latency_runs: int = 10
     mm_n: int = 2048
+    data_overrides: tuple[tuple[str, object], ...] = ()  # over the profile's data settings
 
 
 FULL = Sizes()
 QUICK = Sizes(fps_points=20_000, fps_k=2048, fps_repeats=1, knn_clouds=2, knn_points=1024, ball_centres=128,
-              op_repeats=1, conv_points=8000, conv_repeats=1, data_scans=12, data_scale=0.1, loader_epochs=1,
-              train_batch=2, train_steps=1, latency_points=(1024,), latency_runs=2, mm_n=512)
+              op_repeats=1, conv_points=8000, conv_voxel=0.2, conv_repeats=1, data_scans=12, data_scale=0.05,
+              loader_epochs=1, train_batch=2, train_steps=1, latency_points=(256,), latency_runs=2, mm_n=512,
+              data_overrides=(("num_points", 256), ("voxel_size", 0.2)))
 
 
 # --- rows ----------------------------------------------------------------------------------------
@@ -197,8 +201,10 @@ def peak_extra_mib(fn: Callable[[], object]) -> float | None:
 
 # --- ops -----------------------------------------------------------------------------------------
 def bench_fps(s: Sizes) -> list[Row]:
+    from datamodules import sampling
     from datamodules.sampling import fps_order, fps_order_torch
 
+    ours_name = "fps_order (" + ("pure-torch fallback" if sampling._quickfps is None else "torch_quickfps") + ")"
     xyz = surface_room(np.random.default_rng(0), s.fps_points)
     what = f"FPS order, {s.fps_k} of {s.fps_points // 1000}k points"
     ours = best_time(lambda: fps_order(xyz, s.fps_k), s.fps_repeats)
@@ -208,12 +214,13 @@ def bench_fps(s: Sizes) -> list[Row]:
 
         pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(xyz.astype(np.float64)))
         o3d_s = best_time(lambda: pcd.farthest_point_down_sample(s.fps_k), 1, warmup=0)
-        rows.append(compare(what, "fps_order (torch_quickfps)", ours, f"open3d {o3d.__version__} "
+        rows.append(compare(what, ours_name, ours, f"open3d {o3d.__version__} "
                             "farthest_point_down_sample", o3d_s, "s", min_speedup=10))
     except ImportError:
-        rows.append(Row(what, "fps_order (torch_quickfps)", ours, "s", "open3d", None, note="open3d not installed"))
+        rows.append(Row(what, ours_name, ours, "s", "open3d", None, target="speedup >= 10",
+                        note="not measured: open3d not installed"))
     loop = best_time(lambda: fps_order_torch(xyz, s.fps_k), 1, warmup=0)
-    rows.append(compare(what, "fps_order (torch_quickfps)", ours, "fps_order_torch (pure-torch loop)", loop, "s"))
+    rows.append(compare(what, ours_name, ours, "fps_order_torch (pure-torch loop)", loop, "s"))
     return rows
 
 
@@ -227,7 +234,7 @@ def bench_neighbours(s: Sizes) -> list[Row]:
     k = s.knn_k
     what = f"kNN k={k}, {s.knn_clouds} x {s.knn_points}"
     fns = {"ours": lambda: knn(x, k), "scipy": lambda: kdtree_knn(xn, k), "brute": lambda: brute_knn(x, k)}
-    rows += _neighbour_rows(what, fns, s.op_repeats, "models.ops.knn (auto)")
+    rows += _neighbour_rows(what, fns, dict.fromkeys(fns, s.op_repeats), "models.ops.knn (auto)")
 
     xs = x * 0.25  # PointNet++ works in coordinates x 0.25 (the authors' code)
     centres = gather(xs, farthest_point_sample(xs, s.ball_centres))
@@ -237,15 +244,16 @@ def bench_neighbours(s: Sizes) -> list[Row]:
     fns = {"ours": lambda: multi_scale_ball_query(centres, xs, radii, ns),
            "scipy": lambda: [kdtree_ball(cn, xsn, r, n) for r, n in zip(radii, ns)],
            "brute": lambda: [brute_ball(centres, xs, r, n) for r, n in zip(radii, ns)]}
-    rows += _neighbour_rows(what, fns, s.op_repeats, "models.ops multi_scale_ball_query")
+    # scipy's ball query is a Python loop over the centres: one repeat is plenty
+    repeats = {"ours": s.op_repeats, "scipy": 1, "brute": s.op_repeats}
+    rows += _neighbour_rows(what, fns, repeats, "models.ops multi_scale_ball_query")
     return rows
 
 
-def _neighbour_rows(what: str, fns: dict, repeats: int, ours_name: str) -> list[Row]:
+def _neighbour_rows(what: str, fns: dict, repeats: dict[str, int], ours_name: str) -> list[Row]:
     import scipy
 
-    # scipy's ball query is a Python loop over the centres: one repeat is plenty
-    secs = {name: best_time(fn, 1 if name == "scipy" and "ball" in what else repeats) for name, fn in fns.items()}
+    secs = {name: best_time(fn, repeats[name]) for name, fn in fns.items()}
     mem = {name: peak_extra_mib(fn) for name, fn in fns.items()}
     scipy_name, brute_name = f"scipy {scipy.__version__} cKDTree", "brute-force torch (cdist + topk)"
     return [compare(what, ours_name, secs["ours"], scipy_name, secs["scipy"], "s", min_speedup=1),
@@ -270,8 +278,9 @@ def bench_conv(s: Sizes, threads: int) -> list[Row]:
         o = bench_ocnn(c["coords"], s.conv_repeats, threads)
         method, (wall, ocpu) = min(o["secs"].items(), key=lambda kv: kv[1][0])
         rows.append(compare(what, ours, secs["sparse"][0], f"ocnn {o['version']} OctreeConv ({method})", wall, "s",
-                            min_speedup=2, note=f"{cpu}, ocnn {ocpu:.3g}; ocnn nodes {o['voxels']} at depth "
-                                                f"{o['depth']}; its own venv and process"))
+                            min_speedup=2, note=f"{cpu}, ocnn {ocpu:.3g}; {o['voxels']} octree nodes at depth "
+                                                f"{o['depth']}, neighbours built beforehand as our kernel map; "
+                                                "its own venv and process"))
     except OcnnUnavailable as e:
         rows.append(Row(what, ours, secs["sparse"][0], "s", "ocnn", None, target="speedup >= 2",
                         note=f"not measured: {e}"))
@@ -300,6 +309,12 @@ def model_config(name: str, profile: str = PROFILE) -> dict:
     return cfg
 
 
+def bench_config(name: str, s: Sizes) -> dict:
+    cfg = model_config(name)
+    cfg["data"] = {**cfg["data"], **dict(s.data_overrides)}
+    return cfg
+
+
 def datamodule(cfg: dict, data_root: Path, batch_size: int | None):
     from datamodules.datamodule import ScanNetDataModule
 
@@ -311,11 +326,17 @@ def datamodule(cfg: dict, data_root: Path, batch_size: int | None):
     return dm
 
 
+def data_scale(s: Sizes) -> float:
+    from benchmark.tools import profile_settings
+
+    return s.data_scale or float((profile_settings(PROFILE).get("synth") or {}).get("scale", 1.0))
+
+
 def make_dataset(root: Path, s: Sizes) -> Path:
     from datamodules.prepare import prepare
     from datamodules.synthetic import generate
 
-    generate(root, s.data_scans, seed=0, scale=s.data_scale, workers=1)
+    generate(root, s.data_scans, seed=0, scale=data_scale(s), workers=1)
     report = prepare(root / "scans", root / "cache", workers=1, progress=False)
     if report.failed:
         raise RuntimeError(f"prepare failed: {report.summary()}")
@@ -338,16 +359,24 @@ def loading_rate(cfg: dict, data_root: Path, s: Sizes) -> tuple[float, float]:
 
 # --- one model, in its own process ---------------------------------------------------------------
 def _count_flops(model, batch, sparse: bool) -> int:
+    """FLOPs of one training forward + backward (the gradients are left in place)."""
     from torch.utils.flop_counter import FlopCounterMode
 
     from models.sparse.functional import per_offset_only
 
     # Sparse nets: count products of existing voxel pairs only (the im2col stem multiplies zeros).
-    ctx = per_offset_only() if sparse else nullcontext()
-    with ctx, FlopCounterMode(display=False) as counter:
+    with per_offset_only() if sparse else nullcontext(), FlopCounterMode(display=False) as counter:
         model.training_step(batch, 0).backward()
-    model.zero_grad(set_to_none=True)
     return counter.get_total_flops()
+
+
+def _first_scenes(batch, k: int):
+    """The first ``k`` scenes of a batch as a batch of their own."""
+    from datamodules.batch import SceneBatch
+
+    end = int(batch.offsets[k])
+    return SceneBatch(batch.xyz[:end], batch.feats[:end], batch.offsets[: k + 1], batch.label[:k], batch.sem[:end],
+                      batch.scene_id[:k], batch.voxel_size)
 
 
 def _latency_input(data_root: Path, cfg: dict, n: int) -> dict:
@@ -375,7 +404,7 @@ def model_worker(name: str, data_root: Path, s: Sizes, threads: int) -> dict:
     from datamodules.batch import collate
 
     torch.set_num_threads(threads)
-    cfg = model_config(name)
+    cfg = bench_config(name, s)
     dm = datamodule(cfg, data_root, s.train_batch)
     batch = next(iter(dm.train_dataloader()))
     torch.manual_seed(0)
@@ -391,17 +420,27 @@ def model_worker(name: str, data_root: Path, s: Sizes, threads: int) -> dict:
         opt.step()
 
     peak_before = matmul_peak(s.mm_n, 3)
-    step_s = best_time(train_step, s.train_steps, warmup=1)
-    peak = (peak_before + matmul_peak(s.mm_n, 3)) / 2
+    # The counted step is also the warm-up (allocator, lazy init); its Adam step allocates the state.
     executed = _count_flops(model, batch, sparse)
+    opt.step()
+    times: list[float] = []
+    start = time.perf_counter()
+    while len(times) < s.train_steps and (not times or time.perf_counter() - start < s.step_budget_s):
+        t = time.perf_counter()
+        train_step()
+        times.append(time.perf_counter() - t)
+    step_s = min(times)  # the least disturbed step
+    peak = (peak_before + matmul_peak(s.mm_n, 3)) / 2
     nominal = executed
     backbone = cfg["model"]["init_args"].get("backbone")
     if backbone and backbone["class_path"].endswith(("PointNet2", "DGCNN")):
-        # model FLOPs of the architecture as written (PaLM's MFU), not of the factorised shortcut
+        # Model FLOPs of the architecture as written (PaLM's MFU), not of its factorised shortcut.
+        # Every scene of a point batch costs the same: two scenes (BatchNorm needs two) suffice.
         literal_cfg = _merge(cfg["model"], {"init_args": {"backbone": {"init_args": {"factorized": False}}}})
         literal = _instantiate(literal_cfg).train()
         literal.load_state_dict(model.state_dict())
-        nominal = _count_flops(literal, batch, sparse)
+        k = min(2, batch.batch_size)
+        nominal = _count_flops(literal, _first_scenes(batch, k), sparse) * batch.batch_size / k
         del literal
     rss_gib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20  # KiB on Linux
 
@@ -412,19 +451,19 @@ def model_worker(name: str, data_root: Path, s: Sizes, threads: int) -> dict:
         for n in s.latency_points:
             one = collate([_latency_input(data_root, cfg, n)])
             model.scene_logits(one)  # warm-up
-            times = []
+            runs = []
             for _ in range(s.latency_runs):
                 t = time.perf_counter()
                 model.scene_logits(one)
-                times.append(time.perf_counter() - t)
-            latency[str(n)] = {"ms": float(np.median(times)) * 1e3, "inputs": len(one.xyz)}
+                runs.append(time.perf_counter() - t)
+            latency[str(n)] = {"ms": float(np.median(runs)) * 1e3, "inputs": len(one.xyz)}
     b = batch.batch_size
     return {"model": name, "batch": b, "inputs_per_scene": len(batch.xyz) / b, "step_s": step_s,
-            "scenes_per_s": b / step_s, "executed_gflop_per_scene": executed / b / 1e9,
+            "scenes_per_s": b / step_s, "timed_steps": len(times), "executed_gflop_per_scene": executed / b / 1e9,
             "nominal_gflop_per_scene": nominal / b / 1e9, "matmul_gflops": peak / 1e9,
             "mfu": nominal / step_s / peak, "executed_utilisation": executed / step_s / peak,
             "rss_gib": rss_gib, "latency": latency, "params_m": sum(p.numel() for p in model.parameters()) / 1e6,
-            "input": cfg["data"].get("input", "points")}
+            "input": cfg["data"].get("input", "points"), "voxel_size": cfg["data"].get("voxel_size")}
 
 
 def run_model(name: str, data_root: Path, quick: bool, threads: int, timeout: float = 900) -> dict:
@@ -433,41 +472,45 @@ def run_model(name: str, data_root: Path, quick: bool, threads: int, timeout: fl
         cmd = [sys.executable, "-m", "benchmark.bench", "--worker", name, "--data-root", str(data_root),
                "--threads", str(threads), "--worker-out", f.name] + (["--quick"] if quick else [])
         env = dict(os.environ, OMP_NUM_THREADS=str(threads))
+        t = time.perf_counter()
         proc = subprocess.run(cmd, check=False, capture_output=True, text=True, timeout=timeout, env=env)
         if proc.returncode != 0:
             last = (proc.stderr.strip().splitlines() or ["no output"])[-1]
             raise RuntimeError(f"{name} worker failed ({proc.returncode}): {last}")
-        return json.loads(Path(f.name).read_text())
+        return {**json.loads(Path(f.name).read_text()), "worker_s": time.perf_counter() - t}
 
 
-def bench_models(s: Sizes, quick: bool, threads: int, log: Callable[[str], None]) -> tuple[list[Row], bool]:
+def bench_models(s: Sizes, quick: bool, threads: int, log: Callable[[str], None], names: list[str],
+                 jobs: int = 1) -> tuple[list[Row], bool]:
     rows: list[Row] = []
     ok = True
     with tempfile.TemporaryDirectory(prefix="bench_data_") as tmp:
         t = time.perf_counter()
         data_root = make_dataset(Path(tmp), s)
-        log(f"synthetic set: {s.data_scans} scans at scale {s.data_scale} in {time.perf_counter() - t:.1f} s")
+        log(f"synthetic set: {s.data_scans} scans at scale {data_scale(s)} in {time.perf_counter() - t:.1f} s")
         loading = {}
         for inp, name in (("points", "PointNet"), ("voxels", "ResNet14")):
-            loading[inp] = loading_rate(model_config(name), data_root, s)
+            loading[inp] = loading_rate(bench_config(name, s), data_root, s)
             log(f"loader {inp}: {loading[inp][0]:.1f} scenes/s ({loading[inp][1]:.0f} inputs per scene)")
         results = {}
-        for name in MODELS:
-            t = time.perf_counter()
-            try:
-                results[name] = run_model(name, data_root, quick, threads)
-                log(f"{name}: {results[name]['scenes_per_s']:.2f} scenes/s, MFU {results[name]['mfu']:.1%}, "
-                    f"RSS {results[name]['rss_gib']:.2f} GiB ({time.perf_counter() - t:.0f} s)")
-            except (RuntimeError, subprocess.TimeoutExpired) as e:
-                ok = False
-                log(f"{name}: FAILED {e}")
-                rows.append(Row(f"training step {name}", name, None, "scenes/s", note=f"not measured: {e}"))
+        # jobs > 1 runs models side by side: only for --quick, where times do not matter
+        with ThreadPoolExecutor(max_workers=jobs) as pool:
+            futures = {name: pool.submit(run_model, name, data_root, quick, threads) for name in names}
+            for name, fut in futures.items():
+                try:
+                    r = results[name] = fut.result()
+                    log(f"{name}: {r['scenes_per_s']:.2f} scenes/s, MFU {r['mfu']:.1%}, RSS {r['rss_gib']:.2f} GiB "
+                        f"({r['worker_s']:.0f} s)")
+                except (RuntimeError, subprocess.TimeoutExpired) as e:
+                    ok = False
+                    log(f"{name}: FAILED {e}")
+                    rows.append(Row(f"training step {name}", name, None, "scenes/s", note=f"not measured: {e}"))
     for name, r in results.items():
         inp = r["input"]
         per = "voxels" if inp == "voxels" else "points"
         where = f"batch {r['batch']}, {r['inputs_per_scene']:.0f} {per}/scene"
         rows.append(single(f"training step {name} ({where})", name, r["scenes_per_s"], "scenes/s",
-                           note=f"step {r['step_s']:.3g} s, {threads} threads, {r['params_m']:.2f} M parameters"))
+                           note=f"best of {r['timed_steps']} steps: {r['step_s']:.3g} s, {threads} threads, {r['params_m']:.2f} M parameters"))
         rows.append(single(f"training FLOP utilisation {name}", name, 100 * r["mfu"], "%",
                            at_least=100 * MIN_MFU[name],
                            note=f"{r['nominal_gflop_per_scene']:.3g} GFLOP/scene model FLOPs "
@@ -484,7 +527,8 @@ def bench_models(s: Sizes, quick: bool, threads: int, log: Callable[[str], None]
     for name, r in results.items():
         for n, lat in r["latency"].items():
             target = LATENCY_TARGET_MS.get((name, int(n)))
-            unit_note = f"{lat['inputs']} voxels at {5:g} cm" if r["input"] == "voxels" else f"{lat['inputs']} points"
+            unit_note = (f"{lat['inputs']} voxels of {100 * r['voxel_size']:g} cm" if r["input"] == "voxels"
+                         else f"{lat['inputs']} points")
             rows.append(single(f"inference latency {name}, {n} points", name, lat["ms"], "ms", below=target,
                                note=f"batch 1, 1 thread, eval, median of {s.latency_runs}; {unit_note}"))
     return rows, ok
@@ -537,6 +581,24 @@ def machine(threads: int) -> dict[str, str]:
             "date": dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")}
 
 
+METHOD_NOTES = """\
+- Peak extra RSS: the kernel's RSS high-water mark during one call, reset just before it
+  (`/proc/self/clear_refs`), minus the RSS then; freed heap pages are returned first (`malloc_trim`).
+- Training: one step of the model's LightningModule (`training_step`, backward, Adam) on the first
+  batch of the quick profile's train loader, in a process of its own; the first step runs under
+  `FlopCounterMode` and is the warm-up. Peak RSS is that process's `ru_maxrss` (data module, model,
+  optimiser and steps; no Trainer or MLflow).
+- FLOP utilisation: FLOPs of one step / step time / the fp32 rate of a square `torch.mm` measured in
+  the same process before and after. Point networks count the architecture as written
+  (`factorized=False`, PaLM's model FLOPs); the note gives the executed count of the factorised
+  default. Sparse networks count the products of existing voxel pairs only.
+- Data loading: the `ScanNetDataModule` train loader (augmented, in the main process as the quick
+  profile's `num_workers: 0`) on the synthetic set made for this run, over each model's training rate.
+- Latency: `scene_logits` in eval mode under `inference_mode`, batch 1, one thread, on the first N FPS
+  points of the largest scene (sparse networks: voxelised at the profile's voxel size); the median.
+"""
+
+
 def write_outputs(out: Path, rows: list[Row], info: dict[str, str]) -> None:
     out.mkdir(parents=True, exist_ok=True)
     with open(out / "bench.csv", "w", newline="") as f:
@@ -556,7 +618,14 @@ def write_outputs(out: Path, rows: list[Row], info: dict[str, str]) -> None:
         lines.append("| " + " | ".join(v[c].replace("|", "/") for c in COLUMNS) + " |")
     targets = [r for r in rows if r.target]
     met = sum(r.met is True for r in targets)
-    lines += ["", f"Targets met: {met} of {len(targets)} ({sum(r.met is None for r in targets)} not measured)."]
+    lines += ["", "## Targets", "",
+              f"{met} of {len(targets)} met, {sum(r.met is None for r in targets)} not measured.", ""]
+    for r in targets:
+        value = r.speedup if r.target.startswith("speedup") else r.ours_value
+        verdict = "not measured" if r.met is None else ("met" if r.met else "NOT met")
+        lines.append(f"- {verdict}: {r.benchmark} ({r.ours}{' vs ' + r.alternative if r.alternative else ''}): "
+                     f"{_fmt(value) or '-'} {'x' if r.target.startswith('speedup') else r.unit}, target {r.target}")
+    lines += ["", "## How", "", *METHOD_NOTES.splitlines()]
     (out / "bench.md").write_text("\n".join(lines) + "\n")
 
 
@@ -564,8 +633,10 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="tiny sizes, one repeat: checks the pipeline, not speed")
     p.add_argument("--out", type=Path, default=Path("results/bench"))
-    p.add_argument("--threads", type=int, default=min(2, os.cpu_count() or 1), help="torch threads")
+    p.add_argument("--threads", type=int, help="torch threads (default: 2, or the cores if fewer; --quick: 1)")
     p.add_argument("--sections", nargs="+", choices=SECTIONS, default=list(SECTIONS))
+    p.add_argument("--models", nargs="+", choices=list(MODELS), default=list(MODELS))
+    p.add_argument("--jobs", type=int, help="model processes side by side (default: 2 with --quick, else 1)")
     p.add_argument("--table1-wall", type=Path, default=TABLE1_WALL, help="file holding make table1's wall time")
     p.add_argument("--setup-ocnn", action="store_true", help="create the scratch venv with ocnn and exit")
     p.add_argument("--worker", help=argparse.SUPPRESS)
@@ -573,6 +644,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--worker-out", type=Path, help=argparse.SUPPRESS)
     a = p.parse_args(argv)
     s = QUICK if a.quick else FULL
+    # --quick runs two model processes side by side: one thread each keeps the cores unshared
+    a.threads = a.threads or (1 if a.quick else min(2, os.cpu_count() or 1))
     if a.worker:
         a.worker_out.write_text(json.dumps(model_worker(a.worker, a.data_root, s, a.threads)))
         return 0
@@ -592,7 +665,7 @@ def main(argv: list[str] | None = None) -> int:
 
     log(f"{'quick' if a.quick else 'full'} run, {a.threads} threads, load average {load_before[0]:.2f}")
     rows = [single("fp32 torch.mm rate", f"torch.mm {s.mm_n}^2", matmul_peak(s.mm_n, 3) / 1e9, "GFLOP/s",
-                   note=f"{a.threads} threads")]
+                   note=f"threads: {a.threads}")]
     ok = True
     steps = [("fps", lambda: bench_fps(s)), ("neighbours", lambda: bench_neighbours(s)),
              ("conv", lambda: bench_conv(s, a.threads))]
@@ -602,7 +675,8 @@ def main(argv: list[str] | None = None) -> int:
             rows += fn()
             log(f"{name} done in {time.perf_counter() - t:.0f} s")
     if "models" in a.sections:
-        model_rows, ok = bench_models(s, a.quick, a.threads, log)
+        jobs = a.jobs or (2 if a.quick else 1)
+        model_rows, ok = bench_models(s, a.quick, a.threads, log, a.models, jobs)
         rows += model_rows
     if "table1" in a.sections:
         rows.append(table1_row(a.table1_wall))

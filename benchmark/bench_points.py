@@ -101,12 +101,16 @@ def bench_model(name: str, args) -> dict:
     peak_before = matmul_peak()
     seconds = best_time(train_step, args.steps)
     peak = (peak_before + matmul_peak()) / 2
-    executed = step_flops(model, batch)
+    # FLOPs are linear in the batch (every op is per scene): count on 2 scenes and scale, as the
+    # literal models need several times the memory (literal DGCNN: ~15 GB at batch 16)
+    small = random_batch(2, args.points, args.channels)
+    executed = step_flops(model, small) * args.batch / 2
     nominal = executed
     if name != "pointnet":  # PointNet has no factorised layer
         literal = build(name, args.channels, factorized=False)
         literal.load_state_dict(model.state_dict())
-        nominal = step_flops(literal, batch)
+        nominal = step_flops(literal, small) * args.batch / 2
+        del literal
     row = {"model": name, "channels": args.channels, "batch": args.batch, "points": args.points,
                "step_s": seconds, "scenes_per_s": args.batch / seconds,
                "nominal_gflop_per_scene": nominal / args.batch / 1e9,
