@@ -12,6 +12,7 @@ Expected faults (bad input, missing data) end with one line on stderr and exit s
 """
 from __future__ import annotations
 
+import errno
 import shutil
 import sys
 from importlib.resources import files
@@ -28,7 +29,7 @@ def configs_dir() -> Path:
 
 def profile_config(name: str) -> Path:
     path = configs_dir() / "profile" / f"{name}.yaml"
-    if not path.is_file():
+    if Path(name).name != name or not path.is_file():  # a name, not a path out of profile/
         choices = sorted(p.stem for p in (configs_dir() / "profile").glob("*.yaml"))
         raise UsageError(f"unknown profile {name!r}; choose one of {', '.join(choices)}")
     return path
@@ -79,6 +80,13 @@ def main(argv: list[str] | None = None) -> None:
         run_lightning_cli(resolve_config_paths(expand_profile(argv)))
     except expected as e:
         print(f"scenebench: error: {e}", file=sys.stderr)
+        sys.exit(2)
+    except OSError as e:
+        if e.errno not in (errno.ENOSPC, errno.EDQUOT):
+            raise
+        # Every writer replaces files atomically, so what was there before is still whole.
+        print(f"scenebench: error: {e.strerror}: {e.filename2 or e.filename or 'while writing'} "
+              "(free some space and run the same command again; finished work is kept)", file=sys.stderr)
         sys.exit(2)
     except KeyboardInterrupt:
         print("scenebench: interrupted", file=sys.stderr)

@@ -14,6 +14,7 @@ import fcntl
 import hashlib
 import json
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -98,7 +99,8 @@ def run_specs(name: str, profile: str, seeds: str | None = None) -> list[RunSpec
     specs = []
     for r in exp["rows"]:
         base = dict(row=r["row"], method=r["method"], input=r.get("input", ""), profile=profile,
-                    configs=r.get("configs", []), overrides=[str(o) for o in r.get("overrides", [])],
+                    configs=[_packaged(c, r["row"]) for c in r.get("configs", [])],
+                    overrides=[str(o) for o in r.get("overrides", [])],
                     baseline=r.get("baseline"), after=r.get("after", []), params=dict(r.get("params", {})))
         for s in seed_list:
             if "vary" in exp:
@@ -117,6 +119,14 @@ def run_specs(name: str, profile: str, seeds: str | None = None) -> list[RunSpec
             else:
                 specs.append(RunSpec(experiment=mlflow_name, seed=s, **base))
     return specs
+
+
+def _packaged(config: str, row: str) -> str:
+    """A row's config names a file under benchmark/configs/; none may lead out of it."""
+    base = configs_dir().resolve()
+    if Path(config).is_absolute() or base not in (base / config).resolve().parents:
+        raise UsageError(f"row {row!r}: config {config!r} is not a file under {base}")
+    return config
 
 
 def source_spec(spec: RunSpec) -> RunSpec:
@@ -182,11 +192,33 @@ def fit_command(spec: RunSpec, data_root: Path, devices: str | None) -> list[str
     return cmd + spec.overrides
 
 
+def _die_with_parent():
+    """A ``preexec_fn`` that makes the child SIGKILLed when this process dies (Linux; elsewhere None).
+
+    A killed runner must not leave its training child running: the run's claim dies with the
+    runner, so a re-run would train the same run folder beside the orphan.
+    """
+    try:
+        import ctypes
+
+        prctl = ctypes.CDLL(None, use_errno=True).prctl  # resolved here: the child only calls it
+    except (OSError, AttributeError):
+        return None
+    parent = os.getpid()
+
+    def preexec() -> None:
+        prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+        if os.getppid() != parent:  # the runner died before prctl: nobody will send the signal
+            os._exit(1)
+
+    return preexec
+
+
 def _train(spec: RunSpec, data_root: Path, devices: str | None) -> bool:
     cmd = fit_command(spec, data_root, devices)
     print(f"[{spec.experiment}] training {spec.row} seed {spec.seed}", flush=True)
     t0 = time.time()
-    proc = subprocess.run(cmd)
+    proc = subprocess.run(cmd, check=False, preexec_fn=_die_with_parent() if sys.platform == "linux" else None)
     ok = proc.returncode == 0
     print(f"[{spec.experiment}] {spec.row} seed {spec.seed}: {'done' if ok else 'FAILED'} "
           f"in {time.time() - t0:.0f} s", flush=True)

@@ -14,6 +14,7 @@ from pathlib import Path
 import torch
 from lightning.pytorch.callbacks import ModelCheckpoint
 from lightning.pytorch.cli import LightningCLI
+from lightning.pytorch.plugins.io import CheckpointIO, TorchCheckpointIO
 
 from benchmark.provenance import (BestLastTracker, StepSeeder, ScenebenchLogger, config_hash, data_fingerprint,
                                   environment_tags, flatten, git_state, tracking_uri)
@@ -71,6 +72,8 @@ class SceneCLI(LightningCLI):
             for p in run_dir.glob("*"):
                 p.unlink()
         run_dir.mkdir(parents=True, exist_ok=True)
+        for tmp in run_dir.glob(".*.ckpt.*.tmp"):  # a save that a killed process never finished
+            tmp.unlink(missing_ok=True)
         run_id_file = run_dir / "mlflow_run_id"
         run_id = run_id_file.read_text().strip() if run_id_file.exists() and self.subcommand == "fit" else None
         logger = ScenebenchLogger(experiment_name=cfg.get("experiment") or "scenebench",
@@ -85,6 +88,10 @@ class SceneCLI(LightningCLI):
             ModelCheckpoint(dirpath=run_dir, filename="best", monitor="val/acc", mode="max", save_last=True,
                             auto_insert_metric_name=False, enable_version_counter=False),
             BestLastTracker(), StepSeeder(seed)]
+        plugins = config.get("plugins") or []
+        plugins = list(plugins) if isinstance(plugins, (list, tuple)) else [plugins]
+        if not any(isinstance(p, CheckpointIO) for p in plugins):
+            config["plugins"] = plugins + [AtomicCheckpointIO()]
         trainer = super()._instantiate_trainer(config, callbacks)
         self._provenance = (h, seed, cfg, run_dir, logger)
         return trainer
@@ -135,6 +142,38 @@ class SceneCLI(LightningCLI):
         self._record_provenance()
 
     before_test = before_validate
+
+
+class AtomicCheckpointIO(TorchCheckpointIO):
+    """Checkpoints are written beside their final name, synced, then renamed over it.
+
+    Lightning's own save stages the file in the system temporary folder and moves it into
+    place; where that folder is another file system (a tmpfs /tmp) the move is a copy onto the
+    old file, so a kill or a full disk during it destroys the last good checkpoint. Loading
+    holds a checkpoint to plain tensors and containers (``weights_only``), as check_checkpoint does.
+    """
+
+    def save_checkpoint(self, checkpoint: dict, path, storage_options=None) -> None:
+        if storage_options is not None:
+            raise TypeError(f"{type(self).__name__} takes no storage_options")
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        try:
+            with open(tmp, "wb") as f:
+                torch.save(checkpoint, f)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, path)
+        except BaseException as e:
+            tmp.unlink(missing_ok=True)
+            if isinstance(e, OSError) and e.filename is None:  # a failed write() names no file
+                e.filename = str(path)
+            raise
+
+    def load_checkpoint(self, path, *args, weights_only: bool | None = None, **kwargs) -> dict:
+        return super().load_checkpoint(path, *args, weights_only=True if weights_only is None else weights_only,
+                                       **kwargs)
 
 
 def _is_main_process() -> bool:

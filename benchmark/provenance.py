@@ -26,8 +26,36 @@ from datamodules.scannet import NUM_SCENE_TYPES
 DEFAULT_TRACKING_URI = "sqlite:///mlflow.db"
 
 
+_READY: set[str] = set()  # SQLite stores this process has made sure exist
+
+
 def tracking_uri() -> str:
-    return os.environ.get("MLFLOW_TRACKING_URI") or DEFAULT_TRACKING_URI
+    """The store's URI; a SQLite store is created first if need be, under a lock (see below)."""
+    uri = os.environ.get("MLFLOW_TRACKING_URI") or DEFAULT_TRACKING_URI
+    if uri.startswith("sqlite:///") and uri not in _READY:
+        _create_sqlite_store(uri)
+        _READY.add(uri)
+    return uri
+
+
+def _create_sqlite_store(uri: str) -> None:
+    """Create (migrate) a SQLite store while holding an exclusive lock beside it.
+
+    Two processes opening a new store at once both run MLflow's schema migrations and one
+    crashes (``table _alembic_tmp_experiments already exists``); after the first has finished,
+    opening the store only reads the schema version.
+    """
+    import fcntl
+
+    from mlflow.tracking import MlflowClient
+
+    db = Path(uri[len("sqlite:///"):].split("?", 1)[0])
+    if db.name in ("", ":memory:"):
+        return
+    db.parent.mkdir(parents=True, exist_ok=True)
+    with open(db.with_name(f".{db.name}.lock"), "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        MlflowClient(uri)  # opening the store creates and migrates it when needed
 
 
 def experiment_id(client, name: str) -> str:

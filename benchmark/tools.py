@@ -73,16 +73,27 @@ def ensure_data(profile: str, data: str = "synthetic", scannet_root: str | None 
         s = cfg.get("synth") or {}
         done = root / "scans" / ".complete"
         want = f"{s.get('scans')} {s.get('seed', 0)} {s.get('scale', 1.0)}"
-        if not done.exists() or done.read_text() != want:
+
+        def stale() -> bool:
+            return not done.exists() or done.read_text() != want
+
+        if stale():
+            import fcntl
             import shutil
 
             from datamodules.synthetic import generate
 
-            if done.exists():  # our own synthetic root with other settings: no stale scans may remain
-                shutil.rmtree(root / "scans")
-            generate(root, int(s["scans"]), seed=int(s.get("seed", 0)), scale=float(s.get("scale", 1.0)),
-                     workers=workers)
-            done.write_text(want)
+            root.mkdir(parents=True, exist_ok=True)
+            with open(root / ".synth.lock", "a") as lock:
+                # Two runs started together must not write (and clean up) the same scans at once:
+                # the second waits, then finds the dataset complete.
+                fcntl.flock(lock, fcntl.LOCK_EX)
+                if stale():
+                    if done.exists():  # our own synthetic root with other settings: no stale scans may remain
+                        shutil.rmtree(root / "scans")
+                    generate(root, int(s["scans"]), seed=int(s.get("seed", 0)), scale=float(s.get("scale", 1.0)),
+                             workers=workers)
+                    done.write_text(want)
     run_prepare(root / "scans", root / "cache", workers=workers)
     return root
 

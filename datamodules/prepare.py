@@ -178,8 +178,8 @@ def _write_npz_atomic(path: Path, arrays: dict) -> None:
         with open(tmp, "wb") as f:
             np.savez(f, **arrays)
         os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
+    except BaseException as e:
+        _failed_write(e, tmp)
         raise
 
 
@@ -188,9 +188,15 @@ def _write_json_atomic(path: Path, obj: dict) -> None:
     try:
         tmp.write_text(json.dumps(obj, indent=1, sort_keys=True) + "\n")
         os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
+    except BaseException as e:
+        _failed_write(e, tmp)
         raise
+
+
+def _failed_write(e: BaseException, tmp: Path) -> None:
+    tmp.unlink(missing_ok=True)
+    if isinstance(e, OSError) and e.filename is None:  # a failed write() names no file: say which
+        e.filename = str(tmp)
 
 
 # --- one scan (_build runs in a worker process: top level, so that 'spawn' can pickle it) --
@@ -236,7 +242,11 @@ def _build(scan_dir: str, out_dir: str, params: dict, fp: dict, entry: dict) -> 
         })
     except ScanError as e:
         error = _one_line(e)
-    except Exception as e:  # noqa: BLE001 - a bug or OS fault in one scan must not stop the others
+    except OSError as e:
+        # Disk full and the like: the scan is fine, so its previous file stays (the manifest marks
+        # it failed, so nothing reads it, and the next run rebuilds it).
+        return sid, {**entry, "status": "failed", "error": f"{scan_dir}: {type(e).__name__}: {_one_line(e)}"}
+    except Exception as e:  # noqa: BLE001 - a bug in one scan must not stop the others
         error = f"{scan_dir}: {type(e).__name__}: {_one_line(e)}"
     else:
         return sid, {**entry, "status": "ok", "points": len(scan.xyz), "fps": len(order),

@@ -13,6 +13,7 @@ import builtins
 import errno
 import os
 import signal
+import time
 from pathlib import Path
 
 from lightning.pytorch import Callback
@@ -31,6 +32,15 @@ class KillMidEpoch(Callback):
     def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx: int) -> None:
         if trainer.current_epoch == self.epoch and batch_idx == self.batch:
             _die()
+
+
+class SlowSteps(Callback):
+    """Sleep ``$SCENEBENCH_TEST_STEP_SLEEP`` seconds before each training step (unset: no delay),
+    so a test can act while a run trains; an environment variable keeps the run's config, and so
+    its identity, the same with and without the delay."""
+
+    def on_train_batch_start(self, trainer, pl_module, batch, batch_idx: int) -> None:
+        time.sleep(float(os.environ.get("SCENEBENCH_TEST_STEP_SLEEP", "0")))
 
 
 class _DiskFault(Callback):
@@ -56,7 +66,8 @@ class FullDiskAtCheckpoint(_DiskFault):
     mode = "full"
 
 
-def install(folder: Path, fault_mode: str) -> None:
+def install(folder: Path, fault_mode: str):
+    """Patch writes into ``folder``; returns the function that undoes it."""
     folder = str(folder) + os.sep
     state = {"full": False}
     real_open, real_sendfile = builtins.open, os.sendfile
@@ -108,5 +119,9 @@ def install(folder: Path, fault_mode: str) -> None:
             real_sendfile(out_fd, in_fd, offset, max(1, count // 2))
         fault(path)
 
+    def undo() -> None:
+        builtins.open, os.sendfile = real_open, real_sendfile
+
     builtins.open = faulty_open
     os.sendfile = faulty_sendfile
+    return undo

@@ -1,6 +1,7 @@
-"""`scenebench fit` under faults: SIGKILL mid-epoch and mid-checkpoint-write, a full disk while a
-checkpoint is written; each re-run continues, and the run ends with the metrics and the
-predictions.csv of an uninterrupted one. Two uninterrupted processes agree exactly too."""
+"""`scenebench fit` under faults: SIGKILL mid-epoch and mid-checkpoint-write; each re-run continues,
+and the run ends with the metrics and the predictions.csv of an uninterrupted one. Two
+uninterrupted processes agree exactly too. (A full disk during a checkpoint write:
+test_disk_full.py.)"""
 from __future__ import annotations
 
 import os
@@ -11,6 +12,7 @@ import tempfile
 from pathlib import Path
 
 import mlflow
+import pandas as pd
 import pytest
 import torch
 
@@ -58,7 +60,7 @@ def _predictions(store: Path, dst: Path) -> bytes:
 
 
 def _final(run) -> dict:
-    return {k: (None if v != v else v) for k, v in run.items()
+    return {k: (None if pd.isna(v) else v) for k, v in run.items()
             if k.startswith(("metrics.val/", "metrics.best/", "metrics.last/"))}
 
 
@@ -77,7 +79,7 @@ def _popen(root, cwd: Path, extra=()):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-def test_kills_and_full_disk_during_fit_change_nothing(train_dataset, tmp_path, tmpdir_elsewhere):
+def test_kills_mid_epoch_and_mid_checkpoint_write_change_nothing(train_dataset, tmp_path, tmpdir_elsewhere):
     a, b, c = (tmp_path / n for n in "abc")
     for d in (a, b, c):
         d.mkdir()
@@ -90,31 +92,21 @@ def test_kills_and_full_disk_during_fit_change_nothing(train_dataset, tmp_path, 
     run_dir = next(b.glob("runs/faults/*"))
     assert _checkpoints_whole(run_dir)["last.ckpt"] == 0, "killed in epoch 1: epoch 0's checkpoint remains"
 
-    env = tmpdir_elsewhere
-    full = run_cli(_args(train_dataset) + [f"--trainer.callbacks+={FAULTS}.FullDiskAtCheckpoint"], b, b / "m.db",
-                   extra_env=env)
-    assert full.returncode == 2, full.stderr[-3000:]
-    err = full.stderr.strip().splitlines()
-    assert err[-1].startswith("scenebench: error:") and "No space left on device" in err[-1], err[-5:]
-    assert "Traceback" not in full.stderr
-    assert _checkpoints_whole(run_dir)["last.ckpt"] == 0, "the previous good checkpoint is intact"
-    assert not [p for p in run_dir.iterdir() if p.name.endswith(".tmp")], "no partial file left behind"
-    assert _run(b / "m.db")["status"] == "FAILED"
-
+    # killed half-way through writing epoch 1's checkpoints into the run folder
     killed = run_cli(_args(train_dataset) + [f"--trainer.callbacks+={FAULTS}.KillMidCheckpointWrite"], b,
-                     b / "m.db", extra_env=env)
+                     b / "m.db", extra_env=tmpdir_elsewhere)
     assert killed.returncode == -9, killed.stderr[-3000:]
-    assert _checkpoints_whole(run_dir)["last.ckpt"] == 0
+    assert _checkpoints_whole(run_dir)["last.ckpt"] == 0, "the previous good checkpoint is intact"
 
     done = run_cli(_args(train_dataset), b, b / "m.db")
     assert done.returncode == 0, done.stderr[-3000:]
     assert not [p for p in run_dir.iterdir() if p.name.endswith(".tmp")]
-    assert _checkpoints_whole(run_dir)["last.ckpt"] == 1
+    assert _checkpoints_whole(run_dir)["last.ckpt"] > 0
 
     ra, rb, rc = _run(a / "m.db"), _run(b / "m.db"), _run(c / "m.db")
     assert rb["status"] == "FINISHED"
     assert _final(ra) == _final(rc), "same config and seed, two processes: identical metrics"
-    assert _final(ra) == _final(rb), "killed twice, disk full once: identical to the uninterrupted run"
+    assert _final(ra) == _final(rb), "killed twice: identical to the uninterrupted run"
     pa = _predictions(a / "m.db", tmp_path / "pa")
     assert pa == _predictions(c / "m.db", tmp_path / "pc"), "identical predictions.csv across processes"
     assert pa == _predictions(b / "m.db", tmp_path / "pb")

@@ -1,0 +1,98 @@
+"""`scenebench run` killed (SIGKILL) between two runs and while its training child runs: the re-run
+finishes every run exactly once, keeps what was finished, and no orphaned trainer keeps going."""
+from __future__ import annotations
+
+import os
+import signal
+import time
+from pathlib import Path
+
+import pytest
+
+from tests.reliability.conftest import runs_in_store, start_runner, write_experiment
+
+pytestmark = pytest.mark.slow
+
+DEEP = {"row": "pn", "method": "pn", "configs": ["model/pointnet_xyz.yaml"],
+        "overrides": ["--data.num_points", "128", "--trainer.max_epochs", "1",
+                      "--trainer.callbacks+=tests.reliability.faults.SlowSteps"]}
+ROWS = [{"row": "oracle", "method": "oracle", "baseline": "class_histogram_oracle", "params": {"n_estimators": 10}},
+        DEEP,
+        {"row": "colour", "method": "colour", "baseline": "colour_histogram"}]
+# the runner SIGKILLs itself right after its first run is recorded FINISHED, before it claims the next
+KILL_AFTER_FIRST_RUN = """
+import os, signal
+import benchmark.experiments as E
+_baseline = E._baseline
+def _baseline_then_die(spec, data_root):
+    ok = _baseline(spec, data_root)
+    os.kill(os.getpid(), signal.SIGKILL)
+E._baseline = _baseline_then_die
+"""
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        out += [int(c) for c in (task / "children").read_text().split()]
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = next(ln for ln in Path(f"/proc/{pid}/status").read_text().splitlines() if ln.startswith("State:"))
+    except (FileNotFoundError, ProcessLookupError):
+        return False
+    return "Z" not in state.split()[1]
+
+
+def _wait_for(cond, timeout: float, what: str, proc=None) -> None:
+    deadline = time.monotonic() + timeout
+    while not cond():
+        if proc is not None and proc.poll() is not None:
+            raise AssertionError(f"runner ended (rc {proc.returncode}) before {what}: {proc.stderr.read()[-3000:]}")
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        time.sleep(0.1)
+
+
+def test_killed_runner_resumes_and_leaves_no_orphan(smoke_cwd):
+    cwd = smoke_cwd
+    exp = write_experiment(cwd / "killed.yaml", "killed", ROWS)
+    db = cwd / "mlflow.db"
+    uri = f"sqlite:///{db}"
+
+    first = start_runner(exp, cwd, uri, prelude=KILL_AFTER_FIRST_RUN)
+    out, err = first.communicate(timeout=300)
+    assert first.returncode == -signal.SIGKILL, err[-3000:]
+    runs = runs_in_store(db)
+    assert [(r["row"], r["status"]) for r in runs] == [("oracle", "FINISHED")], runs
+    oracle_id = runs[0]["run_id"]
+
+    # killed while its training child runs (slowed down: left alone, it would train for a while)
+    second = start_runner(exp, cwd, uri, SCENEBENCH_TEST_STEP_SLEEP="3")
+    trainers: list[int] = []
+    try:
+        _wait_for(lambda: _children(second.pid), 240, "the training child to start", second)
+        trainers = _children(second.pid)
+        time.sleep(1)
+        second.send_signal(signal.SIGKILL)
+        second.wait(timeout=30)
+        _wait_for(lambda: not any(_alive(p) for p in trainers), 5, "the orphaned trainer to die with its runner")
+    finally:
+        second.kill()
+        out, _ = second.communicate()
+        for pid in trainers:  # an orphan this test made must not outlive it
+            if _alive(pid):
+                os.kill(pid, signal.SIGKILL)
+    assert "baseline oracle" not in out and "training pn" in out, out
+
+    third = start_runner(exp, cwd, uri)
+    out, err = third.communicate(timeout=300)
+    assert third.returncode == 0, out[-2000:] + err[-3000:]
+    assert "baseline oracle" not in out, "the run finished before the kill is not redone"
+    runs = runs_in_store(db)
+    assert sorted((r["row"], r["status"]) for r in runs) == [("colour", "FINISHED"), ("oracle", "FINISHED"),
+                                                              ("pn", "FINISHED")], runs
+    assert oracle_id in {r["run_id"] for r in runs}
+    pn = next(r for r in runs if r["row"] == "pn")
+    assert {"val/acc", "best/acc", "last/acc", "train/loss"} <= pn["metrics"]
