@@ -116,3 +116,19 @@ def test_checkpoint_of_another_architecture_is_refused(train_dataset, tmp_path):
     p = run_cli(["validate", "--profile", "smoke", "--config", "model/pointnet_color.yaml", "--data.data_root",
                  str(train_dataset), "--ckpt_path", str(ckpt), "--experiment", "unit"], tmp_path, store)
     assert p.returncode == 2 and "another architecture" in p.stderr and "Traceback" not in p.stderr
+
+
+@pytest.mark.parametrize("config, extra", [
+    ("model/dgcnn_xyz.yaml", []),
+    ("model/resnet14_xyz.yaml", ["--data.voxel_size", "0.25"]),
+    ("model/multitask_color.yaml", ["--config", "profile/smoke/multitask.yaml", "--data.voxel_size", "0.25"]),
+])
+def test_every_backbone_learns_on_small_data(train_dataset, tmp_path, config, extra):
+    """A short smoke-sized fit of each network ends far above chance (4 room types: 0.25)."""
+    store = tmp_path / "m.db"
+    p = run_cli(["fit", "--profile", "smoke", "--config", config, *extra, "--data.data_root", str(train_dataset),
+                 "--data.num_points", "256", "--trainer.max_epochs", "8", "--experiment", "unit"], tmp_path, store)
+    assert p.returncode == 0, p.stderr[-3000:]
+    r = _runs(store).iloc[0]
+    assert r["status"] == "FINISHED"
+    assert r["metrics.best/acc"] >= 0.5, r["metrics.best/acc"]
