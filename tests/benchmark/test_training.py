@@ -54,7 +54,7 @@ def test_fit_learns_and_records_everything(train_dataset, tmp_path):
     pred = pd.read_csv(client.download_artifacts(r["run_id"], "predictions.csv", str(tmp_path)))
     assert list(pred.columns[:3]) == ["scene_id", "target", "prediction"]
     assert [f"prob_{i}" for i in range(1, 22)] == list(pred.columns[3:])
-    assert abs(pred[[f"prob_{i}" for i in range(1, 22)]].sum(1) - 1).max() < 1e-4
+    assert abs(pred[[f"prob_{i}" for i in range(1, 22)]].sum(axis=1) - 1).max() < 1e-4
     assert len(pred) == r["metrics.val/num_scans"]
 
 
