@@ -131,8 +131,12 @@ PAPER_POINTNET2 = {  # REFERENCE.md section 5: authors' logs, best epoch, xyz / 
     1024: (87.0, 83.4), 2048: (87.6, 84.0), 4096: (87.8, 84.8), 8192: (87.2, 83.0), 16384: (87.0, 83.8)}
 
 
-def study_frame(name: str, profile: str, seeds: str | None = None, prefix: str = "best") -> pd.DataFrame:
-    """One line per (row, value) with the mean over seeds of acc, miou and every per-class recall."""
+def study_frame(name: str, profile: str, seeds: str | None = None, prefix: str = "best",
+                require: bool = False) -> pd.DataFrame:
+    """One line per (row, value) with the mean over seeds of acc, miou and every per-class recall.
+
+    ``require``: no finished run at all is a usage error (the experiment has not been run).
+    """
     specs = run_specs(name, profile, seeds)
     found = finished_runs_by_spec(specs)
     lines = []
@@ -154,6 +158,11 @@ def study_frame(name: str, profile: str, seeds: str | None = None, prefix: str =
             lines.append(line)
     df = pd.DataFrame(lines)
     if df.empty:
+        if require:
+            from benchmark.errors import UsageError
+
+            raise UsageError(f"{name}: no finished runs for profile {profile} "
+                             f"(run `scenebench run {name} --profile {profile}` first)")
         return df
     keys = ["model", "method", "input", "value"]
     num = [c for c in df.columns if c not in keys + ["row", "seed", "run_id"]]
@@ -188,10 +197,7 @@ def report_sparsity(name: str, profile: str, out: Path, seeds: str | None = None
     from benchmark import plots
 
     out_dir = out / profile
-    df = study_frame(name, profile, seeds)
-    if df.empty:
-        print(f"scenebench: {name}: no finished runs for profile {profile}")
-        return 1
+    df = study_frame(name, profile, seeds, require=True)
     df["num_points"] = [("full" if v is None or v != v else int(v)) for v in df["value"]]
     table = df[["method", "input", "num_points", "acc", "miou", "seeds", "run_ids"]]
     write_table(table, out_dir, "sparsity", f"Accuracy vs number of input points ({profile} profile), best epoch.")
@@ -247,10 +253,7 @@ def report_crop(name: str, profile: str, out: Path, seeds: str | None = None) ->
     from benchmark import plots
 
     out_dir = out / profile
-    df = study_frame(name, profile, seeds)
-    if df.empty:
-        print(f"scenebench: {name}: no finished runs for profile {profile}")
-        return 1
+    df = study_frame(name, profile, seeds, require=True)
     df = df.rename(columns={"value": "crop_ratio"})
     write_table(df[["method", "input", "crop_ratio", "acc", "miou", "seeds", "run_ids"]], out_dir, "crop",
                 f"Accuracy vs crop ratio of the evaluation scenes ({profile} profile); models trained on complete scenes.")
@@ -268,10 +271,7 @@ def report_class_removal(name: str, profile: str, out: Path, seeds: str | None =
     from datamodules.scannet import SEMANTIC_CLASSES
 
     out_dir = out / profile
-    df = study_frame(name, profile, seeds)
-    if df.empty:
-        print(f"scenebench: {name}: no finished runs for profile {profile}")
-        return 1
+    df = study_frame(name, profile, seeds, require=True)
     recall_cols = [c for c in df.columns if c.startswith("recall/")]
     lines = []
     for model, g in df.groupby("model", sort=False):
@@ -303,10 +303,7 @@ def report_class_removal(name: str, profile: str, out: Path, seeds: str | None =
 
 def report_table2(name: str, profile: str, out: Path, seeds: str | None = None) -> int:
     out_dir = out / profile
-    df = study_frame(name, profile, seeds)
-    if df.empty:
-        print(f"scenebench: {name}: no finished runs for profile {profile}")
-        return 1
+    df = study_frame(name, profile, seeds, require=True)
     r = df.iloc[0]
     classes = list(PAPER_TABLE2_RECALL)
     rows = [{"": "recall (ours)", **{c: r.get(f"recall/{c}", np.nan) for c in classes},
@@ -332,10 +329,7 @@ def report_figures(name: str, profile: str, out: Path, seeds: str | None = None)
     from models.metrics import plot_confusion
 
     out_dir = out / profile
-    df = study_frame(name, profile, seeds)
-    if df.empty:
-        print(f"scenebench: {name}: no finished runs for profile {profile}")
-        return 1
+    df = study_frame(name, profile, seeds, require=True)
     from mlflow.tracking import MlflowClient
 
     from benchmark.provenance import tracking_uri
