@@ -21,7 +21,7 @@ above 1 means ours is better either way. What is measured, all in one run:
   settings, main process as in the profile) for point and voxel input, on a synthetic set made
   here, over each model's training consumption (target: at least 3x).
 - Training step of each model with the quick profile's model and data settings, in a
-  subprocess of its own: scenes/s, peak RSS (ru_maxrss) and FLOP utilisation
+  subprocess of its own: scenes/s, peak RSS (VmHWM) and FLOP utilisation
   (``FlopCounterMode`` FLOPs of one step over the step time and the fp32 rate of a large
   ``torch.mm`` measured in that process before and after).
 - Inference latency of every model at batch 1, one thread, 1024 and 4096 points (median).
@@ -43,7 +43,6 @@ import json
 import os
 import platform
 import re
-import resource
 import subprocess
 import sys
 import tempfile
@@ -442,7 +441,8 @@ def model_worker(name: str, data_root: Path, s: Sizes, threads: int) -> dict:
         k = min(2, batch.batch_size)
         nominal = _count_flops(literal, _first_scenes(batch, k), sparse) * batch.batch_size / k
         del literal
-    rss_gib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20  # KiB on Linux
+    # VmHWM, not ru_maxrss: Linux carries ru_maxrss over from the parent across fork + exec.
+    rss_gib = _status_kib("VmHWM") / 2**20
 
     torch.set_num_threads(1)
     model.eval()
@@ -467,7 +467,7 @@ def model_worker(name: str, data_root: Path, s: Sizes, threads: int) -> dict:
 
 
 def run_model(name: str, data_root: Path, quick: bool, threads: int, timeout: float = 900) -> dict:
-    """:func:`model_worker` in a fresh interpreter, so that ru_maxrss is this model's alone."""
+    """:func:`model_worker` in a fresh interpreter, so that its RSS high-water mark is this model's alone."""
     with tempfile.NamedTemporaryFile(suffix=".json") as f:
         cmd = [sys.executable, "-m", "benchmark.bench", "--worker", name, "--data-root", str(data_root),
                "--threads", str(threads), "--worker-out", f.name] + (["--quick"] if quick else [])
@@ -517,7 +517,7 @@ def bench_models(s: Sizes, quick: bool, threads: int, log: Callable[[str], None]
                                 f"({r['executed_gflop_per_scene']:.3g} executed: {100 * r['executed_utilisation']:.1f}%)"
                                 f" over torch.mm {r['matmul_gflops']:.0f} GFLOP/s"))
         rows.append(single(f"peak RSS training {name}", name, r["rss_gib"], "GiB", below=MAX_RSS_GIB,
-                           note="ru_maxrss of a process with the data module, model, Adam and its steps "
+                           note="VmHWM of a process with the data module, model, Adam and its steps "
                                 "(no Trainer, no MLflow)"))
         lrate, linputs = loading[inp]
         rows.append(compare(f"data loading vs training consumption, {name}",
@@ -586,7 +586,7 @@ METHOD_NOTES = """\
   (`/proc/self/clear_refs`), minus the RSS then; freed heap pages are returned first (`malloc_trim`).
 - Training: one step of the model's LightningModule (`training_step`, backward, Adam) on the first
   batch of the quick profile's train loader, in a process of its own; the first step runs under
-  `FlopCounterMode` and is the warm-up. Peak RSS is that process's `ru_maxrss` (data module, model,
+  `FlopCounterMode` and is the warm-up. Peak RSS is that process's `VmHWM` (data module, model,
   optimiser and steps; no Trainer or MLflow).
 - FLOP utilisation: FLOPs of one step / step time / the fp32 rate of a square `torch.mm` measured in
   the same process before and after. Point networks count the architecture as written

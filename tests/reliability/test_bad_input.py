@@ -201,7 +201,7 @@ def test_xyz_only_cloud_runs_xyz_models_and_colour_models_refuse(tmp_path, capsy
 
 # --- a 2-million-point scan --------------------------------------------------------------------------------
 BIG = """
-import json, resource, sys, time
+import json, sys, time
 import numpy as np, torch
 from pathlib import Path
 from benchmark.classify import model_input
@@ -233,14 +233,13 @@ scan = read_scan(root / "scans" / "scene0000_00")
 for data in ({"input": "points", "num_points": 4096}, {"input": "voxels", "voxel_size": 0.05}):
     assert len(model_input(scan.xyz, scan.rgb, data, "big")["xyz"]) > 0
 out["points"] = len(scan.xyz)
-out["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+# VmHWM: ru_maxrss would include the RSS of the pytest process that forked this one
+out["peak_rss_mb"] = next(int(l.split()[1]) for l in open("/proc/self/status") if l.startswith("VmHWM")) / 1024
 print(json.dumps(out))
 """
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason="flaky: peak RSS 681 MB in one clean CI run, 4692 MB in the next; "
-                   "under investigation (see the closing note), kept running")
 def test_two_million_point_scan_in_bounded_memory(tmp_path):
     n = 2_000_000
     p = subprocess.run([sys.executable, "-c", BIG, str(tmp_path), str(n)], capture_output=True, text=True,

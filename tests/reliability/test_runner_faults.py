@@ -38,6 +38,19 @@ def _children(pid: int) -> list[int]:
     return out
 
 
+def _trainers(pid: int) -> list[int]:
+    """The runner's `fit` children only: it also runs short-lived helpers (git, for provenance)."""
+    out = []
+    for c in _children(pid):
+        try:
+            cmd = Path(f"/proc/{c}/cmdline").read_bytes().split(b"\0")
+        except (FileNotFoundError, ProcessLookupError):
+            continue
+        if b"benchmark.cli" in cmd and b"fit" in cmd:
+            out.append(c)
+    return out
+
+
 def _alive(pid: int) -> bool:
     try:
         state = next(ln for ln in Path(f"/proc/{pid}/status").read_text().splitlines() if ln.startswith("State:"))
@@ -55,8 +68,6 @@ def _wait_for(cond, timeout: float, what: str, proc=None) -> None:
         time.sleep(0.1)
 
 
-@pytest.mark.xfail(strict=False, reason="flaky: passed in one clean CI run, failed in the next (runner output "
-                   "empty after the kill); under investigation (see the closing note), kept running")
 def test_killed_runner_resumes_and_leaves_no_orphan(smoke_cwd):
     cwd = smoke_cwd
     exp = write_experiment(cwd / "killed.yaml", "killed", ROWS)
@@ -74,8 +85,8 @@ def test_killed_runner_resumes_and_leaves_no_orphan(smoke_cwd):
     second = start_runner(exp, cwd, uri, SCENEBENCH_TEST_STEP_SLEEP="3")
     trainers: list[int] = []
     try:
-        _wait_for(lambda: _children(second.pid), 240, "the training child to start", second)
-        trainers = _children(second.pid)
+        _wait_for(lambda: _trainers(second.pid), 240, "the training child to start", second)
+        trainers = _trainers(second.pid)
         time.sleep(1)
         second.send_signal(signal.SIGKILL)
         second.wait(timeout=30)
