@@ -8,17 +8,19 @@ DATA ?= synthetic
 SCANNET_ROOT ?=
 SEEDS ?=
 DEVICES ?=
+JOBS ?= 2
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 RUN_ARGS = --profile $(PROFILE) --data $(DATA) $(if $(SCANNET_ROOT),--scannet-root $(SCANNET_ROOT)) \
            $(if $(SEEDS),--seeds $(SEEDS)) $(if $(DEVICES),--devices $(DEVICES))
+JOBS_ARG = $(if $(filter-out 1,$(JOBS)),--jobs $(JOBS))
 
 .PHONY: help install test data table1 table2 sparsity-curve crop-curve class-removal figures \
         all-results bench ui lint clean
 
 help:  ## list every target
 	@grep -E '^[a-zA-Z0-9_-]+:.*## ' $(MAKEFILE_LIST) | sed -E 's/:.*## /\t/' | awk -F'\t' '{printf "  make %-16s %s\n", $$1, $$2}'
-	@echo "  variables: PROFILE=smoke|quick|paper (default quick) DATA=synthetic|scannet SCANNET_ROOT=... SEEDS=0,1,2 DEVICES=1 TORCH=torch==2.13.0"
+	@echo "  variables: PROFILE=smoke|quick|paper (default quick) DATA=synthetic|scannet SCANNET_ROOT=... SEEDS=0,1,2 DEVICES=1 JOBS=2 (runners side by side) TORCH=torch==2.13.0"
 
 install: $(STAMP)  ## create .venv with torch ($(TORCH)), the package and the system library open3d needs
 
@@ -37,27 +39,27 @@ data: install  ## write the embedded synthetic ScanNet-format dataset and its ca
 	$(VENV)/bin/scenebench data $(RUN_ARGS)
 
 table1: install  ## Table 1: every method on the validation split (CSV, Markdown, LaTeX)
-	$(VENV)/bin/scenebench run table1 $(RUN_ARGS)
+	$(VENV)/bin/scenebench run table1 $(RUN_ARGS) $(JOBS_ARG)
 	$(VENV)/bin/scenebench report table1 $(RUN_ARGS)
 
 table2: install  ## Table 2: per-class recall and IoU of the best model
-	$(VENV)/bin/scenebench run table2 $(RUN_ARGS)
+	$(VENV)/bin/scenebench run table2 $(RUN_ARGS) $(JOBS_ARG)
 	$(VENV)/bin/scenebench report table2 $(RUN_ARGS)
 
 sparsity-curve: install  ## accuracy vs number of input points (PointNet++, ResNet14)
-	$(VENV)/bin/scenebench run sparsity-curve $(RUN_ARGS)
+	$(VENV)/bin/scenebench run sparsity-curve $(RUN_ARGS) $(JOBS_ARG)
 	$(VENV)/bin/scenebench report sparsity-curve $(RUN_ARGS)
 
 crop-curve: install  ## accuracy vs crop ratio of the evaluation scenes
-	$(VENV)/bin/scenebench run crop-curve $(RUN_ARGS)
+	$(VENV)/bin/scenebench run crop-curve $(RUN_ARGS) $(JOBS_ARG)
 	$(VENV)/bin/scenebench report crop-curve $(RUN_ARGS)
 
 class-removal: install  ## change of recall when one object class is removed
-	$(VENV)/bin/scenebench run class-removal $(RUN_ARGS)
+	$(VENV)/bin/scenebench run class-removal $(RUN_ARGS) $(JOBS_ARG)
 	$(VENV)/bin/scenebench report class-removal $(RUN_ARGS)
 
 figures: install  ## the paper's figures (confusion matrix, hard samples, distributions, examples)
-	$(VENV)/bin/scenebench run figures $(RUN_ARGS)
+	$(VENV)/bin/scenebench run figures $(RUN_ARGS) $(JOBS_ARG)
 	$(VENV)/bin/scenebench report figures $(RUN_ARGS)
 
 all-results: table1 table2 sparsity-curve crop-curve class-removal figures  ## every table and figure

@@ -116,14 +116,58 @@ def _common(p: argparse.ArgumentParser) -> None:
 
 
 def run(argv: list[str]) -> int:
+    from benchmark.errors import UsageError
     from benchmark.experiments import run_experiment
 
     p = _parser("run", "train and evaluate every run of an experiment that is not finished yet")
     p.add_argument("experiment")
     _common(p)
+    p.add_argument("--jobs", type=int, default=1,
+                   help="runners side by side, each with cores/jobs threads (they share the runs through locks)")
     a = p.parse_args(argv)
+    if a.jobs < 1:
+        raise UsageError(f"--jobs must be at least 1, got {a.jobs}")
+    if a.jobs > 1:
+        ensure_data(a.profile, a.data, a.scannet_root)  # once, before the runners look for it
+        return run_parallel(_without_jobs(argv), a.jobs)
     return run_experiment(a.experiment, a.profile, data=a.data, scannet_root=a.scannet_root,
                           seeds=a.seeds, devices=a.devices)
+
+
+def _without_jobs(argv: list[str]) -> list[str]:
+    out, skip = [], False
+    for x in argv:
+        if skip:
+            skip = False
+        elif x == "--jobs":
+            skip = True
+        elif not x.startswith("--jobs="):
+            out.append(x)
+    return out
+
+
+def run_parallel(argv: list[str], jobs: int) -> int:
+    """``jobs`` one-job runners of the same experiment (``argv`` without ``--jobs``); each claims
+    the next free run through the runs' locks.
+
+    On a few CPU cores two trainings of one thread each get more done than one training of two
+    threads: small models leave the second thread idle at every synchronisation.
+    """
+    import os
+    import subprocess
+    import sys
+    import time
+
+    from benchmark.experiments import _die_with_parent
+
+    threads = str(max(1, (os.cpu_count() or 1) // jobs))
+    env = dict(os.environ, OMP_NUM_THREADS=threads, MKL_NUM_THREADS=threads)
+    procs = []
+    for _ in range(jobs):
+        procs.append(subprocess.Popen([sys.executable, "-m", "benchmark.cli", "run", *argv], env=env,
+                                      preexec_fn=_die_with_parent() if sys.platform == "linux" else None))
+        time.sleep(2)  # the earlier runner claims its first run before the next one looks
+    return max(p.wait() for p in procs)
 
 
 def report(argv: list[str]) -> int:
