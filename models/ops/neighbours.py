@@ -8,6 +8,7 @@ distances carry no gradient (neighbourhoods are piecewise constant in the inputs
 from __future__ import annotations
 
 from collections.abc import Iterator, Sequence
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import torch
@@ -55,9 +56,21 @@ def _knn_kdtree(query: Tensor, ref: Tensor, k: int) -> tuple[Tensor, Tensor]:
     r = ref.detach().cpu().double().numpy()
     dist = np.empty(q.shape[:2] + (k,), dtype=np.float64)
     idx = np.empty(q.shape[:2] + (k,), dtype=np.int64)
-    for i in range(len(q)):  # per cloud: scipy has no batched tree
-        d, j = cKDTree(r[i]).query(q[i], k, workers=-1)
+    threads = max(1, torch.get_num_threads())
+
+    def one(i: int, workers: int) -> None:
+        # Unbalanced, non-compact trees build faster and query no slower on scanned surfaces
+        # (bench_points.py); the result is the same exact kNN.
+        tree = cKDTree(r[i], balanced_tree=False, compact_nodes=False)
+        d, j = tree.query(q[i], k, workers=workers)
         dist[i], idx[i] = np.asarray(d).reshape(-1, k), np.asarray(j).reshape(-1, k)
+
+    if len(q) >= threads > 1:  # one cloud per thread: tree builds run side by side too (no GIL)
+        with ThreadPoolExecutor(threads) as pool:
+            list(pool.map(lambda i: one(i, 1), range(len(q))))
+    else:
+        for i in range(len(q)):
+            one(i, threads)
     return (torch.from_numpy(dist).square_().to(device=query.device, dtype=query.dtype),
             torch.from_numpy(idx).to(query.device))
 

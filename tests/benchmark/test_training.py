@@ -118,16 +118,20 @@ def test_checkpoint_of_another_architecture_is_refused(train_dataset, tmp_path):
     assert p.returncode == 2 and "another architecture" in p.stderr and "Traceback" not in p.stderr
 
 
-@pytest.mark.parametrize("config, extra", [
-    ("model/dgcnn_xyz.yaml", []),
-    ("model/resnet14_xyz.yaml", ["--data.voxel_size", "0.25"]),
-    ("model/multitask_color.yaml", ["--config", "profile/smoke/multitask.yaml", "--data.voxel_size", "0.25"]),
+@pytest.mark.parametrize("config, extra, epochs", [
+    ("model/dgcnn_xyz.yaml", [], 8),
+    # BatchNorm's running statistics (momentum 0.1) need about 60 steps to catch up with the
+    # weights of a fast-learning PointNet++: before that, evaluation lags training by far.
+    ("model/pointnet2_xyz.yaml", ["--config", "profile/smoke/pointnet2.yaml"], 16),
+    ("model/resnet14_xyz.yaml", ["--data.voxel_size", "0.25"], 8),
+    ("model/multitask_color.yaml", ["--config", "profile/smoke/multitask.yaml", "--data.voxel_size", "0.25"], 8),
 ])
-def test_every_backbone_learns_on_small_data(train_dataset, tmp_path, config, extra):
+def test_every_backbone_learns_on_small_data(train_dataset, tmp_path, config, extra, epochs):
     """A short smoke-sized fit of each network ends far above chance (4 room types: 0.25)."""
     store = tmp_path / "m.db"
     p = run_cli(["fit", "--profile", "smoke", "--config", config, *extra, "--data.data_root", str(train_dataset),
-                 "--data.num_points", "256", "--trainer.max_epochs", "8", "--experiment", "unit"], tmp_path, store)
+                 "--data.num_points", "256", "--trainer.max_epochs", str(epochs), "--experiment", "unit"],
+                tmp_path, store)
     assert p.returncode == 0, p.stderr[-3000:]
     r = _runs(store).iloc[0]
     assert r["status"] == "FINISHED"
