@@ -272,7 +272,10 @@ def run_experiment(name: str, profile: str, data: str = "synthetic", scannet_roo
         status = run_experiment(exp["source"], profile, data, scannet_root, seeds, devices, retries, only_rows=rows)
         if status:
             return status
-    pending = list(specs)
+    # Rows that others wait for start first: with runners side by side, a long prerequisite
+    # (the multi-task net) then trains beside the other rows instead of alone at the end.
+    gating = {r for s in specs for r in s.after}
+    pending = sorted(specs, key=lambda s: s.row not in gating)
     failures: dict[str, int] = {}
     while pending:
         progressed = False
