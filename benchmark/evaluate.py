@@ -19,8 +19,11 @@ from benchmark.provenance import (data_fingerprint, environment_tags, experiment
                                   tracking_uri)
 
 
-def evaluate_checkpoint(checkpoint: Path, data_kwargs: dict, variants: list[dict]) -> list[tuple[dict, list]]:
-    """[(metrics, prediction rows)] of one checkpoint on each data variant (dict of datamodule kwargs)."""
+def evaluate_checkpoint(checkpoint: Path, data_kwargs: dict, variants: list[dict],
+                        test: bool = False) -> list[tuple[dict, list, list]]:
+    """[(metrics, prediction rows, test rows)] of one checkpoint on each data variant (dict of
+    datamodule kwargs). ``test``: also predict the split's test scans (labels withheld), when
+    there are any, for the ScanNet benchmark's submission file."""
     import lightning as L
 
     from benchmark.classify import load_model
@@ -36,11 +39,21 @@ def evaluate_checkpoint(checkpoint: Path, data_kwargs: dict, variants: list[dict
         trainer.validate(model, datamodule=dm, verbose=False)
         metrics = {k: float(x) for k, x in trainer.callback_metrics.items()
                    if k.startswith("val/") and torch.is_tensor(x) and x.ndim == 0}
-        out.append((metrics, model.last_predictions.get("val", [])))
+        test_rows = []
+        if test and dm.splits.get("test"):
+            trainer.test(model, datamodule=dm, verbose=False)
+            test_rows = model.last_predictions.get("test", [])
+        out.append((metrics, model.last_predictions.get("val", []), test_rows))
     return out
 
 
-def log_evaluation_run(spec, variant: dict, metrics: dict, rows: list, source_run, data_root: Path) -> str:
+def submission_text(rows: list) -> str:
+    """ScanNet's scene-type benchmark format: ``scene_id id`` per line (ids 1..21), sorted by scene."""
+    return "".join(f"{sid} {1 + max(range(len(p)), key=p.__getitem__)}\n" for sid, _, p in sorted(rows))
+
+
+def log_evaluation_run(spec, variant: dict, metrics: dict, rows: list, source_run, data_root: Path,
+                       test_rows: list | None = None) -> str:
     from mlflow.entities import Metric
     from mlflow.tracking import MlflowClient
 
@@ -63,6 +76,11 @@ def log_evaluation_run(spec, variant: dict, metrics: dict, rows: list, source_ru
             path = Path(tmp) / "predictions.csv"
             predictions_frame(rows).to_csv(path, index=False)
             client.log_artifact(run.info.run_id, str(path))
+            if test_rows:
+                path = Path(tmp) / "test_predictions.csv"
+                predictions_frame(test_rows).to_csv(path, index=False)
+                client.log_artifact(run.info.run_id, str(path))
+                client.log_text(run.info.run_id, submission_text(test_rows), "submission.txt")
     except BaseException:
         client.set_terminated(run.info.run_id, "FAILED")
         raise

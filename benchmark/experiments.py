@@ -239,8 +239,9 @@ def _evaluate(spec: RunSpec, data_root: Path) -> bool:
     variant = {spec.params["key"].split(".", 1)[1]: spec.params["value"]}
     print(f"[{spec.experiment}] evaluating {spec.params['source_row']} with {variant} seed {spec.seed}", flush=True)
     try:
-        [(metrics, rows)] = evaluate_checkpoint(ckpt, data, [variant])
-        log_evaluation_run(spec, variant, metrics, rows, src, data_root)
+        test = bool(load_experiment(spec.experiment).get("submission", False))
+        [(metrics, rows, test_rows)] = evaluate_checkpoint(ckpt, data, [variant], test=test)
+        log_evaluation_run(spec, variant, metrics, rows, src, data_root, test_rows)
     except Exception as e:  # noqa: BLE001 - one failed run must not stop the others
         print(f"[{spec.experiment}] {spec.row} seed {spec.seed}: FAILED: {type(e).__name__}: {e}", file=sys.stderr)
         return False

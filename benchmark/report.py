@@ -315,9 +315,23 @@ def report_table2(name: str, profile: str, out: Path, seeds: str | None = None) 
     write_table(pd.DataFrame(rows), out_dir, "table2",
                 f"Table 2 ({profile} profile): per-class recall and IoU of {r['method']} on the evaluation split "
                 f"(official ScanNet protocol), beside the paper's test-set recall.")
-    print(f"wrote {out_dir}/table2.csv, .md, .tex (no test scans with withheld labels in this dataset: "
-          f"no benchmark submission file)")
-    log_report_run(name, profile, [out_dir / "table2.csv"])
+    files = [out_dir / "table2.csv"]
+    from mlflow.tracking import MlflowClient
+
+    from benchmark.provenance import tracking_uri
+
+    client = MlflowClient(tracking_uri())
+    run_id = r["run_ids"].split()[0]
+    if any(a.path == "submission.txt" for a in client.list_artifacts(run_id)):
+        with tempfile.TemporaryDirectory() as tmp:
+            text = Path(client.download_artifacts(run_id, "submission.txt", tmp)).read_text()
+        atomic_write_text(out_dir / "table2_submission.txt", text)
+        files.append(out_dir / "table2_submission.txt")
+        note = f"; {out_dir}/table2_submission.txt: {text.count(chr(10))} test scans in ScanNet's submission format"
+    else:
+        note = " (the split has no test scans with withheld labels: no submission file)"
+    print(f"wrote {out_dir}/table2.csv, .md, .tex" + note)
+    log_report_run(name, profile, files)
     return 0
 
 

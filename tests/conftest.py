@@ -64,6 +64,17 @@ def train_dataset(tmp_path_factory):
     return root
 
 
+@pytest.fixture(scope="session")
+def pointnet_checkpoint(train_dataset, tmp_path_factory):
+    """(best.ckpt, working dir) of a one-epoch PointNet (xyz) run on ``train_dataset``."""
+    cwd = tmp_path_factory.mktemp("pointnet_run")
+    p = run_cli(["fit", "--profile", "smoke", "--config", "model/pointnet_xyz.yaml", "--data.data_root",
+                 str(train_dataset), "--data.num_points", "256", "--trainer.max_epochs", "1", "--experiment", "c"],
+                cwd, cwd / "m.db")
+    assert p.returncode == 0, p.stderr[-2000:]
+    return next(cwd.glob("runs/c/*/best.ckpt")), cwd
+
+
 def run_cli(args, cwd, store, timeout=600, extra_env=None):
     """`scenebench ARGS` in a subprocess, with its own MLflow store; returns CompletedProcess."""
     import subprocess

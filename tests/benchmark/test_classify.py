@@ -9,13 +9,8 @@ pytestmark = pytest.mark.slow
 
 
 @pytest.fixture(scope="module")
-def checkpoint(train_dataset, tmp_path_factory):
-    cwd = tmp_path_factory.mktemp("classify")
-    p = run_cli(["fit", "--profile", "smoke", "--config", "model/pointnet_xyz.yaml", "--data.data_root",
-                 str(train_dataset), "--data.num_points", "256", "--trainer.max_epochs", "1", "--experiment", "c"],
-                cwd, cwd / "m.db")
-    assert p.returncode == 0, p.stderr[-2000:]
-    return next(cwd.glob("runs/c/*/best.ckpt")), cwd
+def checkpoint(pointnet_checkpoint):
+    return pointnet_checkpoint
 
 
 def test_classify_a_scan_folder_prints_type_and_top3(checkpoint, train_dataset):

@@ -1,4 +1,7 @@
-"""`make table1 PROFILE=smoke` end to end: the commands the Makefile runs, on a fresh data dir."""
+"""`make table1 PROFILE=smoke` end to end (the commands the Makefile runs, runners side by side as
+its default JOBS=2) on a fresh data dir, then every other experiment and report on that store."""
+import sqlite3
+
 import pandas as pd
 import pytest
 
@@ -10,10 +13,20 @@ pytestmark = pytest.mark.slow
 COLUMNS = ["row", "method", "input", "acc", "miou", "params_m", "acc_std", "miou_std", "seeds", "acc_last"]
 
 
-def test_table1_smoke_end_to_end_then_nothing_to_train(tmp_path):
-    store = tmp_path / "mlflow.db"
-    first = run_cli(["run", "table1", "--profile", "smoke"], tmp_path, store, timeout=1800)
+@pytest.fixture(scope="module")
+def smoke_table1(tmp_path_factory):
+    """Table 1 trained once for this module: (working dir, store, output of the first `run`)."""
+    cwd = tmp_path_factory.mktemp("e2e")
+    store = cwd / "mlflow.db"
+    first = run_cli(["run", "table1", "--profile", "smoke", "--jobs", "2"], cwd, store, timeout=1800)
     assert first.returncode == 0, first.stdout[-3000:] + first.stderr[-3000:]
+    return cwd, store, first
+
+
+def test_table1_smoke_end_to_end_then_nothing_to_train(smoke_table1):
+    tmp_path, store, first = smoke_table1
+    trained = [ln for ln in first.stdout.splitlines() if "] training " in ln]
+    assert len(trained) == len(set(trained)) == 9, "each deep row trained once by the two runners"
     rep = run_cli(["report", "table1", "--profile", "smoke"], tmp_path, store)
     assert rep.returncode == 0, rep.stderr[-3000:]
     out = tmp_path / "results" / "smoke"
@@ -38,3 +51,51 @@ def test_table1_smoke_end_to_end_then_nothing_to_train(tmp_path):
     assert "training" not in second.stdout and "baseline " not in second.stdout, "all runs found finished"
     assert run_cli(["report", "table1", "--profile", "smoke"], tmp_path, store).returncode == 0
     assert {p.name: p.read_bytes() for p in out.glob("table1.*")} == tables
+
+
+def _report_runs(store, experiment: str) -> int:
+    con = sqlite3.connect(store)
+    try:
+        return con.execute("select count(*) from runs r join experiments e on e.experiment_id = r.experiment_id "
+                           "where e.name = ? and r.status = 'FINISHED'", (f"{experiment}-report",)).fetchone()[0]
+    finally:
+        con.close()
+
+
+STUDIES = {
+    "crop-curve": ["crop.csv", "crop_curve.png"],
+    "class-removal": ["class_removal.csv", "class_removal.png"],
+    "table2": ["table2.csv", "table2.md", "table2.tex"],
+    "figures": ["confusion_matrix.png", "hard_samples.png", "scene_type_distribution.png", "example_scenes.png"],
+    "sparsity-curve": ["sparsity.csv", "sparsity_curve.png", "sparsity_per_class.png", "point_density.png"],
+}
+
+
+def test_every_study_runs_and_reports_from_the_table1_store(smoke_table1):
+    """The other make targets on Table 1's store: evaluation-only studies reuse its models (nothing
+    retrained), the sparsity study trains its own; every output file is written and logged."""
+    cwd, store, _ = smoke_table1
+    out = cwd / "results" / "smoke"
+    for name, files in STUDIES.items():
+        run = run_cli(["run", name, "--profile", "smoke", "--jobs", "2"], cwd, store, timeout=1800)
+        assert run.returncode == 0, name + run.stdout[-2000:] + run.stderr[-3000:]
+        if name != "sparsity-curve":
+            assert "] training " not in run.stdout, f"{name} reuses Table 1's trained models"
+        rep = run_cli(["report", name, "--profile", "smoke"], cwd, store)
+        assert rep.returncode == 0 and "Traceback" not in rep.stderr, name + rep.stderr[-3000:]
+        for f in files:
+            assert (out / f).stat().st_size > 0, f
+        assert _report_runs(store, name) == 1, f"{name}: figures and tables logged to one MLflow report run"
+
+    crop = pd.read_csv(out / "crop.csv")
+    assert sorted(crop["crop_ratio"].unique()) == [0.5, 1.0] and crop["acc"].between(0, 100).all()
+    assert set(crop["method"]) == {"PointNet++", "ResNet14"}
+    removal = pd.read_csv(out / "class_removal.csv")
+    assert set(removal["removed_class"]) == {"wall", "bed"} and len(removal) == 4  # 2 models x 2 classes
+    assert removal["acc_change"].between(-100, 100).all()
+    t2 = pd.read_csv(out / "table2.csv")
+    assert len(t2) == 3 and {"bathroom", "kitchen", "avg recall", "mIoU"} <= set(t2.columns)
+    assert t2.loc[0, ["bathroom", "kitchen", "office"]].between(0, 1).all()
+    sp = pd.read_csv(out / "sparsity.csv")
+    assert len(sp) == 8 and sorted(sp["num_points"].astype(int).unique()) == [32, 128]
+    assert sp["acc"].between(0, 100).all()

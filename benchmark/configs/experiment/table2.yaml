@@ -2,6 +2,9 @@
 # evaluation split, beside the paper's numbers (ScanNet's hidden test set); the best model is
 # Table 1's, so this experiment trains nothing of its own.
 name: table2
+# the split's test scans (no scene type: ScanNet's hidden test set), when present, are predicted
+# too and written in the benchmark's submission format
+submission: true
 source: table1
 rows:
   - {row: multitask_color, method: Multi-task, input: XYZ+colour}
