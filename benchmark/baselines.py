@@ -514,8 +514,14 @@ def run_baseline(spec, data_root: Path) -> str:
     """
     from mlflow.tracking import MlflowClient
 
-    from benchmark.provenance import (config_hash, data_fingerprint, environment_tags, experiment_id, git_state,
-                                      tracking_uri)
+    from benchmark.provenance import (
+        config_hash,
+        data_fingerprint,
+        environment_tags,
+        experiment_id,
+        git_state,
+        tracking_uri,
+    )
 
     params = dict(spec.params or {})
     data = data_settings(spec.profile, Path(data_root), spec.overrides, params.pop("data", None))

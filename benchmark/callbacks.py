@@ -17,7 +17,6 @@ from __future__ import annotations
 import torch
 from lightning.pytorch import Callback
 
-
 DEFAULT_STAGES = [
     {"name": "segmentation", "epochs": 100, "alpha": 0.0, "freeze": [],
      "optimizer": {"name": "sgd", "lr": 0.1, "momentum": 0.9, "weight_decay": 1e-4}, "scheduler": "poly"},

@@ -15,8 +15,14 @@ from pathlib import Path
 import torch
 import yaml
 
-from benchmark.provenance import (data_fingerprint, environment_tags, experiment_id, git_state, predictions_frame,
-                                  tracking_uri)
+from benchmark.provenance import (
+    data_fingerprint,
+    environment_tags,
+    experiment_id,
+    git_state,
+    predictions_frame,
+    tracking_uri,
+)
 
 
 def evaluate_checkpoint(checkpoint: Path, data_kwargs: dict, variants: list[dict],

@@ -98,10 +98,10 @@ def run_specs(name: str, profile: str, seeds: str | None = None) -> list[RunSpec
     mlflow_name = exp.get("mlflow_experiment", name)
     specs = []
     for r in exp["rows"]:
-        base = dict(row=r["row"], method=r["method"], input=r.get("input", ""), profile=profile,
-                    configs=[_packaged(c, r["row"]) for c in r.get("configs", [])],
-                    overrides=[str(o) for o in r.get("overrides", [])],
-                    baseline=r.get("baseline"), after=r.get("after", []), params=dict(r.get("params", {})))
+        base = {"row": r["row"], "method": r["method"], "input": r.get("input", ""), "profile": profile,
+                "configs": [_packaged(c, r["row"]) for c in r.get("configs", [])],
+                "overrides": [str(o) for o in r.get("overrides", [])],
+                "baseline": r.get("baseline"), "after": r.get("after", []), "params": dict(r.get("params", {}))}
         for s in seed_list:
             if "vary" in exp:
                 for v in exp["vary"][profile]:

@@ -16,8 +16,17 @@ from lightning.pytorch.callbacks import ModelCheckpoint
 from lightning.pytorch.cli import LightningCLI
 from lightning.pytorch.plugins.io import CheckpointIO, TorchCheckpointIO
 
-from benchmark.provenance import (BestLastTracker, StepSeeder, ScenebenchLogger, config_hash, data_fingerprint,
-                                  environment_tags, flatten, git_state, tracking_uri)
+from benchmark.provenance import (
+    BestLastTracker,
+    ScenebenchLogger,
+    StepSeeder,
+    config_hash,
+    data_fingerprint,
+    environment_tags,
+    flatten,
+    git_state,
+    tracking_uri,
+)
 from datamodules.datamodule import ScanNetDataModule
 from models.lit import SceneModule
 
@@ -177,7 +186,7 @@ class AtomicCheckpointIO(TorchCheckpointIO):
 
 
 def _is_main_process() -> bool:
-    return int(os.environ.get("LOCAL_RANK", 0)) == 0 and int(os.environ.get("NODE_RANK", 0)) == 0
+    return int(os.environ.get("LOCAL_RANK", "0")) == 0 and int(os.environ.get("NODE_RANK", "0")) == 0
 
 
 def check_checkpoint(path: str, model) -> None:

@@ -153,7 +153,7 @@ def study_frame(name: str, profile: str, seeds: str | None = None, prefix: str =
                     "acc": 100 * m.get(f"{pre}/acc", np.nan), "miou": 100 * m.get(f"{pre}/miou", np.nan),
                     "run_id": run.info.run_id}
             for k, v in m.items():
-                if k.startswith(f"{pre}/recall/") or k.startswith(f"{pre}/iou/"):
+                if k.startswith((f"{pre}/recall/", f"{pre}/iou/")):
                     line[k.split("/", 1)[1]] = v
             lines.append(line)
     df = pd.DataFrame(lines)
@@ -189,8 +189,9 @@ def log_report_run(name: str, profile: str, files: list[Path]) -> None:
     client.set_terminated(run.info.run_id, "FINISHED")
 
 
-def _x(v):
-    return np.inf if v is None or (isinstance(v, float) and np.isnan(v)) else v
+def _missing(v) -> bool:
+    """None or NaN: the "all points" value of a study, as pandas hands it back."""
+    return v is None or (isinstance(v, float) and np.isnan(v))
 
 
 def report_sparsity(name: str, profile: str, out: Path, seeds: str | None = None) -> int:
@@ -198,19 +199,19 @@ def report_sparsity(name: str, profile: str, out: Path, seeds: str | None = None
 
     out_dir = out / profile
     df = study_frame(name, profile, seeds, require=True)
-    df["num_points"] = [("full" if v is None or v != v else int(v)) for v in df["value"]]
+    df["num_points"] = [("full" if _missing(v) else int(v)) for v in df["value"]]
     table = df[["method", "input", "num_points", "acc", "miou", "seeds", "run_ids"]]
     write_table(table, out_dir, "sparsity", f"Accuracy vs number of input points ({profile} profile), best epoch.")
     series = {}
     for (method, inp), g in df.groupby(["method", "input"], sort=False):
-        g = g[[v is not None and v == v for v in g["value"]]].sort_values("value")
+        g = g[[not _missing(v) for v in g["value"]]].sort_values("value")
         series[f"{method} {inp}"] = (list(g["value"].astype(int)), list(g["acc"]))
     ref = {"paper PointNet++ XYZ": (list(PAPER_POINTNET2), [a for a, _ in PAPER_POINTNET2.values()]),
            "paper PointNet++ XYZ+colour": (list(PAPER_POINTNET2), [b for _, b in PAPER_POINTNET2.values()])}
     files = [out_dir / "sparsity.csv", plots.line_plot(series, out_dir / "sparsity_curve.png", "input points",
                                                        "accuracy [%]", f"Sparsity ({profile} profile)", logx=True,
                                                        reference=ref)]
-    counts = sorted({int(v) for v in df["value"] if v is not None and v == v})
+    counts = sorted({int(v) for v in df["value"] if not _missing(v)})
     lo = min(counts, key=lambda c: abs(c - 128))
     hi = min(counts, key=lambda c: abs(c - 4096))
     recall_cols = [c for c in df.columns if c.startswith("recall/")]
@@ -275,11 +276,11 @@ def report_class_removal(name: str, profile: str, out: Path, seeds: str | None =
     recall_cols = [c for c in df.columns if c.startswith("recall/")]
     lines = []
     for model, g in df.groupby("model", sort=False):
-        base = g[[v is None or v != v for v in g["value"]]]
+        base = g[[_missing(v) for v in g["value"]]]
         if base.empty:
             continue
         for _, r in g.iterrows():
-            if r["value"] is None or r["value"] != r["value"]:
+            if _missing(r["value"]):
                 continue
             line = {"model": model, "removed_class": SEMANTIC_CLASSES[int(r["value"])],
                     "acc_change": r["acc"] - float(base["acc"].iloc[0])}
@@ -365,8 +366,8 @@ def report_figures(name: str, profile: str, out: Path, seeds: str | None = None)
         row = known.iloc[i]
         d = load_cached(dm.cache_dir / f"{row['scene_id']}.npz")
         sel = d["fps"][:4096]
-        samples.append((d["xyz"][sel], d["rgb"][sel], f"{row['scene_id']}: true {names[row['target'] - 1]}, "
-                        f"predicted {names[row['prediction'] - 1]}", probs[i], names))
+        title = f"{row['scene_id']}: true {names[row['target'] - 1]}, predicted {names[row['prediction'] - 1]}"
+        samples.append((d["xyz"][sel], d["rgb"][sel], title, probs[i], names))
     files.append(plots.hard_samples(samples, out_dir / "hard_samples.png"))
     types = dm.available()
     counts = {part: [sum(types[s] == t for s in dm.splits[part]) for t in range(1, 22)] for part in ("train", "val")}

@@ -165,7 +165,7 @@ def run_parallel(argv: list[str], jobs: int) -> int:
     procs = []
     for _ in range(jobs):
         procs.append(subprocess.Popen([sys.executable, "-m", "benchmark.cli", "run", *argv], env=env,
-                                      preexec_fn=_die_with_parent() if sys.platform == "linux" else None))
+                                      preexec_fn=_die_with_parent() if sys.platform == "linux" else None))  # noqa: PLW1509 - no threads yet
         time.sleep(2)  # the earlier runner claims its first run before the next one looks
     return max(p.wait() for p in procs)
 

@@ -6,6 +6,7 @@ datamodule voxelises (``voxel_size`` set), the points are already one per voxel.
 """
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass, field
 
 import torch
@@ -35,7 +36,7 @@ class SceneBatch:
         """int64 (P,): the scene each point belongs to."""
         return torch.repeat_interleave(torch.arange(self.batch_size, device=self.xyz.device), self.counts)
 
-    def to(self, device) -> "SceneBatch":
+    def to(self, device) -> SceneBatch:
         return SceneBatch(self.xyz.to(device), self.feats.to(device), self.offsets.to(device),
                           self.label.to(device), self.sem.to(device), self.scene_id, self.voxel_size)
 
@@ -68,7 +69,7 @@ class SceneBatch:
         b = self.batch_index
         # Scenes are contiguous slices: a min per slice is far cheaper than a scatter-reduce.
         bounds = self.offsets.tolist()
-        mins = torch.stack([grid[lo:hi].min(0).values for lo, hi in zip(bounds[:-1], bounds[1:])])
+        mins = torch.stack([grid[lo:hi].min(0).values for lo, hi in itertools.pairwise(bounds)])
         grid = grid - mins[b]
         coords = torch.cat([b[:, None], grid], dim=1).to(torch.int32)
         feats = self.feats if self.feats.shape[1] else torch.ones(len(self.xyz), 1, device=self.xyz.device)

@@ -71,7 +71,7 @@ def rooms_split(scene_types: dict[str, int], val_fraction: float = 0.3, seed: in
     for t in sorted(by_type):
         sps = list(by_type[t])
         rng.shuffle(sps)
-        n_val = int(round(val_fraction * len(sps)))
+        n_val = round(val_fraction * len(sps))
         if len(sps) >= 2:
             n_val = min(max(n_val, 1), len(sps) - 1)
         for i, sp in enumerate(sps):

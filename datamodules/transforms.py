@@ -75,7 +75,7 @@ class RandomDropout:
 
     def __call__(self, scene: dict, rng: np.random.Generator) -> dict:
         n = len(scene["xyz"])
-        drop = rng.choice(n, size=int(round(self.ratio * n)), replace=False)
+        drop = rng.choice(n, size=round(self.ratio * n), replace=False)
         mask = np.ones(n, dtype=bool)
         mask[drop] = False
         return _keep(scene, mask)

@@ -11,10 +11,9 @@ import torch
 import torch.nn.functional as F
 from lightning import LightningModule
 from torch import Tensor, nn
-
-from datamodules.batch import SceneBatch
 from torchmetrics.classification import MulticlassJaccardIndex
 
+from datamodules.batch import SceneBatch
 from datamodules.scannet import IGNORE, NUM_SCENE_TYPES, NUM_SEMANTIC_CLASSES, SEMANTIC_CLASSES
 from models.heads import MLPHead
 from models.metrics import SceneTypeMetrics

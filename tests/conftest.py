@@ -85,4 +85,4 @@ def run_cli(args, cwd, store, timeout=600, extra_env=None):
                PYTHONPATH=str(Path(__file__).resolve().parents[1]))
     env.update(extra_env or {})
     return subprocess.run([sys.executable, "-m", "benchmark.cli", *args], cwd=cwd, env=env, capture_output=True,
-                          text=True, timeout=timeout)
+                          text=True, timeout=timeout, check=False)

@@ -13,8 +13,8 @@ import torch
 from lightning import LightningModule
 
 from benchmark import baselines as B
-from benchmark.provenance import experiment_id
 from benchmark.experiments import RunSpec, finished_run
+from benchmark.provenance import experiment_id
 from datamodules.scannet import IGNORE, NUM_SCENE_TYPES, NUM_SEMANTIC_CLASSES, Scan, write_scan
 from tests.conftest import make_room
 

@@ -1,5 +1,6 @@
 """The training system end to end: real Lightning Trainers, real MLflow stores, real kills."""
 import json
+import math
 
 import mlflow
 import pytest
@@ -23,7 +24,7 @@ def _runs(store, experiment="unit"):
 
 def _val_metrics(run):
     """Evaluation metrics with NaN (a class absent from val) made comparable."""
-    return {k: (None if v != v else v) for k, v in run.items()
+    return {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in run.items()
             if k.startswith(("metrics.val/", "metrics.best/", "metrics.last/"))}
 
 

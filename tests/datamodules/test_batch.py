@@ -13,7 +13,7 @@ def _sample(n, c, label, sid, seed):
 def test_collate_offsets_and_padded_view_with_unequal_counts():
     b = collate([_sample(5, 3, 1, "a", 0), _sample(3, 3, 4, "b", 1)])
     assert b.offsets.tolist() == [0, 5, 8] and b.label.tolist() == [1, 4] and b.scene_id == ["a", "b"]
-    xyz, feats, idx = b.padded()
+    xyz, feats, _ = b.padded()
     assert xyz.shape == (2, 5, 3) and feats.shape == (2, 5, 3)
     # the short scene is padded with its own points, cyclically: its max is unchanged
     torch.testing.assert_close(xyz[1, 3:], b.xyz[5:7])

@@ -9,7 +9,7 @@ AUG = {"rotation": True, "scale": True, "translation": True, "jitter": True, "dr
 
 
 def _dm(root, **kw):
-    args = dict(data_root=str(root), split="rooms", num_points=256, batch_size=4, augment=AUG, seed=0)
+    args = {"data_root": str(root), "split": "rooms", "num_points": 256, "batch_size": 4, "augment": AUG, "seed": 0}
     args.update(kw)
     dm = ScanNetDataModule(**args)
     dm.setup()

@@ -1,7 +1,14 @@
 import pytest
 
-from datamodules.splits import (SplitError, make_split, read_list, rooms_split, shared_space_count, shipped_list,
-                                space_id)
+from datamodules.splits import (
+    SplitError,
+    make_split,
+    read_list,
+    rooms_split,
+    shared_space_count,
+    shipped_list,
+    space_id,
+)
 
 
 def test_shipped_lists_have_the_published_sizes():

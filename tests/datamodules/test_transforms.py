@@ -1,8 +1,15 @@
 import numpy as np
 import pytest
 
-from datamodules.transforms import (CornerCutout, Jitter, RandomDropout, RandomRotationZ, RandomScale,
-                                    RandomTranslation, build_augmentation)
+from datamodules.transforms import (
+    CornerCutout,
+    Jitter,
+    RandomDropout,
+    RandomRotationZ,
+    RandomScale,
+    RandomTranslation,
+    build_augmentation,
+)
 
 
 @pytest.fixture
