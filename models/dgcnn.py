@@ -20,7 +20,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from datamodules.batch import SceneBatch
-from models.ops import PointLinear, gather, knn
+from models.ops import PointLinear, gather, knn, max_pool
 from models.ops.edge import edge_norm_act_max
 from models.pointnet import point_inputs
 
@@ -83,4 +83,4 @@ class DGCNN(nn.Module):
             x = conv(x, idx)
             layers.append(x)
         h = self.embed(torch.cat(layers, -1))
-        return torch.cat([h.max(1).values, h.mean(1)], -1)
+        return torch.cat([max_pool(h, 1), h.mean(1)], -1)

@@ -11,7 +11,7 @@ import torch
 from torch import Tensor, nn
 
 from datamodules.batch import SceneBatch
-from models.ops import SharedMLP
+from models.ops import SharedMLP, max_pool
 
 WIDTHS = (64, 64, 64, 128, 1024)
 
@@ -35,4 +35,4 @@ class PointNet(nn.Module):
     def forward(self, batch: SceneBatch) -> Tensor:
         xyz, feats = point_inputs(batch, self.in_channels)
         x = torch.cat([xyz, feats], -1) if self.in_channels else xyz
-        return self.mlp(x).max(1).values
+        return max_pool(self.mlp(x), 1)

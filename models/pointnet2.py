@@ -23,7 +23,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from datamodules.batch import SceneBatch
-from models.ops import SharedMLP, farthest_point_sample, gather
+from models.ops import SharedMLP, farthest_point_sample, gather, max_pool
 from models.ops.neighbours import multi_scale_ball_query
 from models.pointnet import point_inputs
 
@@ -66,7 +66,7 @@ class SetAbstractionMSG(nn.Module):
                 grouped = gather(points, idx)
                 offsets = grouped[..., :3] - centres.unsqueeze(2)
                 pre = first.linear(torch.cat([offsets, grouped[..., 3:]], -1))
-            outs.append(mlp(first.norm_act(pre), start=1).max(2).values)
+            outs.append(max_pool(mlp(first.norm_act(pre), start=1), 2))
         return centres, torch.cat(outs, -1)
 
 
@@ -97,4 +97,4 @@ class PointNet2(nn.Module):
         xyz = xyz * self.coord_scale
         xyz, feats = self.sa1(xyz, feats if self.in_channels else None)
         xyz, feats = self.sa2(xyz, feats)
-        return self.sa3(torch.cat([xyz, feats], -1)).max(1).values
+        return max_pool(self.sa3(torch.cat([xyz, feats], -1)), 1)

@@ -208,3 +208,32 @@ def test_point_linear_is_a_1x1_conv_with_batchnorm():
     torch.testing.assert_close(layer.norm.running_var, bn.running_var)
     mlp = SharedMLP(6, [8, 8, 32])
     assert mlp.out_dim == 32 and mlp(x.float()).shape == (2, 40, 4, 32)
+
+
+@pytest.mark.parametrize("dim", [1, 2, -1])
+def test_max_pool_equals_max_and_passes_gradcheck(dim):
+    from models.ops import max_pool
+
+    x = torch.randn(2, 5, 4, 3, dtype=torch.float64, requires_grad=True)
+    torch.testing.assert_close(max_pool(x, dim), x.max(dim).values)
+    assert torch.autograd.gradcheck(lambda t: max_pool(t, dim), (x,))
+    g = torch.randn_like(x.max(dim).values)
+    a, = torch.autograd.grad(max_pool(x, dim), x, g)
+    b, = torch.autograd.grad(x.max(dim).values, x, g)
+    torch.testing.assert_close(a, b)
+
+
+def test_max_pool_splits_the_gradient_over_tied_copies():
+    """Padding duplicates points: two copies of the max row share its gradient, so the weight
+    gradient of the layer before equals that of the literal max (which picks one copy)."""
+    from models.ops import max_pool
+
+    torch.manual_seed(0)
+    lin = nn.Linear(3, 8)
+    pts = torch.randn(1, 6, 3)
+    padded = torch.cat([pts, pts[:, :2]], 1)  # rows 0 and 1 repeated, as padding does
+    max_pool(lin(padded), 1).sum().backward()
+    fused = lin.weight.grad.clone()
+    lin.weight.grad = None
+    lin(pts).max(1).values.sum().backward()
+    torch.testing.assert_close(fused, lin.weight.grad)
