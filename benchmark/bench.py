@@ -401,6 +401,7 @@ def model_worker(name: str, data_root: Path, s: Sizes, threads: int) -> dict:
     """Training step, FLOPs and peak RSS at ``threads`` threads, then latency at one thread."""
     from benchmark.classify import _instantiate
     from datamodules.batch import collate
+    from models.optim import make_optimizer
 
     torch.set_num_threads(threads)
     cfg = bench_config(name, s)
@@ -409,7 +410,7 @@ def model_worker(name: str, data_root: Path, s: Sizes, threads: int) -> dict:
     torch.manual_seed(0)
     model = _instantiate(cfg["model"]).train()
     params = [p for p in model.parameters() if p.requires_grad]
-    opt = torch.optim.Adam(params, lr=float(model.hparams.get("lr", 1e-3)))
+    opt = make_optimizer("adam", params, lr=float(model.hparams.get("lr", 1e-3)))  # as configure_optimizers
     sparse = cfg["data"].get("input") == "voxels"
     warnings.filterwarnings("ignore", message=r".*self\.log\(\)")  # no Trainer here: logging is a no-op
 

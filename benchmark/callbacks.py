@@ -17,6 +17,8 @@ from __future__ import annotations
 import torch
 from lightning.pytorch import Callback
 
+from models.optim import make_optimizer
+
 DEFAULT_STAGES = [
     {"name": "segmentation", "epochs": 100, "alpha": 0.0, "freeze": [],
      "optimizer": {"name": "sgd", "lr": 0.1, "momentum": 0.9, "weight_decay": 1e-4}, "scheduler": "poly"},
@@ -103,12 +105,7 @@ class StagedMultiTaskSchedule(Callback):
         cfg = dict(stage.get("optimizer") or {"name": "adam", "lr": 1e-3})
         name = cfg.pop("name", "adam").lower()
         params = [p for p in pl_module.parameters() if p.requires_grad]
-        if name == "sgd":
-            opt = torch.optim.SGD(params, **cfg)
-        elif name == "adam":
-            opt = torch.optim.Adam(params, **cfg)
-        else:
-            raise ValueError(f"unknown optimizer {name!r} (sgd or adam)")
+        opt = make_optimizer(name, params, **cfg)
         if stage.get("scheduler", "none") == "poly":
             steps = self._stage_steps(pl_module.trainer, index)
             sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda t: max(0.0, 1 - t / steps) ** 0.9)

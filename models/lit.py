@@ -17,6 +17,7 @@ from datamodules.batch import SceneBatch
 from datamodules.scannet import IGNORE, NUM_SCENE_TYPES, NUM_SEMANTIC_CLASSES, SEMANTIC_CLASSES
 from models.heads import MLPHead
 from models.metrics import SceneTypeMetrics
+from models.optim import make_optimizer
 
 
 def _gather_objects(obj):
@@ -114,7 +115,7 @@ class SceneModule(LightningModule):
         return self._adam([p for p in self.parameters() if p.requires_grad])
 
     def _adam(self, params):
-        opt = torch.optim.Adam(params, lr=self.hparams.lr, weight_decay=self.hparams.weight_decay)
+        opt = make_optimizer("adam", params, lr=self.hparams.lr, weight_decay=self.hparams.weight_decay)
         if self.hparams.scheduler == "none":
             return opt
         if self.hparams.scheduler != "cosine":

@@ -6,8 +6,8 @@ indices into the N points of each cloud; :func:`gather` turns indices into featu
 from models.ops.fps import farthest_point_sample, farthest_point_sample_torch
 from models.ops.gather import gather
 from models.ops.mlp import PointLinear, SharedMLP
-from models.ops.pool import max_pool
 from models.ops.neighbours import ball_query, knn, pairwise_sqdist
+from models.ops.pool import max_pool
 
 __all__ = [
            "PointLinear",
