@@ -9,7 +9,8 @@ profile: quick
 synth: {scans: 600, seed: 0, scale: 0.1}
 seed_everything: 0
 trainer:
-  max_epochs: 20
+  max_epochs: 16
+  check_val_every_n_epoch: 2
   accelerator: auto
   devices: 1
   enable_progress_bar: false
