@@ -81,11 +81,11 @@ def _std(a: np.ndarray) -> float:
     return float(a.std(ddof=1)) if len(a) > 1 else np.nan
 
 
-def write_table(df: pd.DataFrame, out_dir: Path, stem: str, caption: str) -> None:
+def write_table(df: pd.DataFrame, out_dir: Path, stem: str, caption: str, floatfmt: str = ".1f") -> None:
     atomic_write_text(out_dir / f"{stem}.csv", df.to_csv(index=False, float_format="%.4f"))
     shown = df.drop(columns=[c for c in ("run_ids", "row") if c in df.columns])
-    atomic_write_text(out_dir / f"{stem}.md", f"{caption}\n\n" + shown.to_markdown(index=False, floatfmt=".1f") + "\n")
-    atomic_write_text(out_dir / f"{stem}.tex", shown.to_latex(index=False, float_format="%.1f", na_rep="-",
+    atomic_write_text(out_dir / f"{stem}.md", f"{caption}\n\n" + shown.to_markdown(index=False, floatfmt=floatfmt) + "\n")
+    atomic_write_text(out_dir / f"{stem}.tex", shown.to_latex(index=False, float_format=f"%{floatfmt}", na_rep="-",
                                                               caption=caption, label=f"tab:{stem}"))
 
 
@@ -302,10 +302,15 @@ def report_class_removal(name: str, profile: str, out: Path, seeds: str | None =
     return 0
 
 
+def best_model(df: pd.DataFrame) -> pd.Series:
+    """The evaluated model with the highest accuracy (ties: the earlier row of Table 1)."""
+    return df.loc[df["acc"].fillna(-1).idxmax()]
+
+
 def report_table2(name: str, profile: str, out: Path, seeds: str | None = None) -> int:
     out_dir = out / profile
     df = study_frame(name, profile, seeds, require=True)
-    r = df.iloc[0]
+    r = best_model(df)
     classes = list(PAPER_TABLE2_RECALL)
     rows = [{"": "recall (ours)", **{c: r.get(f"recall/{c}", np.nan) for c in classes},
              "avg recall": float(np.nanmean([r.get(f"recall/{c}", np.nan) for c in classes])),
@@ -314,8 +319,9 @@ def report_table2(name: str, profile: str, out: Path, seeds: str | None = None) 
              "mIoU": r["miou"] / 100},
             {"": "recall (paper, test set)", **PAPER_TABLE2_RECALL, "avg recall": 0.700, "mIoU": 0.646}]
     write_table(pd.DataFrame(rows), out_dir, "table2",
-                f"Table 2 ({profile} profile): per-class recall and IoU of {r['method']} on the evaluation split "
-                f"(official ScanNet protocol), beside the paper's test-set recall.")
+                f"Table 2 ({profile} profile): per-class recall and IoU of the best Table 1 model, {r['method']} "
+                f"({r['input']}, accuracy {r['acc']:.1f} %), on the evaluation split (official ScanNet protocol), "
+                f"beside the paper's test-set recall (its multi-task network).", floatfmt=".3f")
     files = [out_dir / "table2.csv"]
     from mlflow.tracking import MlflowClient
 
@@ -349,13 +355,15 @@ def report_figures(name: str, profile: str, out: Path, seeds: str | None = None)
 
     from benchmark.provenance import tracking_uri
 
-    run_id = df.iloc[0]["run_ids"].split()[0]
+    best = best_model(df)
+    run_id = best["run_ids"].split()[0]
     with tempfile.TemporaryDirectory() as tmp:
         pred = pd.read_csv(MlflowClient(tracking_uri()).download_artifacts(run_id, "predictions.csv", tmp))
     cm = np.zeros((21, 21), dtype=np.int64)
     known = pred[pred["target"] > 0]
     np.add.at(cm, (known["target"] - 1, known["prediction"] - 1), 1)
-    files = [plot_confusion(cm, out_dir / "confusion_matrix.png", title=f"{df.iloc[0]['method']} ({profile})")]
+    files = [plot_confusion(cm, out_dir / "confusion_matrix.png",
+                            title=f"{best['method']} {best['input']} ({profile}), best of Table 1")]
     dm = _profile_data(profile)
     names = [SHORT_NAMES[i + 1] for i in range(21)]
     probs = known[[f"prob_{i}" for i in range(1, 22)]].to_numpy()

@@ -1,8 +1,17 @@
-# The paper's figures built from Table 1's runs and the dataset: confusion matrix, hard samples,
-# scene-type distribution of the split, one example scene per type.
+# The paper's figures built from Table 1's runs and the dataset: confusion matrix and hard
+# samples of the best model (the deep row with the highest accuracy), scene-type distribution
+# of the split, one example scene per type.
 name: figures
 source: table1
 rows:
+  - {row: pointnet_xyz, method: PointNet, input: XYZ only}
+  - {row: pointnet_color, method: PointNet, input: XYZ+colour}
+  - {row: dgcnn_xyz, method: DGCNN, input: XYZ only}
+  - {row: dgcnn_color, method: DGCNN, input: XYZ+colour}
+  - {row: pointnet2_xyz, method: PointNet++, input: XYZ only}
+  - {row: pointnet2_color, method: PointNet++, input: XYZ+colour}
+  - {row: resnet14_xyz, method: ResNet14, input: XYZ only}
+  - {row: resnet14_color, method: ResNet14, input: XYZ+colour}
   - {row: multitask_color, method: Multi-task, input: XYZ+colour}
 evaluate:
   key: data.crop_ratio

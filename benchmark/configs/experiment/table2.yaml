@@ -1,12 +1,21 @@
-# Table 2: per-class recall and IoU of the best model (the multi-task network) on the
-# evaluation split, beside the paper's numbers (ScanNet's hidden test set); the best model is
-# Table 1's, so this experiment trains nothing of its own.
+# Table 2: per-class recall and IoU of the best model on the evaluation split, beside the
+# paper's numbers (ScanNet's hidden test set). The best model is the Table 1 row with the
+# highest accuracy (the paper's: the multi-task network); every deep row of Table 1 is
+# evaluated, so this experiment trains nothing of its own.
 name: table2
 # the split's test scans (no scene type: ScanNet's hidden test set), when present, are predicted
 # too and written in the benchmark's submission format
 submission: true
 source: table1
 rows:
+  - {row: pointnet_xyz, method: PointNet, input: XYZ only}
+  - {row: pointnet_color, method: PointNet, input: XYZ+colour}
+  - {row: dgcnn_xyz, method: DGCNN, input: XYZ only}
+  - {row: dgcnn_color, method: DGCNN, input: XYZ+colour}
+  - {row: pointnet2_xyz, method: PointNet++, input: XYZ only}
+  - {row: pointnet2_color, method: PointNet++, input: XYZ+colour}
+  - {row: resnet14_xyz, method: ResNet14, input: XYZ only}
+  - {row: resnet14_color, method: ResNet14, input: XYZ+colour}
   - {row: multitask_color, method: Multi-task, input: XYZ+colour}
 evaluate:
   key: data.crop_ratio
