@@ -24,6 +24,8 @@ above 1 means ours is better either way. What is measured, all in one run:
   subprocess of its own: scenes/s, peak RSS (VmHWM) and FLOP utilisation
   (``FlopCounterMode`` FLOPs of one step over the step time and the fp32 rate of a large
   ``torch.mm`` measured in that process before and after).
+- PointNet++ and DGCNN training steps at the paper profile's inputs (4096 FPS points, batch 16,
+  the paper's sampling radii and counts): scenes/s, FLOP utilisation, peak RSS.
 - Inference latency of every model at batch 1, one thread, 1024 and 4096 points (median).
 - Wall time of ``make table1 PROFILE=quick``: not run here (up to 45 min); read from
   ``results/bench/table1_quick_wall.txt`` when someone wrote it.
@@ -62,7 +64,7 @@ from benchmark.bench_prepare import surface_room
 
 COLUMNS = ["benchmark", "ours", "alternative", "ours_value", "alternative_value", "unit", "speedup",
            "target", "met", "note"]
-SECTIONS = ("fps", "neighbours", "conv", "models", "table1")
+SECTIONS = ("fps", "neighbours", "conv", "models", "paper-inputs", "table1")
 TABLE1_WALL = Path("results/bench/table1_quick_wall.txt")
 PROFILE = "quick"
 
@@ -74,6 +76,9 @@ MODELS = {
     "ResNet14": "model/resnet14_color.yaml",
     "multi-task": "model/multitask_color.yaml",
 }
+# The point networks at the paper's inputs (4096 FPS points, batch 16, the paper profile's
+# sampling): the "point networks" issue's throughput and utilisation figures.
+PAPER_INPUT_MODELS = ("PointNet++", "DGCNN")
 MIN_MFU = {"PointNet": 0.20, "DGCNN": 0.20, "PointNet++": 0.20, "ResNet14": 0.10, "multi-task": 0.10}
 LATENCY_TARGET_MS = {("PointNet++", 1024): 30.0}
 MAX_RSS_GIB = 4.0
@@ -103,13 +108,17 @@ class Sizes:
     latency_runs: int = 10
     mm_n: int = 2048
     data_overrides: tuple[tuple[str, object], ...] = ()  # over the profile's data settings
+    paper_scans: int = 16  # one batch of the paper profile
+    paper_scale: float = 0.25  # ~17k points per scan: 4096 FPS points in every one
+    paper_overrides: tuple[tuple[str, object], ...] = (("num_workers", 0),)  # one process: its RSS is the model's
 
 
 FULL = Sizes()
 QUICK = Sizes(fps_points=20_000, fps_k=2048, fps_repeats=1, knn_clouds=2, knn_points=1024, ball_centres=128,
               op_repeats=1, conv_points=8000, conv_voxel=0.2, conv_repeats=1, data_scans=12, data_scale=0.05,
               loader_epochs=1, train_batch=2, train_steps=1, latency_points=(256,), latency_runs=2, mm_n=512,
-              data_overrides=(("num_points", 256), ("voxel_size", 0.2)))
+              data_overrides=(("num_points", 256), ("voxel_size", 0.2)), paper_scans=4, paper_scale=0.05,
+              paper_overrides=(("num_workers", 0), ("num_points", 1024), ("batch_size", 2)))
 
 
 # --- rows ----------------------------------------------------------------------------------------
@@ -308,9 +317,10 @@ def model_config(name: str, profile: str = PROFILE) -> dict:
     return cfg
 
 
-def bench_config(name: str, s: Sizes) -> dict:
-    cfg = model_config(name)
-    cfg["data"] = {**cfg["data"], **dict(s.data_overrides)}
+def bench_config(name: str, s: Sizes, profile: str = PROFILE) -> dict:
+    cfg = model_config(name, profile)
+    overrides = s.data_overrides if profile == PROFILE else s.paper_overrides
+    cfg["data"] = {**cfg["data"], **dict(overrides)}
     return cfg
 
 
@@ -331,11 +341,11 @@ def data_scale(s: Sizes) -> float:
     return s.data_scale or float((profile_settings(PROFILE).get("synth") or {}).get("scale", 1.0))
 
 
-def make_dataset(root: Path, s: Sizes) -> Path:
+def make_dataset(root: Path, s: Sizes, scans: int | None = None, scale: float | None = None) -> Path:
     from datamodules.prepare import prepare
     from datamodules.synthetic import generate
 
-    generate(root, s.data_scans, seed=0, scale=data_scale(s), workers=1)
+    generate(root, scans or s.data_scans, seed=0, scale=scale or data_scale(s), workers=1)
     report = prepare(root / "scans", root / "cache", workers=1, progress=False)
     if report.failed:
         raise RuntimeError(f"prepare failed: {report.summary()}")
@@ -397,15 +407,15 @@ def _latency_input(data_root: Path, cfg: dict, n: int) -> dict:
             "voxel_size": float(data["voxel_size"]) if data.get("input") == "voxels" else None}
 
 
-def model_worker(name: str, data_root: Path, s: Sizes, threads: int) -> dict:
-    """Training step, FLOPs and peak RSS at ``threads`` threads, then latency at one thread."""
+def model_worker(name: str, data_root: Path, s: Sizes, threads: int, profile: str = PROFILE) -> dict:
+    """Training step, FLOPs and peak RSS at ``threads`` threads, then (quick profile) latency at one thread."""
     from benchmark.classify import _instantiate
     from datamodules.batch import collate
     from models.optim import make_optimizer
 
     torch.set_num_threads(threads)
-    cfg = bench_config(name, s)
-    dm = datamodule(cfg, data_root, s.train_batch)
+    cfg = bench_config(name, s, profile)
+    dm = datamodule(cfg, data_root, s.train_batch if profile == PROFILE else None)
     batch = next(iter(dm.train_dataloader()))
     torch.manual_seed(0)
     model = _instantiate(cfg["model"]).train()
@@ -449,7 +459,7 @@ def model_worker(name: str, data_root: Path, s: Sizes, threads: int) -> dict:
     model.eval()
     latency = {}
     with torch.inference_mode():
-        for n in s.latency_points:
+        for n in s.latency_points if profile == PROFILE else ():
             one = collate([_latency_input(data_root, cfg, n)])
             model.scene_logits(one)  # warm-up
             runs = []
@@ -464,14 +474,17 @@ def model_worker(name: str, data_root: Path, s: Sizes, threads: int) -> dict:
             "nominal_gflop_per_scene": nominal / b / 1e9, "matmul_gflops": peak / 1e9,
             "mfu": nominal / step_s / peak, "executed_utilisation": executed / step_s / peak,
             "rss_gib": rss_gib, "latency": latency, "params_m": sum(p.numel() for p in model.parameters()) / 1e6,
-            "input": cfg["data"].get("input", "points"), "voxel_size": cfg["data"].get("voxel_size")}
+            "input": cfg["data"].get("input", "points"), "voxel_size": cfg["data"].get("voxel_size"),
+            "num_points": cfg["data"].get("num_points")}
 
 
-def run_model(name: str, data_root: Path, quick: bool, threads: int, timeout: float = 900) -> dict:
+def run_model(name: str, data_root: Path, quick: bool, threads: int, timeout: float = 900,
+              profile: str = PROFILE) -> dict:
     """:func:`model_worker` in a fresh interpreter, so that its RSS high-water mark is this model's alone."""
     with tempfile.NamedTemporaryFile(suffix=".json") as f:
         cmd = [sys.executable, "-m", "benchmark.bench", "--worker", name, "--data-root", str(data_root),
-               "--threads", str(threads), "--worker-out", f.name] + (["--quick"] if quick else [])
+               "--threads", str(threads), "--worker-out", f.name, "--worker-profile", profile] + \
+              (["--quick"] if quick else [])
         env = dict(os.environ, OMP_NUM_THREADS=str(threads))
         t = time.perf_counter()
         proc = subprocess.run(cmd, check=False, capture_output=True, text=True, timeout=timeout, env=env)
@@ -532,6 +545,37 @@ def bench_models(s: Sizes, quick: bool, threads: int, log: Callable[[str], None]
                          else f"{lat['inputs']} points")
             rows.append(single(f"inference latency {name}, {n} points", name, lat["ms"], "ms", below=target,
                                note=f"batch 1, 1 thread, eval, median of {s.latency_runs}; {unit_note}"))
+    return rows, ok
+
+
+def bench_paper_inputs(s: Sizes, quick: bool, threads: int, log: Callable[[str], None]) -> tuple[list[Row], bool]:
+    """PointNet++ and DGCNN training steps at the paper profile's inputs (4096 points, batch 16)."""
+    rows: list[Row] = []
+    ok = True
+    with tempfile.TemporaryDirectory(prefix="bench_paper_") as tmp:
+        data_root = make_dataset(Path(tmp), s, s.paper_scans, s.paper_scale)
+        for name in PAPER_INPUT_MODELS:
+            try:
+                r = run_model(name, data_root, quick, threads, profile="paper")
+            except (RuntimeError, subprocess.TimeoutExpired) as e:
+                ok = False
+                log(f"{name} (paper inputs): FAILED {e}")
+                rows.append(Row(f"training step {name}, paper inputs", name, None, "scenes/s",
+                                note=f"not measured: {e}"))
+                continue
+            log(f"{name} (paper inputs): {r['scenes_per_s']:.2f} scenes/s, MFU {r['mfu']:.1%}, "
+                f"RSS {r['rss_gib']:.2f} GiB ({r['worker_s']:.0f} s)")
+            where = f"paper inputs: batch {r['batch']}, {r['inputs_per_scene']:.0f} points/scene"
+            rows.append(single(f"training step {name}, {where}", name, r["scenes_per_s"], "scenes/s",
+                               note=f"best of {r['timed_steps']} steps: {r['step_s']:.3g} s, {threads} threads; "
+                                    f"{r['num_points']} FPS points before the augmentation's dropout, the paper profile's sampling"))
+            rows.append(single(f"training FLOP utilisation {name}, paper inputs", name, 100 * r["mfu"], "%",
+                               at_least=100 * MIN_MFU[name],
+                               note=f"{r['nominal_gflop_per_scene']:.3g} GFLOP/scene model FLOPs "
+                                    f"({r['executed_gflop_per_scene']:.3g} executed: "
+                                    f"{100 * r['executed_utilisation']:.1f}%) over torch.mm {r['matmul_gflops']:.0f} GFLOP/s"))
+            rows.append(single(f"peak RSS training {name}, paper inputs", name, r["rss_gib"], "GiB",
+                               note="VmHWM of the worker process (no Trainer, no MLflow)"))
     return rows, ok
 
 
@@ -643,12 +687,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--worker", help=argparse.SUPPRESS)
     p.add_argument("--data-root", type=Path, help=argparse.SUPPRESS)
     p.add_argument("--worker-out", type=Path, help=argparse.SUPPRESS)
+    p.add_argument("--worker-profile", default=PROFILE, help=argparse.SUPPRESS)
     a = p.parse_args(argv)
     s = QUICK if a.quick else FULL
     # --quick runs two model processes side by side: one thread each keeps the cores unshared
     a.threads = a.threads or (1 if a.quick else min(2, os.cpu_count() or 1))
     if a.worker:
-        a.worker_out.write_text(json.dumps(model_worker(a.worker, a.data_root, s, a.threads)))
+        a.worker_out.write_text(json.dumps(model_worker(a.worker, a.data_root, s, a.threads, a.worker_profile)))
         return 0
     if a.setup_ocnn:
         from benchmark.bench_sparse import OCNN_VENV, setup_ocnn
@@ -679,6 +724,12 @@ def main(argv: list[str] | None = None) -> int:
         jobs = a.jobs or (2 if a.quick else 1)
         model_rows, ok = bench_models(s, a.quick, a.threads, log, a.models, jobs)
         rows += model_rows
+    if "paper-inputs" in a.sections:
+        t = time.perf_counter()
+        paper_rows, paper_ok = bench_paper_inputs(s, a.quick, a.threads, log)
+        rows += paper_rows
+        ok = ok and paper_ok
+        log(f"paper-inputs done in {time.perf_counter() - t:.0f} s")
     if "table1" in a.sections:
         rows.append(table1_row(a.table1_wall))
     load_after = os.getloadavg()

@@ -80,6 +80,9 @@ def test_quick_bench_writes_complete_finite_results(tmp_path):
                      "data loading vs training consumption"):
             assert any(n in (f"{part} {model}", f"{part}, {model}") or n.startswith((f"{part} {model} (",
                        f"{part} {model},")) for n in names), (part, model)
+    for model in ("PointNet++", "DGCNN"):
+        for part in ("training step", "training FLOP utilisation", "peak RSS training"):
+            assert any(n.startswith(f"{part} {model}, paper inputs") for n in names), (part, model)
     measured = 0
     for r in rows:
         if "not measured" in r["note"]:  # ocnn without its venv; make table1 without its file
