@@ -108,7 +108,7 @@ class Sizes:
     latency_runs: int = 10
     mm_n: int = 2048
     data_overrides: tuple[tuple[str, object], ...] = ()  # over the profile's data settings
-    paper_scans: int = 16  # one batch of the paper profile
+    paper_scans: int = 28  # the train part holds one batch of 16
     paper_scale: float = 0.25  # ~17k points per scan: 4096 FPS points in every one
     paper_overrides: tuple[tuple[str, object], ...] = (("num_workers", 0),)  # one process: its RSS is the model's
 
