@@ -32,8 +32,10 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install -q -e ".[dev]"
 	@touch $(STAMP)
 
+TEST_WORKERS ?= 2
+
 test: install  ## run the test suite (fast tests and the slow smoke-profile end-to-end tests)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 data: install  ## write the embedded synthetic ScanNet-format dataset and its cache for PROFILE
 	$(VENV)/bin/scenebench data $(RUN_ARGS)
