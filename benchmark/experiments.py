@@ -88,7 +88,8 @@ def run_specs(name: str, profile: str, seeds: str | None = None) -> list[RunSpec
 
     An experiment lists ``rows``; ``vary`` (training runs: one per value of a row's
     ``vary_key``) and ``evaluate`` (evaluation-only runs of the ``source`` experiment's trained
-    rows, one per value of ``evaluate.key``) expand them; values are given per profile.
+    rows, one per value of ``evaluate.key``) expand them; values are given per profile. A row
+    with ``profiles: [...]`` runs in those profiles only (the smoke profile skips some).
     """
     exp = load_experiment(name)
     name = exp.get("name", name)
@@ -98,6 +99,8 @@ def run_specs(name: str, profile: str, seeds: str | None = None) -> list[RunSpec
     mlflow_name = exp.get("mlflow_experiment", name)
     specs = []
     for r in exp["rows"]:
+        if profile not in r.get("profiles", [profile]):  # a row limited to some profiles
+            continue
         base = {"row": r["row"], "method": r["method"], "input": r.get("input", ""), "profile": profile,
                 "configs": [_packaged(c, r["row"]) for c in r.get("configs", [])],
                 "overrides": [str(o) for o in r.get("overrides", [])],

@@ -97,5 +97,5 @@ def test_every_study_runs_and_reports_from_the_table1_store(smoke_table1):
     assert len(t2) == 3 and {"bathroom", "kitchen", "avg recall", "mIoU"} <= set(t2.columns)
     assert t2.loc[0, ["bathroom", "kitchen", "office"]].between(0, 1).all()
     sp = pd.read_csv(out / "sparsity.csv")
-    assert len(sp) == 8 and sorted(sp["num_points"].astype(int).unique()) == [32, 128]
+    assert len(sp) == 4 and sorted(sp["num_points"].astype(int).unique()) == [32, 128]
     assert sp["acc"].between(0, 100).all()

@@ -2,11 +2,12 @@
 # points, trained and evaluated at each count. PointNet++ takes a prefix of the cached FPS
 # order; ResNet14 first takes that prefix, then voxelises (as the paper). `null` = all points.
 name: sparsity-curve
+# Smoke (CI) trains the xyz rows only, to keep `make test` short.
 rows:
   - {row: pointnet2_xyz, method: PointNet++, input: XYZ only, configs: [model/pointnet2_xyz.yaml], vary_key: data.num_points}
-  - {row: pointnet2_color, method: PointNet++, input: XYZ+colour, configs: [model/pointnet2_color.yaml], vary_key: data.num_points}
+  - {row: pointnet2_color, method: PointNet++, input: XYZ+colour, configs: [model/pointnet2_color.yaml], vary_key: data.num_points, profiles: [quick, paper]}
   - {row: resnet14_xyz, method: ResNet14, input: XYZ only, configs: [model/resnet14_xyz.yaml], vary_key: data.voxel_num_points}
-  - {row: resnet14_color, method: ResNet14, input: XYZ+colour, configs: [model/resnet14_color.yaml], vary_key: data.voxel_num_points}
+  - {row: resnet14_color, method: ResNet14, input: XYZ+colour, configs: [model/resnet14_color.yaml], vary_key: data.voxel_num_points, profiles: [quick, paper]}
 vary:
   smoke: [32, 128]
   quick: [32, 128, 512]
