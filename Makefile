@@ -66,11 +66,8 @@ figures: install  ## the paper's figures (confusion matrix, hard samples, distri
 
 all-results: table1 table2 sparsity-curve crop-curve class-removal figures  ## every table and figure
 
-OCNN_VENV ?= /tmp/ocnn-venv
-
-bench: install  ## performance benchmarks -> results/bench/ (makes ocnn's scratch venv first, not a dependency)
-	@test -x $(OCNN_VENV)/bin/python || SCENEBENCH_OCNN_VENV=$(OCNN_VENV) $(PY) -m benchmark.bench --setup-ocnn
-	SCENEBENCH_OCNN_VENV=$(OCNN_VENV) $(PY) -m benchmark.bench
+bench: install  ## performance benchmarks -> results/bench/ (the first run makes ocnn's scratch venv)
+	$(PY) -m benchmark.bench
 
 ui: install  ## MLflow UI for the store (127.0.0.1 only)
 	$(VENV)/bin/mlflow ui --host 127.0.0.1 --port $${PORT:-5000} \

@@ -494,6 +494,15 @@ def run_model(name: str, data_root: Path, quick: bool, threads: int, timeout: fl
         return {**json.loads(Path(f.name).read_text()), "worker_s": time.perf_counter() - t}
 
 
+def _step_note(r: dict, threads: int) -> str:
+    return f"best of {r['timed_steps']} steps: {r['step_s']:.3g} s, {threads} threads"
+
+
+def _mfu_note(r: dict) -> str:
+    return (f"{r['nominal_gflop_per_scene']:.3g} GFLOP/scene model FLOPs ({r['executed_gflop_per_scene']:.3g} "
+            f"executed: {100 * r['executed_utilisation']:.1f}%) over torch.mm {r['matmul_gflops']:.0f} GFLOP/s")
+
+
 def bench_models(s: Sizes, quick: bool, threads: int, log: Callable[[str], None], names: list[str],
                  jobs: int = 1) -> tuple[list[Row], bool]:
     rows: list[Row] = []
@@ -524,12 +533,10 @@ def bench_models(s: Sizes, quick: bool, threads: int, log: Callable[[str], None]
         per = "voxels" if inp == "voxels" else "points"
         where = f"batch {r['batch']}, {r['inputs_per_scene']:.0f} {per}/scene"
         rows.append(single(f"training step {name} ({where})", name, r["scenes_per_s"], "scenes/s",
-                           note=f"best of {r['timed_steps']} steps: {r['step_s']:.3g} s, {threads} threads, {r['params_m']:.2f} M parameters"))
+                           note=f"{_step_note(r, threads)}, {r['params_m']:.2f} M parameters"))
         rows.append(single(f"training FLOP utilisation {name}", name, 100 * r["mfu"], "%",
                            at_least=100 * MIN_MFU[name],
-                           note=f"{r['nominal_gflop_per_scene']:.3g} GFLOP/scene model FLOPs "
-                                f"({r['executed_gflop_per_scene']:.3g} executed: {100 * r['executed_utilisation']:.1f}%)"
-                                f" over torch.mm {r['matmul_gflops']:.0f} GFLOP/s"))
+                           note=_mfu_note(r)))
         rows.append(single(f"peak RSS training {name}", name, r["rss_gib"], "GiB", below=MAX_RSS_GIB,
                            note="VmHWM of a process with the data module, model, Adam and its steps "
                                 "(no Trainer, no MLflow)"))
@@ -567,13 +574,11 @@ def bench_paper_inputs(s: Sizes, quick: bool, threads: int, log: Callable[[str],
                 f"RSS {r['rss_gib']:.2f} GiB ({r['worker_s']:.0f} s)")
             where = f"paper inputs: batch {r['batch']}, {r['inputs_per_scene']:.0f} points/scene"
             rows.append(single(f"training step {name}, {where}", name, r["scenes_per_s"], "scenes/s",
-                               note=f"best of {r['timed_steps']} steps: {r['step_s']:.3g} s, {threads} threads; "
+                               note=f"{_step_note(r, threads)}; "
                                     f"{r['num_points']} FPS points before the augmentation's dropout, the paper profile's sampling"))
             rows.append(single(f"training FLOP utilisation {name}, paper inputs", name, 100 * r["mfu"], "%",
                                at_least=100 * MIN_MFU[name],
-                               note=f"{r['nominal_gflop_per_scene']:.3g} GFLOP/scene model FLOPs "
-                                    f"({r['executed_gflop_per_scene']:.3g} executed: "
-                                    f"{100 * r['executed_utilisation']:.1f}%) over torch.mm {r['matmul_gflops']:.0f} GFLOP/s"))
+                               note=_mfu_note(r)))
             rows.append(single(f"peak RSS training {name}, paper inputs", name, r["rss_gib"], "GiB",
                                note="VmHWM of the worker process (no Trainer, no MLflow)"))
     return rows, ok
@@ -702,6 +707,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"ocnn venv ready: {OCNN_VENV}")
         return 0
 
+    if "conv" in a.sections and not a.quick:
+        from benchmark.bench_sparse import OCNN_VENV, setup_ocnn
+
+        if not (OCNN_VENV / "bin" / "python").is_file():  # ocnn is not a dependency: its own scratch venv
+            setup_ocnn()
     torch.set_num_threads(a.threads)
     t0 = time.perf_counter()
     load_before = os.getloadavg()
