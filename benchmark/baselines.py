@@ -1,7 +1,7 @@
 """The geometry-free baselines of Table 1 and of the paper's "Geometry or semantics?" section.
 
 Each ignores the spatial layout: a scene becomes one normalised histogram, classified with
-scikit-learn (REFERENCE.md section 7).
+scikit-learn (docs/facts.md section 10).
 
 - ``colour_histogram``: 30 bins = 10 equal-width bins per RGB channel (bin ``v * 10 // 256``,
   so bin b holds values in [25.6 b, 25.6 (b + 1))), the three channel histograms concatenated
@@ -34,7 +34,6 @@ import json
 import pickle
 import tempfile
 import time
-import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -78,32 +77,17 @@ def class_histogram(labels: np.ndarray, num_classes: int = NUM_SEMANTIC_CLASSES)
 # --- data: the deep models' split ----------------------------------------------------------------
 def data_settings(profile: str, data_root: Path, overrides: list[str] | None = None,
                   extra: dict | None = None) -> dict:
-    """The profile's ``data:`` section with ``--data.KEY VALUE`` overrides and a row's ``params.data``."""
-    from benchmark.tools import profile_settings
+    """The run's resolved ``data:`` section (profile, ``--data.KEY VALUE`` overrides) and a row's
+    ``params.data``."""
+    from benchmark.config import resolve
 
-    data = dict(profile_settings(profile).get("data") or {})
-    data.update(_data_overrides(overrides or []))
+    odd = [a for a in (overrides or []) if a.startswith("--") and not a.startswith("--data.")]
+    if odd:
+        raise BaselineError(f"baselines accept only --data.* overrides, got {odd[0]!r}")
+    data = dict(resolve(profile, [], overrides).get("data") or {})
     data.update(extra or {})
     data["data_root"] = str(data_root)
     return data
-
-
-def _data_overrides(overrides: list[str]) -> dict:
-    out, i = {}, 0
-    while i < len(overrides):
-        arg = overrides[i]
-        if not arg.startswith("--data."):
-            raise BaselineError(f"baselines accept only --data.* overrides, got {arg!r}")
-        if "=" in arg:
-            key, value = arg[len("--data."):].split("=", 1)
-            i += 1
-        else:
-            if i + 1 >= len(overrides):
-                raise BaselineError(f"override {arg!r} has no value")
-            key, value = arg[len("--data."):], overrides[i + 1]
-            i += 2
-        out[key] = yaml.safe_load(value)
-    return out
 
 
 def make_split(data: dict) -> tuple[Path, list[str], list[str]]:
@@ -219,7 +203,7 @@ def _multitask_class():
     try:
         from models.multitask import MultiTaskSceneNet
     except ImportError:
-        from models.lit import MultiTaskSceneNet  # DESIGN.md places it in lit.py
+        from models.lit import MultiTaskSceneNet  # docs/architecture.md section 4 places it in lit.py
     return MultiTaskSceneNet
 
 
@@ -261,7 +245,7 @@ def load_segmentation_model(checkpoint_path: str | Path, model_cls=None, trusted
 
 
 def _voxel_keys(xyz: np.ndarray, voxel_size: float) -> np.ndarray:
-    # The same expression as datamodules.datamodule.voxelize_random, on the same float32 values,
+    # The same expression as datamodules.preprocess.voxelize_random, on the same float32 values,
     # so a point and the voxel's representative land in the same cell.
     return np.floor(xyz / voxel_size).astype(np.int64)
 
@@ -281,21 +265,15 @@ def _label_by_voxel(xyz: np.ndarray, rep_xyz: np.ndarray, rep_labels: np.ndarray
 
 def _sample(d: dict, sid: str, num_points: int | None, voxel_size: float | None, use_color: bool,
             seed: int) -> tuple[dict, np.ndarray]:
-    """The network's input for one scene (the datamodule's evaluation path: no augmentation)
-    and the points whose labels are returned: the FPS prefix, or all points of the scan."""
-    from datamodules.datamodule import voxelize_random
+    """The network's evaluation input for one scene (datamodules.preprocess, as the data module
+    builds it) and the centred points whose labels are returned: the FPS prefix, or all points."""
+    from datamodules.preprocess import centre_xy, evaluation_rng, network_input, select_points
 
-    idx = _prefix(d, num_points)
-    xyz, rgb, sem = d["xyz"][idx], d["rgb"][idx], d["sem"][idx].astype(np.int64)
-    points = xyz
-    if voxel_size is not None:
-        # seeded by the scene id, so a scene's input does not depend on which others are asked for
-        keep = voxelize_random(xyz, voxel_size, np.random.default_rng([seed, zlib.crc32(sid.encode())]))
-        xyz, rgb, sem = xyz[keep], rgb[keep], sem[keep]
-    feats = rgb.astype(np.float32) / 255.0 - 0.5 if use_color else np.zeros((len(xyz), 0), np.float32)
-    t = int(d["scene_type"])
-    return ({"xyz": xyz.astype(np.float32), "feats": feats, "sem": sem, "label": t - 1 if t > 0 else IGNORE,
-             "scene_id": sid, "voxel_size": voxel_size}, points)
+    rng = evaluation_rng(seed, sid)
+    scene = select_points({k: d[k] for k in ("xyz", "rgb", "sem", "scene_type", "fps")}, num_points, rng)
+    # centre_xy of the same points is the frame network_input puts the representatives in
+    return (network_input(scene, sid, voxel_size=voxel_size, use_color=use_color, rng=rng),
+            centre_xy(scene["xyz"]))
 
 
 def predict_semantic_labels(checkpoint_path: str | Path, data_module_kwargs: dict, scene_ids: list[str], *,
@@ -348,15 +326,19 @@ def predict_semantic_labels(checkpoint_path: str | Path, data_module_kwargs: dic
     return out
 
 
-def find_source_run(experiment: str, row: str, profile: str, seed: int):
-    """The newest FINISHED MLflow run of ``row`` with this profile and seed, or BaselineError."""
+def find_source_run(spec, row: str):
+    """The newest FINISHED MLflow run of ``row`` in the experiment of ``spec`` with its profile, seed
+    and data (the fingerprint of the data it was trained on), or BaselineError."""
     from benchmark.experiments import find_runs
 
-    for r in find_runs(experiment, row=row, profile=profile, seed=str(seed)):
+    tags = {"row": row, "profile": spec.profile, "seed": str(spec.seed)}
+    if spec.data.get("fingerprint"):
+        tags["data_fingerprint"] = spec.data["fingerprint"]
+    for r in find_runs(spec.experiment, **tags):
         if r.info.status == "FINISHED":
             return r
-    raise BaselineError(f"no finished run of row {row!r} (profile {profile}, seed {seed}) in MLflow "
-                        f"experiment {experiment!r}: train it first")
+    raise BaselineError(f"no finished run of row {row!r} (profile {spec.profile}, seed {spec.seed}, this data) "
+                        f"in MLflow experiment {spec.experiment!r}: train it first")
 
 
 def _run_data_kwargs(run) -> dict:
@@ -493,7 +475,7 @@ def _source(spec) -> tuple[Path, dict, dict, bool]:
         if row is None:
             raise BaselineError(f"{spec.row}: {spec.baseline} needs params.source_row or params.checkpoint "
                                 f"(a segmentation network trained on {SPARSE_POINTS}-point clouds)")
-        run = find_source_run(spec.experiment, row, spec.profile, spec.seed)
+        run = find_source_run(spec, row)
         if "run_dir" not in run.data.tags:
             raise BaselineError(f"run {run.info.run_id} of row {row!r} has no run_dir tag")
         ckpt = Path(run.data.tags["run_dir"]) / "best.ckpt"

@@ -296,25 +296,11 @@ def bench_conv(s: Sizes, threads: int) -> list[Row]:
 
 
 # --- configs and data ----------------------------------------------------------------------------
-def _merge(a: dict, b: dict) -> dict:
-    out = dict(a)
-    for k, v in b.items():
-        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
-    return out
-
-
 def model_config(name: str, profile: str = PROFILE) -> dict:
     """The merged config a ``scenebench run`` of this model in ``profile`` trains with."""
-    import yaml
+    from benchmark.config import resolve
 
-    from benchmark.experiments import RunSpec
-
-    spec = RunSpec(experiment="bench", row=name, method=name, input="", seed=0, profile=profile,
-                   configs=[MODELS[name]])
-    cfg: dict = {}
-    for path in spec.config_paths:
-        cfg = _merge(cfg, yaml.safe_load(path.read_text()) or {})
-    return cfg
+    return resolve(profile, [MODELS[name]])
 
 
 def bench_config(name: str, s: Sizes, profile: str = PROFILE) -> dict:
@@ -336,7 +322,7 @@ def datamodule(cfg: dict, data_root: Path, batch_size: int | None):
 
 
 def data_scale(s: Sizes) -> float:
-    from benchmark.tools import profile_settings
+    from benchmark.config import profile_settings
 
     return s.data_scale or float((profile_settings(PROFILE).get("synth") or {}).get("scale", 1.0))
 
@@ -389,22 +375,20 @@ def _first_scenes(batch, k: int):
 
 
 def _latency_input(data_root: Path, cfg: dict, n: int) -> dict:
-    """The largest cached scene's first ``n`` FPS points as one sample, voxelised for sparse nets."""
-    from datamodules.datamodule import voxelize_random
+    """The largest cached scene's first ``n`` FPS points as one evaluation sample (voxelised for
+    sparse nets), built by the preprocessing that training and ``classify`` use."""
     from datamodules.prepare import load_cached
-    from datamodules.scannet import IGNORE
+    from datamodules.preprocess import evaluation_rng, network_input, select_points
 
     scenes = [load_cached(p) for p in sorted((data_root / "cache").glob("*.npz"))]
     d = max(scenes, key=lambda d: len(d["fps"]))
-    idx = d["fps"][:n]
     data = cfg["data"]
-    if data.get("input") == "voxels":
-        idx = idx[voxelize_random(d["xyz"][idx], float(data["voxel_size"]), np.random.default_rng(0))]
-    feats = (d["rgb"][idx].astype(np.float32) / 255 - 0.5) if data.get("use_color") \
-        else np.zeros((len(idx), 0), np.float32)
-    return {"xyz": d["xyz"][idx], "feats": feats, "sem": np.full(len(idx), IGNORE), "label": IGNORE,
-            "scene_id": d["scene_id"],
-            "voxel_size": float(data["voxel_size"]) if data.get("input") == "voxels" else None}
+    sid = str(d["scene_id"])
+    rng = evaluation_rng(0, sid)
+    scene = select_points({k: d[k] for k in ("xyz", "rgb", "sem", "scene_type", "fps")}, n, rng)
+    voxels = data.get("input") == "voxels"
+    return network_input(scene, sid, voxel_size=float(data["voxel_size"]) if voxels else None,
+                         use_color=bool(data.get("use_color")), rng=rng)
 
 
 def model_worker(name: str, data_root: Path, s: Sizes, threads: int, profile: str = PROFILE) -> dict:
@@ -446,7 +430,9 @@ def model_worker(name: str, data_root: Path, s: Sizes, threads: int, profile: st
     if backbone and backbone["class_path"].endswith(("PointNet2", "DGCNN")):
         # Model FLOPs of the architecture as written (PaLM's MFU), not of its factorised shortcut.
         # Every scene of a point batch costs the same: two scenes (BatchNorm needs two) suffice.
-        literal_cfg = _merge(cfg["model"], {"init_args": {"backbone": {"init_args": {"factorized": False}}}})
+        from benchmark.config import merge
+
+        literal_cfg = merge(cfg["model"], {"init_args": {"backbone": {"init_args": {"factorized": False}}}})
         literal = _instantiate(literal_cfg).train()
         literal.load_state_dict(model.state_dict())
         k = min(2, batch.batch_size)

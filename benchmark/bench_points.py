@@ -36,7 +36,7 @@ from models.ops.neighbours import multi_scale_ball_query
 from models.pointnet import PointNet
 from models.pointnet2 import PointNet2
 
-ROOM = (5.5, 5.1, 2.4)  # metres: a typical ScanNet scan's extent (REFERENCE.md section 1)
+ROOM = (5.5, 5.1, 2.4)  # metres: a typical ScanNet scan's extent (docs/facts.md section 1)
 MODELS: dict[str, tuple[Callable[..., nn.Module], dict]] = {
     "pointnet": (PointNet, {"hidden": [512]}),
     "pointnet2": (PointNet2, {"hidden": [512, 256]}),

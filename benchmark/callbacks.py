@@ -1,6 +1,6 @@
 """StagedMultiTaskSchedule: the paper's three-stage multi-task training in one ``fit``.
 
-Stages (REFERENCE.md section 7), each with its epochs, loss weight, frozen parts and optimiser
+Stages (docs/facts.md section 9), each with its epochs, loss weight, frozen parts and optimiser
 from YAML:
 
 1. alpha = 0: semantic segmentation only (authors: SGD lr 0.1, momentum 0.9, poly decay);
@@ -61,6 +61,8 @@ class StagedMultiTaskSchedule(Callback):
         return len(self.stages) - 1
 
     def _stage_steps(self, trainer, index: int) -> int:
+        if trainer.train_dataloader is None:  # the first optimiser is built before the fit loop loads its data
+            trainer.fit_loop.setup_data()
         per_epoch = max(1, int(trainer.num_training_batches)) if trainer.num_training_batches != float("inf") else 1
         return max(1, per_epoch * int(self.stages[index]["epochs"]) // max(1, trainer.accumulate_grad_batches))
 

@@ -13,6 +13,7 @@ import torch
 
 from benchmark.errors import UsageError
 from datamodules.batch import collate
+from datamodules.preprocess import evaluation_rng, network_input, select_points
 from datamodules.scannet import IGNORE, SCENE_TYPES, ScanError, read_scan
 
 
@@ -71,31 +72,33 @@ def read_any(path: Path) -> tuple[np.ndarray, np.ndarray | None, str]:
 
 
 def model_input(xyz: np.ndarray, rgb: np.ndarray | None, data: dict, name: str) -> dict:
-    from datamodules.datamodule import voxelize_random
-    from datamodules.sampling import fps_order
-
+    """The sample the model's evaluation would build from this scan (datamodules.preprocess)."""
     if data.get("use_color") and rgb is None:
         raise UsageError(f"{name}: the model needs colour, the scan has none (use an xyz model)")
-    if data.get("input") == "voxels":
-        idx = voxelize_random(xyz, float(data["voxel_size"]), np.random.default_rng(0))
-    elif data.get("num_points") and data["num_points"] < len(xyz):
-        idx = fps_order(xyz, int(data["num_points"]))
-    else:
-        idx = np.arange(len(xyz))
-    feats = (rgb[idx].astype(np.float32) / 255 - 0.5) if data.get("use_color") else np.zeros((len(idx), 0), np.float32)
-    return {"xyz": xyz[idx], "feats": feats, "sem": np.full(len(idx), IGNORE), "label": IGNORE, "scene_id": name,
-            "voxel_size": float(data["voxel_size"]) if data.get("input") == "voxels" else None}
+    voxels = data.get("input") == "voxels"
+    scene = {"xyz": xyz, "rgb": rgb if rgb is not None else np.zeros((len(xyz), 3), np.uint8),
+             "sem": np.full(len(xyz), IGNORE, np.int64), "scene_type": 0}
+    rng = evaluation_rng(int(data.get("seed") or 0), name)
+    scene = select_points(scene, data.get("voxel_num_points") if voxels else data.get("num_points"), rng)
+    return network_input(scene, name, voxel_size=float(data["voxel_size"]) if voxels else None,
+                         use_color=bool(data.get("use_color")), rng=rng)
 
 
-def classify_scan(path: Path, checkpoint: Path, top: int = 3) -> list[str]:
+def scan_probabilities(path: Path, checkpoint: Path) -> tuple[str, torch.Tensor]:
+    """(scan name, 21 scene-type probabilities) of one scan, as the model's evaluation computes them."""
     model, data = load_model(checkpoint)
     xyz, rgb, name = read_any(path)
     batch = collate([model_input(xyz, rgb, data, name)])
     with torch.no_grad():
         out = model(batch)
         logits = out[0] if isinstance(out, tuple) else out
-        probs = logits.softmax(1)[0]
+    return name, logits.float().softmax(1)[0]
+
+
+def classify_scan(path: Path, checkpoint: Path, top: int = 3) -> list[str]:
+    """The scene type, then the ``top`` most probable types with rank and probability."""
+    name, probs = scan_probabilities(path, checkpoint)
     order = torch.argsort(probs, descending=True)[:top].tolist()
     lines = [f"{name}: {SCENE_TYPES[order[0]]}"]
-    lines += [f"  {i + 1:2d} {SCENE_TYPES[i]:<26s} {probs[i]:.3f}" for i in order]
+    lines += [f"  {rank}. {SCENE_TYPES[i]:<26s} {probs[i]:.3f}" for rank, i in enumerate(order, 1)]
     return lines

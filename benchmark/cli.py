@@ -13,31 +13,30 @@ Expected faults (bad input, missing data) end with one line on stderr and exit s
 from __future__ import annotations
 
 import errno
-import shutil
 import sys
-from importlib.resources import files
 from pathlib import Path
 
+from benchmark.config import overlays, packaged, profile_config, relative_name
 from benchmark.errors import UsageError
 
 TOOL_VERBS = ("synth", "prepare", "data", "run", "report", "classify")
 
 
-def configs_dir() -> Path:
-    return Path(str(files("benchmark") / "configs"))
-
-
-def profile_config(name: str) -> Path:
-    path = configs_dir() / "profile" / f"{name}.yaml"
-    if Path(name).name != name or not path.is_file():  # a name, not a path out of profile/
-        choices = sorted(p.stem for p in (configs_dir() / "profile").glob("*.yaml"))
-        raise UsageError(f"unknown profile {name!r}; choose one of {', '.join(choices)}")
-    return path
+def _config_args(argv: list[str]) -> list[tuple[int, str]]:
+    """(index of the value, value) of every ``--config X`` / ``--config=X`` / ``-c X``."""
+    out = []
+    for i, a in enumerate(argv):
+        if a in ("--config", "-c") and i + 1 < len(argv):
+            out.append((i + 1, argv[i + 1]))
+        elif a.startswith("--config="):
+            out.append((i, a.split("=", 1)[1]))
+    return out
 
 
 def expand_profile(argv: list[str]) -> list[str]:
-    """``--profile P`` also loads ``configs/profile/P.yaml`` first, so that the model configs and
-    flags given after it win."""
+    """``--profile P`` loads the run's config layers (benchmark.config): the profile's YAML first,
+    and after each packaged model config the profile's overlay of it, so that ``fit`` resolves a
+    model exactly as ``scenebench run`` trains it and flags given later win."""
     out, profile = list(argv), None
     for i, a in enumerate(out):
         if a == "--profile" and i + 1 < len(out):
@@ -46,19 +45,38 @@ def expand_profile(argv: list[str]) -> list[str]:
             profile = a.split("=", 1)[1]
     if profile is None or not out:
         return out
-    if str(profile_config(profile)) in out:  # already expanded (a DDP child re-running our argv)
+    first = str(profile_config(profile))
+    if first in out:  # already expanded (a DDP child re-running our argv)
         return out
-    return [out[0], "--config", str(profile_config(profile))] + out[1:]
+    extra = overlays(profile)
+    expanded = [out[0], "--config", first]
+    given = dict(_config_args(out))
+    for i, a in enumerate(out[1:], 1):
+        expanded.append(a)
+        if i in given:
+            name = _packaged_name(given[i])
+            for o in extra.get(name or "", []):
+                expanded += ["--config", str(packaged(o, f"overlay of {name}"))]
+    return expanded
+
+
+def _packaged_name(config: str) -> str | None:
+    try:
+        return relative_name(config)
+    except UsageError:  # the user's own file: no overlay applies
+        return None
 
 
 def resolve_config_paths(argv: list[str]) -> list[str]:
-    """``--config model/pointnet_xyz.yaml`` may name a file relative to the packaged configs."""
+    """``--config model/pointnet_xyz.yaml`` may name a file relative to the packaged configs; a name
+    that is neither a file nor a packaged config is one error that lists the packaged ones."""
     out = list(argv)
-    for i, a in enumerate(out[:-1]):
-        if a in ("--config", "-c"):
-            p = Path(out[i + 1])
-            if not p.exists() and (configs_dir() / p).exists():
-                out[i + 1] = str(configs_dir() / p)
+    for i, value in _config_args(out):
+        p = Path(value)
+        if p.exists():
+            continue
+        full = str(packaged(p))
+        out[i] = full if out[i] == value else f"--config={full}"
     return out
 
 
@@ -77,7 +95,7 @@ def main(argv: list[str] | None = None) -> None:
             sys.exit(getattr(tools, argv[0])(argv[1:]) or 0)
         from benchmark.lightning_cli import run_lightning_cli
 
-        run_lightning_cli(resolve_config_paths(expand_profile(argv)))
+        run_lightning_cli(expand_profile(resolve_config_paths(argv)))
     except expected as e:
         print(f"scenebench: error: {e}", file=sys.stderr)
         sys.exit(2)
@@ -91,11 +109,6 @@ def main(argv: list[str] | None = None) -> None:
     except KeyboardInterrupt:
         print("scenebench: interrupted", file=sys.stderr)
         sys.exit(130)
-
-
-def copy_into(src: Path, dst: Path) -> None:
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(src, dst)
 
 
 if __name__ == "__main__":

@@ -24,23 +24,25 @@ from pathlib import Path
 
 import yaml
 
-from benchmark.cli import configs_dir
+from benchmark.config import config_layers, configs_dir, packaged, resolve
 from benchmark.errors import UsageError
 
 
 @dataclass
 class RunSpec:
-    experiment: str
+    experiment: str  # the MLflow experiment
     row: str
     method: str
     input: str
     seed: int
     profile: str
-    configs: list[str] = field(default_factory=list)
+    configs: list[str] = field(default_factory=list)  # model configs, relative to benchmark/configs/
     overrides: list[str] = field(default_factory=list)
     baseline: str | None = None
     after: list[str] = field(default_factory=list)
     params: dict = field(default_factory=dict)
+    data: dict = field(default_factory=dict)  # the data's identity (benchmark.dataset.DataRef.identity)
+    name: str = ""  # the experiment's YAML (as run_specs was given it)
 
     @property
     def is_evaluation(self) -> bool:
@@ -48,26 +50,23 @@ class RunSpec:
 
     @property
     def config_paths(self) -> list[Path]:
-        base = configs_dir()
-        paths = [base / "profile" / f"{self.profile}.yaml"]
-        for c in self.configs:
-            paths.append(base / c)
-            family = Path(c).stem.split("_")[0]
-            extra = base / "profile" / self.profile / f"{family}.yaml"
-            if extra.is_file():
-                paths.append(extra)
-        return paths
+        return config_layers(self.profile, self.configs)
+
+    @property
+    def config(self) -> dict:
+        """The resolved config of the run (benchmark.config.resolve)."""
+        return resolve(self.profile, self.configs, self.overrides)
 
     @property
     def run_key(self) -> str:
-        h = hashlib.sha256()
-        h.update(json.dumps([self.experiment, self.row, self.profile, self.seed, self.overrides,
-                             self.baseline, self.params], sort_keys=True).encode())
-        for p in self.config_paths:
-            h.update(p.read_bytes())
+        """What the run's numbers depend on, hashed: the resolved config (not the files' text, so a
+        comment or the order of keys changes nothing), the data's identity, row, seed and params."""
+        ident = {"experiment": self.experiment, "row": self.row, "profile": self.profile, "seed": self.seed,
+                 "baseline": self.baseline, "params": self.params, "config": self.config, "data": self.data}
         if self.is_evaluation:  # a retrained source model makes its evaluations new runs too
-            h.update(source_spec(self).run_key.encode())
-        return h.hexdigest()[:16]
+            ident["source"] = source_spec(self).run_key
+        blob = json.dumps(ident, sort_keys=True, default=str)
+        return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
 def load_experiment(name: str) -> dict:
@@ -83,16 +82,17 @@ def _label(value) -> str:
     return "full" if value is None else str(value)
 
 
-def run_specs(name: str, profile: str, seeds: str | None = None) -> list[RunSpec]:
+def run_specs(name: str, profile: str, seeds: str | None = None, data: dict | None = None) -> list[RunSpec]:
     """Every run of an experiment for a profile, in order.
 
     An experiment lists ``rows``; ``vary`` (training runs: one per value of a row's
     ``vary_key``) and ``evaluate`` (evaluation-only runs of the ``source`` experiment's trained
     rows, one per value of ``evaluate.key``) expand them; values are given per profile. A row
-    with ``profiles: [...]`` runs in those profiles only (the smoke profile skips some).
+    with ``profiles: [...]`` runs in those profiles only (the smoke profile skips some). ``data``
+    is the identity of the data the runs read (benchmark.dataset.DataRef.identity).
     """
     exp = load_experiment(name)
-    name = exp.get("name", name)
+    name_given, name = name, exp.get("name", name)
     seed_list = [int(s) for s in seeds.split(",")] if seeds else exp.get("seeds", {}).get(profile, [0])
     if "source" in exp and not seeds:
         seed_list = load_experiment(exp["source"]).get("seeds", {}).get(profile, [0])
@@ -104,7 +104,8 @@ def run_specs(name: str, profile: str, seeds: str | None = None) -> list[RunSpec
         base = {"row": r["row"], "method": r["method"], "input": r.get("input", ""), "profile": profile,
                 "configs": [_packaged(c, r["row"]) for c in r.get("configs", [])],
                 "overrides": [str(o) for o in r.get("overrides", [])],
-                "baseline": r.get("baseline"), "after": r.get("after", []), "params": dict(r.get("params", {}))}
+                "baseline": r.get("baseline"), "after": r.get("after", []), "params": dict(r.get("params", {})),
+                "data": dict(data or {}), "name": name_given}
         for s in seed_list:
             if "vary" in exp:
                 for v in exp["vary"][profile]:
@@ -126,15 +127,13 @@ def run_specs(name: str, profile: str, seeds: str | None = None) -> list[RunSpec
 
 def _packaged(config: str, row: str) -> str:
     """A row's config names a file under benchmark/configs/; none may lead out of it."""
-    base = configs_dir().resolve()
-    if Path(config).is_absolute() or base not in (base / config).resolve().parents:
-        raise UsageError(f"row {row!r}: config {config!r} is not a file under {base}")
+    packaged(config, f"row {row!r}: config")
     return config
 
 
 def source_spec(spec: RunSpec) -> RunSpec:
     """The training run whose model an evaluation-only run evaluates."""
-    for s in run_specs(spec.params["source"], spec.profile, str(spec.seed)):
+    for s in run_specs(spec.params["source"], spec.profile, str(spec.seed), spec.data):
         if s.row == spec.params["source_row"]:
             return s
     raise UsageError(f"experiment {spec.params['source']} has no row {spec.params['source_row']!r}")
@@ -185,11 +184,13 @@ def claim(spec: RunSpec, root: Path = Path("runs")):
 
 
 def fit_command(spec: RunSpec, data_root: Path, devices: str | None) -> list[str]:
-    cmd = [sys.executable, "-m", "benchmark.cli", "fit"]
-    for p in spec.config_paths:
-        cmd += ["--config", str(p)]
-    cmd += ["--experiment", spec.experiment, "--row", spec.row, "--profile", spec.profile,
-            "--seed_everything", str(spec.seed), "--data.data_root", str(data_root), "--run_key", spec.run_key]
+    """The ``scenebench fit`` that trains a run: the same command a user types for one model, so
+    ``--profile`` brings in the same config layers (benchmark.config)."""
+    cmd = [sys.executable, "-m", "benchmark.cli", "fit", "--profile", spec.profile]
+    for c in spec.configs:
+        cmd += ["--config", c]
+    cmd += ["--experiment", spec.experiment, "--row", spec.row, "--seed_everything", str(spec.seed),
+            "--data.data_root", str(data_root), "--run_key", spec.run_key]
     if devices:
         cmd += ["--trainer.devices", str(devices)]
     return cmd + spec.overrides
@@ -266,10 +267,11 @@ def _baseline(spec: RunSpec, data_root: Path) -> bool:
 def run_experiment(name: str, profile: str, data: str = "synthetic", scannet_root: str | None = None,
                    seeds: str | None = None, devices: str | None = None, retries: int = 1,
                    only_rows: set[str] | None = None) -> int:
-    from benchmark.tools import ensure_data
+    from benchmark.dataset import ensure_data
 
-    specs = [s for s in run_specs(name, profile, seeds) if only_rows is None or s.row in only_rows]
-    data_root = ensure_data(profile, data, scannet_root)
+    ref = ensure_data(profile, data, scannet_root)
+    data_root = ref.root
+    specs = [s for s in run_specs(name, profile, seeds, ref.identity()) if only_rows is None or s.row in only_rows]
     exp = load_experiment(name)
     if "source" in exp:  # the trained models come first (they are that experiment's runs)
         rows = {s.params["source_row"] for s in specs}

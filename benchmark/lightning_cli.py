@@ -119,7 +119,7 @@ class SceneCLI(LightningCLI):
                 "params_total_m": f"{self.model.num_parameters() / 1e6:.4f}",
                 **environment_tags()}
         logger.set_tags(tags)
-        data_keys = ("input", "num_points", "voxel_size", "use_color", "voxel_num_points")
+        data_keys = ("input", "num_points", "voxel_size", "use_color", "voxel_num_points", "seed")
         self.model.scenebench_config = {"model": cfg["model"],
                                         "data": {k: cfg["data"].get(k) for k in data_keys}}
         logger.log_config(flatten({k: v for k, v in cfg.items() if k != "config"}),

@@ -101,15 +101,17 @@ def git_state(repo: Path | None = None) -> tuple[str, bool]:
 
 
 def data_fingerprint(cache_dir: Path) -> str:
-    """Hash of the cache manifest: format version, parameters and every source file's size."""
+    """Hash of the cache manifest: format version, parameters and every scan's content digest
+    (its size and label where a manifest predates digests)."""
     manifest = Path(cache_dir) / "manifest.json"
     if not manifest.is_file():
         return "none"
     m = json.loads(manifest.read_text())
     # Machine-independent: no absolute paths or mtimes, so the same data hashes the same anywhere.
     scans = {sid: {"status": s.get("status"), "scene_type": s.get("scene_type"), "points": s.get("points"),
-                   "sizes": sorted(v.get("size") for v in (s.get("sources") or {}).values()
-                                   if isinstance(v, dict))}
+                   **({"digest": s["digest"]} if s.get("digest") else
+                      {"sizes": sorted(v.get("size") for v in (s.get("sources") or {}).values()
+                                       if isinstance(v, dict))})}
              for sid, s in sorted(m.get("scans", {}).items())}
     core = {"format_version": m.get("format_version"), "params": m.get("params"), "scans": scans}
     return hashlib.sha256(json.dumps(core, sort_keys=True, default=str).encode()).hexdigest()[:16]

@@ -13,9 +13,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from benchmark.dataset import DataRef, data_ref
 from benchmark.experiments import RunSpec, find_runs, load_experiment, run_specs
 
-PAPER_TABLE1 = {  # REFERENCE.md section 5: acc %, mIoU %, params M
+PAPER_TABLE1 = {  # docs/facts.md section 12: acc %, mIoU %, params M
     "colour_hist": (57.1, 36.1, None), "class_hist_pred": (82.8, 70.2, None),
     "class_hist_oracle": (85.0, 73.9, None), "pointnet_xyz": (57.4, 35.6, 0.68),
     "pointnet_color": (70.8, 52.2, 0.68), "dgcnn_xyz": (77.2, 54.5, 1.80), "dgcnn_color": (77.0, 62.1, 1.81),
@@ -47,9 +48,9 @@ def _metric(run, key: str) -> float:
     return float(run.data.metrics.get(key, np.nan))
 
 
-def table1_frame(name: str, profile: str, seeds: str | None = None) -> pd.DataFrame:
+def table1_frame(name: str, profile: str, seeds: str | None = None, data: DataRef | None = None) -> pd.DataFrame:
     exp = load_experiment(name)
-    specs = run_specs(name, profile, seeds)
+    specs = run_specs(name, profile, seeds, _identity(profile, data))
     runs = finished_runs_by_spec(specs)
     rows = []
     for r in exp["rows"]:
@@ -110,13 +111,13 @@ def copy_predictions(runs: dict[str, list], out_dir: Path) -> None:
             os.replace(tmp_dest, dest / f"{row}.csv")
 
 
-def report_table1(name: str, profile: str, out: Path, seeds: str | None = None) -> int:
-    df = table1_frame(name, profile, seeds)
+def report_table1(name: str, profile: str, out: Path, seeds: str | None = None, data: DataRef | None = None) -> int:
+    df = table1_frame(name, profile, seeds, data)
     out_dir = out / profile
     caption = (f"Table 1 ({profile} profile): scene-type accuracy and mIoU (%) on the validation split, "
                f"best epoch (paper protocol); acc_last = last epoch; paper_* = the paper's numbers.")
     write_table(df, out_dir, "table1", caption)
-    copy_predictions(finished_runs_by_spec(run_specs(name, profile, seeds)), out_dir)
+    copy_predictions(finished_runs_by_spec(run_specs(name, profile, seeds, _identity(profile, data))), out_dir)
     missing = df[df["seeds"] == 0]["row"].tolist()
     print(f"wrote {out_dir}/table1.csv, .md, .tex" + (f" (rows without runs: {', '.join(missing)})" if missing else ""))
     return 0
@@ -126,18 +127,18 @@ def report_table1(name: str, profile: str, out: Path, seeds: str | None = None) 
 PAPER_TABLE2_RECALL = {"apartment": .500, "bathroom": 1.0, "bedroom": .882, "library": .500, "conference room": 1.0,
                        "copy room": 1.0, "hallway": .500, "kitchen": 1.0, "laundry room": 1.0, "living room": .778,
                        "misc": 0.0, "office": .938, "storage": 0.0}
-PAPER_POINTNET2 = {  # REFERENCE.md section 5: authors' logs, best epoch, xyz / colour
+PAPER_POINTNET2 = {  # docs/facts.md section 12: authors' logs, best epoch, xyz / colour
     32: (47.8, 49.8), 64: (66.0, 66.0), 128: (79.6, 74.2), 256: (81.2, 82.0), 512: (84.4, 84.8),
     1024: (87.0, 83.4), 2048: (87.6, 84.0), 4096: (87.8, 84.8), 8192: (87.2, 83.0), 16384: (87.0, 83.8)}
 
 
 def study_frame(name: str, profile: str, seeds: str | None = None, prefix: str = "best",
-                require: bool = False) -> pd.DataFrame:
+                require: bool = False, data: DataRef | None = None) -> pd.DataFrame:
     """One line per (row, value) with the mean over seeds of acc, miou and every per-class recall.
 
     ``require``: no finished run at all is a usage error (the experiment has not been run).
     """
-    specs = run_specs(name, profile, seeds)
+    specs = run_specs(name, profile, seeds, _identity(profile, data))
     found = finished_runs_by_spec(specs)
     lines = []
     for spec in specs:
@@ -194,11 +195,11 @@ def _missing(v) -> bool:
     return v is None or (isinstance(v, float) and np.isnan(v))
 
 
-def report_sparsity(name: str, profile: str, out: Path, seeds: str | None = None) -> int:
+def report_sparsity(name: str, profile: str, out: Path, seeds: str | None = None, data: DataRef | None = None) -> int:
     from benchmark import plots
 
     out_dir = out / profile
-    df = study_frame(name, profile, seeds, require=True)
+    df = study_frame(name, profile, seeds, require=True, data=data)
     df["num_points"] = [("full" if _missing(v) else int(v)) for v in df["value"]]
     table = df[["method", "input", "num_points", "acc", "miou", "seeds", "run_ids"]]
     write_table(table, out_dir, "sparsity", f"Accuracy vs number of input points ({profile} profile), best epoch.")
@@ -221,28 +222,33 @@ def report_sparsity(name: str, profile: str, out: Path, seeds: str | None = None
         bars[f"{c} points"] = [100 * float(g[k].mean()) for k in recall_cols]
     files.append(plots.grouped_bars([k.split("/", 1)[1] for k in recall_cols], bars, out_dir / "sparsity_per_class.png",
                                     "recall [%]", f"Per-class recall, {lo} vs {hi} points (mean over models)"))
-    files.append(point_density_figure(profile, counts, out_dir / "point_density.png"))
+    files.append(point_density_figure(profile, counts, out_dir / "point_density.png", data))
     log_report_run(name, profile, files)
     print(f"wrote {out_dir}/sparsity.csv and figures")
     return 0
 
 
-def _profile_data(profile: str):
-    from benchmark.tools import profile_settings
+def _identity(profile: str, data: DataRef | None) -> dict:
+    """The identity of the data whose runs a report reads (the embedded set by default)."""
+    return (data or data_ref(profile)).identity()
+
+
+def _profile_data(profile: str, data: DataRef | None = None):
+    from benchmark.config import profile_settings
     from datamodules.datamodule import ScanNetDataModule
 
-    data = dict(profile_settings(profile)["data"])
-    data.pop("augment", None)
-    dm = ScanNetDataModule(**{k: data[k] for k in ("data_root", "split") if k in data})
+    settings = dict(profile_settings(profile)["data"])
+    dm = ScanNetDataModule(data_root=str((data or data_ref(profile)).root),
+                           **{k: settings[k] for k in ("split",) if k in settings})
     dm.setup()
     return dm
 
 
-def point_density_figure(profile: str, counts: list[int], path: Path) -> Path:
+def point_density_figure(profile: str, counts: list[int], path: Path, data: DataRef | None = None) -> Path:
     from benchmark import plots
     from datamodules.prepare import load_cached
 
-    dm = _profile_data(profile)
+    dm = _profile_data(profile, data)
     d = load_cached(dm.cache_dir / f"{dm.splits['val'][0]}.npz")
     scenes = [(d["xyz"][d["fps"][:c]], d["rgb"][d["fps"][:c]], f"{c} points") for c in counts]
     scenes.append((d["xyz"], d["rgb"], f"all {len(d['xyz'])} points"))
@@ -250,11 +256,11 @@ def point_density_figure(profile: str, counts: list[int], path: Path) -> Path:
     return plots.scene_grid(scenes, path, f"{d['scene_id']}: farthest point samples", cols=len(scenes), size=size)
 
 
-def report_crop(name: str, profile: str, out: Path, seeds: str | None = None) -> int:
+def report_crop(name: str, profile: str, out: Path, seeds: str | None = None, data: DataRef | None = None) -> int:
     from benchmark import plots
 
     out_dir = out / profile
-    df = study_frame(name, profile, seeds, require=True)
+    df = study_frame(name, profile, seeds, require=True, data=data)
     df = df.rename(columns={"value": "crop_ratio"})
     write_table(df[["method", "input", "crop_ratio", "acc", "miou", "seeds", "run_ids"]], out_dir, "crop",
                 f"Accuracy vs crop ratio of the evaluation scenes ({profile} profile); models trained on complete scenes.")
@@ -267,12 +273,12 @@ def report_crop(name: str, profile: str, out: Path, seeds: str | None = None) ->
     return 0
 
 
-def report_class_removal(name: str, profile: str, out: Path, seeds: str | None = None) -> int:
+def report_class_removal(name: str, profile: str, out: Path, seeds: str | None = None, data: DataRef | None = None) -> int:
     from benchmark import plots
     from datamodules.scannet import SEMANTIC_CLASSES
 
     out_dir = out / profile
-    df = study_frame(name, profile, seeds, require=True)
+    df = study_frame(name, profile, seeds, require=True, data=data)
     recall_cols = [c for c in df.columns if c.startswith("recall/")]
     lines = []
     for model, g in df.groupby("model", sort=False):
@@ -307,9 +313,9 @@ def best_model(df: pd.DataFrame) -> pd.Series:
     return df.loc[df["acc"].fillna(-1).idxmax()]
 
 
-def report_table2(name: str, profile: str, out: Path, seeds: str | None = None) -> int:
+def report_table2(name: str, profile: str, out: Path, seeds: str | None = None, data: DataRef | None = None) -> int:
     out_dir = out / profile
-    df = study_frame(name, profile, seeds, require=True)
+    df = study_frame(name, profile, seeds, require=True, data=data)
     r = best_model(df)
     classes = list(PAPER_TABLE2_RECALL)
     rows = [{"": "recall (ours)", **{c: r.get(f"recall/{c}", np.nan) for c in classes},
@@ -342,7 +348,7 @@ def report_table2(name: str, profile: str, out: Path, seeds: str | None = None) 
     return 0
 
 
-def report_figures(name: str, profile: str, out: Path, seeds: str | None = None) -> int:
+def report_figures(name: str, profile: str, out: Path, seeds: str | None = None, data: DataRef | None = None) -> int:
     """Confusion matrix, hard samples, scene-type distribution of the split, an example scene per type."""
     from benchmark import plots
     from datamodules.prepare import load_cached
@@ -350,7 +356,7 @@ def report_figures(name: str, profile: str, out: Path, seeds: str | None = None)
     from models.metrics import plot_confusion
 
     out_dir = out / profile
-    df = study_frame(name, profile, seeds, require=True)
+    df = study_frame(name, profile, seeds, require=True, data=data)
     from mlflow.tracking import MlflowClient
 
     from benchmark.provenance import tracking_uri
@@ -364,7 +370,7 @@ def report_figures(name: str, profile: str, out: Path, seeds: str | None = None)
     np.add.at(cm, (known["target"] - 1, known["prediction"] - 1), 1)
     files = [plot_confusion(cm, out_dir / "confusion_matrix.png",
                             title=f"{best['method']} {best['input']} ({profile}), best of Table 1")]
-    dm = _profile_data(profile)
+    dm = _profile_data(profile, data)
     names = [SHORT_NAMES[i + 1] for i in range(21)]
     probs = known[[f"prob_{i}" for i in range(1, 22)]].to_numpy()
     p_true = probs[np.arange(len(known)), known["target"].to_numpy() - 1]
@@ -401,10 +407,11 @@ REPORTS = {"table1": report_table1, "table2": report_table2, "sparsity-curve": r
 
 
 def build_report(name: str, profile: str, out: Path = Path("results"), data: str = "synthetic",
-                 seeds: str | None = None) -> int:
+                 seeds: str | None = None, scannet_root: str | None = None) -> int:
+    """An experiment's tables and figures from the finished runs of this profile on this data."""
     from benchmark.errors import UsageError
 
     load_experiment(name)
     if name not in REPORTS:
         raise UsageError(f"no report for experiment {name!r} yet; available: {', '.join(REPORTS)}")
-    return REPORTS[name](name, profile, out, seeds)
+    return REPORTS[name](name, profile, out, seeds, data_ref(profile, data, scannet_root))

@@ -8,7 +8,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import yaml
+from benchmark.dataset import SOURCES, ensure_data
+from benchmark.errors import UsageError
 
 
 def _parser(prog: str, doc: str) -> argparse.ArgumentParser:
@@ -39,8 +40,6 @@ def prepare(argv: list[str]) -> int:
     p.add_argument("--workers", type=int, default=2)
     a = p.parse_args(argv)
     if not a.scans.is_dir():
-        from benchmark.errors import UsageError
-
         raise UsageError(f"{a.scans}: no such scans folder")
     report = run_prepare(a.scans, a.out, workers=a.workers)
     print(report.summary())
@@ -51,72 +50,24 @@ def _failed(report) -> dict[str, str]:
     return dict(getattr(report, "failed", {}) or {})
 
 
-def profile_settings(profile: str) -> dict:
-    from benchmark.cli import profile_config
-
-    return yaml.safe_load(profile_config(profile).read_text()) or {}
-
-
-def ensure_data(profile: str, data: str = "synthetic", scannet_root: str | None = None, workers: int = 2) -> Path:
-    """The profile's dataset root, generated (synthetic) and prepared when missing or stale."""
-    from datamodules.prepare import prepare as run_prepare
-
-    cfg = profile_settings(profile)
-    if data == "scannet":
-        if not scannet_root:
-            from benchmark.errors import UsageError
-
-            raise UsageError("DATA=scannet needs SCANNET_ROOT=<folder holding scans/>")
-        root = Path(scannet_root)
-    else:
-        root = Path(cfg["data"]["data_root"])
-        s = cfg.get("synth") or {}
-        done = root / "scans" / ".complete"
-        want = f"{s.get('scans')} {s.get('seed', 0)} {s.get('scale', 1.0)}"
-
-        def stale() -> bool:
-            return not done.exists() or done.read_text() != want
-
-        if stale():
-            import fcntl
-            import shutil
-
-            from datamodules.synthetic import generate
-
-            root.mkdir(parents=True, exist_ok=True)
-            with open(root / ".synth.lock", "a") as lock:
-                # Two runs started together must not write (and clean up) the same scans at once:
-                # the second waits, then finds the dataset complete.
-                fcntl.flock(lock, fcntl.LOCK_EX)
-                if stale():
-                    if done.exists():  # our own synthetic root with other settings: no stale scans may remain
-                        shutil.rmtree(root / "scans")
-                    generate(root, int(s["scans"]), seed=int(s.get("seed", 0)), scale=float(s.get("scale", 1.0)),
-                             workers=workers)
-                    done.write_text(want)
-    run_prepare(root / "scans", root / "cache", workers=workers)
-    return root
-
-
 def data(argv: list[str]) -> int:
     p = _parser("data", "make the profile's dataset and cache")
     _common(p)
     a = p.parse_args(argv)
-    root = ensure_data(a.profile, a.data, a.scannet_root)
-    print(f"data ready: {root}")
+    ref = ensure_data(a.profile, a.data, a.scannet_root)
+    print(f"data ready: {ref.root}")
     return 0
 
 
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--profile", default="quick")
-    p.add_argument("--data", default="synthetic", choices=("synthetic", "scannet"))
+    p.add_argument("--data", default="synthetic", choices=SOURCES)
     p.add_argument("--scannet-root", default=None)
     p.add_argument("--seeds", default=None, help="comma-separated seeds (default: the profile's)")
     p.add_argument("--devices", default=None)
 
 
 def run(argv: list[str]) -> int:
-    from benchmark.errors import UsageError
     from benchmark.experiments import run_experiment
 
     p = _parser("run", "train and evaluate every run of an experiment that is not finished yet")
@@ -178,7 +129,8 @@ def report(argv: list[str]) -> int:
     _common(p)
     p.add_argument("--out", default="results")
     a = p.parse_args(argv)
-    return build_report(a.experiment, a.profile, out=Path(a.out), data=a.data)
+    return build_report(a.experiment, a.profile, out=Path(a.out), data=a.data, scannet_root=a.scannet_root,
+                        seeds=a.seeds)
 
 
 def classify(argv: list[str]) -> int:

@@ -12,6 +12,10 @@ from dataclasses import dataclass, field
 import torch
 from torch import Tensor
 
+# The scene id of an evaluation item that only evens out DDP shards (datamodule.EpochSampler): its
+# labels are IGNORE and it leaves no prediction row.
+PADDING_ID = ""
+
 
 @dataclass
 class SceneBatch:
@@ -59,7 +63,7 @@ class SceneBatch:
     def sparse(self, voxel_size: float | None = None) -> tuple[Tensor, Tensor]:
         """(coords int32 P x 4 as [batch, i, j, k], feats P x C').
 
-        Without colour the feature is a constant 1 (REFERENCE.md section 6). Coordinates are
+        Without colour the feature is a constant 1 (docs/facts.md section 7). Coordinates are
         floored voxel indices, shifted per scene so that they are non-negative.
         """
         vs = voxel_size or self.voxel_size

@@ -1,8 +1,9 @@
 """ScanNetDataModule: split + cache -> seeded, augmented train / val / test loaders.
 
-Every scene draw is seeded by (seed, epoch, scene index), not by worker or process, so a run is
-reproducible whatever ``num_workers`` or the number of DDP processes, and a resumed run sees
-exactly the data an uninterrupted one would have seen.
+Every training draw is seeded by (seed, epoch, scene index) and every evaluation draw by (seed,
+scene id), not by worker or process, so a run is reproducible whatever ``num_workers``, and a
+resumed run sees exactly the data an uninterrupted one would have seen. The input itself is built
+by :mod:`datamodules.preprocess`, the one path that ``classify`` takes too.
 """
 from __future__ import annotations
 
@@ -14,7 +15,8 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset, Sampler
 
-from datamodules.batch import collate
+from datamodules.batch import PADDING_ID, collate
+from datamodules.preprocess import evaluation_rng, network_input, select_points
 from datamodules.scannet import IGNORE
 from datamodules.splits import make_split, shared_space_count
 from datamodules.transforms import build_augmentation
@@ -24,50 +26,33 @@ class DataError(ValueError):
     """An expected fault in the data set-up (missing root, missing cache, bad split)."""
 
 
-def voxelize_random(xyz: np.ndarray, voxel_size: float, rng: np.random.Generator) -> np.ndarray:
-    """Indices of one random point per occupied voxel (the paper's voxelisation)."""
-    grid = np.floor(xyz / voxel_size).astype(np.int64)
-    grid -= grid.min(0)
-    dims = grid.max(0) + 1
-    key = (grid[:, 0] * dims[1] + grid[:, 1]) * dims[2] + grid[:, 2]
-    perm = rng.permutation(len(xyz))  # the first point of each voxel after a shuffle is a random one
-    _, first = np.unique(key[perm], return_index=True)
-    return np.sort(perm[first])
-
-
-def centre_xy(xyz: np.ndarray) -> np.ndarray:
-    """Move the xy bounding-box centre to the origin (z untouched: the floor stays at 0).
-
-    ScanNet's aligned frame has its origin at a room corner; centred, a rotation about z turns
-    the room in place, and networks that see absolute xyz see the same room wherever it was.
-    """
-    lo, hi = xyz[:, :2].min(0), xyz[:, :2].max(0)
-    out = xyz.copy()
-    out[:, :2] -= (lo + hi) / 2
-    return out
-
-
 def crop_corner(xyz: np.ndarray, ratio: float) -> np.ndarray:
     """Mask of an axis-aligned box spanning ``ratio`` of the xy extent, anchored at the min corner
-    (REFERENCE.md section 7: the crop study keeps full height)."""
+    (docs/facts.md section 11: the crop study keeps full height)."""
     lo, hi = xyz[:, :2].min(0), xyz[:, :2].max(0)
     return ((xyz[:, :2] <= lo + ratio * (hi - lo)).all(1))
 
 
 class EpochSampler(Sampler):
-    """Yields (epoch, index) pairs; shuffles by (seed, epoch) and shards over DDP ranks.
+    """Yields (epoch, index, padding) triples; shuffles by (seed, epoch) and shards over DDP ranks.
 
-    Sharding hands rank r the indices r, r + W, ... of the epoch's order with no padding, so
-    validation sees every scene exactly once over all processes.
+    Every rank gets ``ceil(n / W)`` items, so every rank runs the same number of batches (unequal
+    counts hang a DDP run at the first collective one rank never reaches): the epoch's order is
+    padded to a multiple of W by repeating its start, as ``DistributedSampler`` does, and rank r
+    takes the items r, r + W, ... A padding item (``padding`` True) trains like any other; in an
+    evaluation the dataset blanks it (:data:`PADDING_ID`), so every scene still counts once.
     """
 
-    def __init__(self, n: int, shuffle: bool, seed: int):
+    def __init__(self, n: int, shuffle: bool, seed: int, rank: int | None = None, world: int | None = None):
         self.n, self.shuffle, self.seed, self.epoch = n, shuffle, seed, 0
+        self.rank, self.world = rank, world  # None: from torch.distributed when it runs
 
     def set_epoch(self, epoch: int) -> None:  # Lightning calls this at the start of every epoch
         self.epoch = epoch
 
     def _shard(self) -> tuple[int, int]:
+        if self.world is not None:
+            return int(self.rank or 0), int(self.world)
         if torch.distributed.is_available() and torch.distributed.is_initialized():
             return torch.distributed.get_rank(), torch.distributed.get_world_size()
         return 0, 1
@@ -77,11 +62,11 @@ class EpochSampler(Sampler):
         if self.shuffle:
             order = np.random.default_rng([self.seed, self.epoch]).permutation(self.n)
         rank, world = self._shard()
-        return iter([(self.epoch, int(i)) for i in order[rank::world]])
+        padded = np.resize(order, len(self) * world)  # np.resize repeats the order from its start
+        return iter([(self.epoch, int(padded[j]), j >= self.n) for j in range(rank, len(padded), world)])
 
     def __len__(self) -> int:
-        rank, world = self._shard()
-        return len(range(rank, self.n, world))
+        return math.ceil(self.n / self._shard()[1])
 
 
 class SceneDataset(Dataset):
@@ -114,37 +99,20 @@ class SceneDataset(Dataset):
         return len(self.scene_ids)
 
     def __getitem__(self, item) -> dict:
-        epoch, i = item if isinstance(item, tuple) else (0, item)
-        # Evaluation draws do not depend on the epoch: the same scene is the same input every time.
-        rng = np.random.default_rng([self.seed, epoch if self.train else 0, i, int(self.train)])
+        epoch, i, padding = item if isinstance(item, tuple) else (0, item, False)
+        sid = self.scene_ids[i]
+        # Evaluation draws depend on neither the epoch nor the scene's place in the split: the same
+        # scene is the same input every time, and the same as `scenebench classify` builds.
+        rng = np.random.default_rng([self.seed, epoch, i, 1]) if self.train else evaluation_rng(self.seed, sid)
         scene = self._prefix[i] if self._prefix is not None else self._read(i)
-        if "fps" in scene and self.num_points is not None:  # more points asked than the FPS order holds
-            scene = self._subsample(scene, rng)
-        scene = {k: scene[k] for k in ("xyz", "rgb", "sem", "scene_type")}
+        scene = select_points(scene, self.num_points, rng)
         if not self.train:
             scene = self._evaluation_edits(scene)
-        scene = {**scene, "xyz": centre_xy(scene["xyz"])}
-        scene = self.transform(scene, rng)
-        if self.voxel_size is not None:
-            keep = voxelize_random(scene["xyz"], self.voxel_size, rng)
-            scene = {**scene, **{k: scene[k][keep] for k in ("xyz", "rgb", "sem")}}
-        feats = (scene["rgb"].astype(np.float32) / 255.0 - 0.5) if self.use_color \
-            else np.zeros((len(scene["xyz"]), 0), np.float32)
-        t = scene["scene_type"]
-        return {"xyz": scene["xyz"].astype(np.float32), "feats": feats, "sem": scene["sem"],
-                "label": t - 1 if t > 0 else IGNORE, "scene_id": self.scene_ids[i],
-                "voxel_size": self.voxel_size}
-
-    def _subsample(self, scene: dict, rng: np.random.Generator) -> dict:
-        """More points asked than the FPS order holds: all FPS points, then random others."""
-        n = len(scene["xyz"])
-        if self.num_points >= n:
-            idx = np.arange(n)
-        else:
-            rest = np.setdiff1d(np.arange(n), scene["fps"], assume_unique=False)
-            extra = rng.choice(rest, self.num_points - len(scene["fps"]), replace=False)
-            idx = np.concatenate([scene["fps"], extra])
-        return {k: (scene[k][idx] if k in ("xyz", "rgb", "sem") else scene[k]) for k in scene}
+        sample = network_input(scene, sid, voxel_size=self.voxel_size, use_color=self.use_color, rng=rng,
+                               transform=self.transform if self.train else None)
+        if padding and not self.train:  # a repeat that only evens out the DDP shards: no labels, no row
+            sample.update(label=IGNORE, sem=np.full_like(sample["sem"], IGNORE), scene_id=PADDING_ID)
+        return sample
 
     def _evaluation_edits(self, scene: dict) -> dict:
         """The crop and class-removal studies edit only the evaluation scenes."""

@@ -13,7 +13,9 @@ Cache file ``<out>/<scene_id>.npz`` (numpy ``savez``, read with ``allow_pickle=F
 Each cache file carries its own fingerprint, so a re-run skips a scan exactly when its file is
 valid and was built from the same sources with the same parameters, even when a killed run
 never got to write the manifest. ``<out>/manifest.json`` is the human- and script-readable
-summary: format version, parameters, and per scan its status, sources and error.
+summary: format version, parameters, and per scan its status, sources, error and ``digest`` (a
+hash of the cached arrays: what the data fingerprint of a run is made of, so that two datasets
+whose scans merely have the same sizes are not taken for one).
 
 Files are written to a temporary name in ``out`` and moved into place with ``os.replace``, so a
 killed run leaves whole files or none (leftover temporaries are removed by the next run). Bump
@@ -21,6 +23,7 @@ killed run leaves whole files or none (leftover temporaries are removed by the n
 """
 from __future__ import annotations
 
+import hashlib
 import json
 import multiprocessing
 import os
@@ -204,6 +207,14 @@ def _one_line(e: BaseException) -> str:
     return (str(e).strip().splitlines() or [""])[0]
 
 
+def content_digest(arrays: dict) -> str:
+    """Hash of a cached scan's content (points, colours, labels, type, FPS order)."""
+    h = hashlib.sha256()
+    for k in ("xyz", "rgb", "sem", "scene_type", "fps"):
+        h.update(np.ascontiguousarray(arrays[k]).tobytes())
+    return h.hexdigest()[:16]
+
+
 def _check(scan_dir: Path, out_dir: Path, params: dict) -> tuple[str, dict, dict | None]:
     """(scene id, manifest entry, fingerprint): the entry's status is 'ok' when the cache is up to
     date, absent when the scan must be built, 'failed' when its sources cannot even be listed."""
@@ -224,7 +235,7 @@ def _check(scan_dir: Path, out_dir: Path, params: dict) -> tuple[str, dict, dict
         else:
             if cached["fingerprint"] == fp:
                 entry.update(status="ok", points=len(cached["xyz"]), fps=len(cached["fps"]),
-                             scene_type=cached["scene_type"])
+                             scene_type=cached["scene_type"], digest=content_digest(cached))
     return sid, entry, fp
 
 
@@ -235,11 +246,10 @@ def _build(scan_dir: str, out_dir: str, params: dict, fp: dict, entry: dict) -> 
     try:
         scan = read_scan(scan_dir)
         order = fps_order(scan.xyz, params["fps_k"], start=params["fps_start"])
-        _write_npz_atomic(path, {
-            "xyz": scan.xyz.astype(np.float32, copy=False), "rgb": scan.rgb.astype(np.uint8, copy=False),
-            "sem": scan.sem.astype(np.int16), "scene_type": np.int64(scan.scene_type),
-            "fps": order.astype(np.int64, copy=False), "fingerprint": np.str_(json.dumps(fp)),
-        })
+        arrays = {"xyz": scan.xyz.astype(np.float32, copy=False), "rgb": scan.rgb.astype(np.uint8, copy=False),
+                  "sem": scan.sem.astype(np.int16), "scene_type": np.int64(scan.scene_type),
+                  "fps": order.astype(np.int64, copy=False)}
+        _write_npz_atomic(path, {**arrays, "fingerprint": np.str_(json.dumps(fp))})
     except ScanError as e:
         error = _one_line(e)
     except OSError as e:
@@ -250,7 +260,7 @@ def _build(scan_dir: str, out_dir: str, params: dict, fp: dict, entry: dict) -> 
         error = f"{scan_dir}: {type(e).__name__}: {_one_line(e)}"
     else:
         return sid, {**entry, "status": "ok", "points": len(scan.xyz), "fps": len(order),
-                     "scene_type": scan.scene_type}
+                     "scene_type": scan.scene_type, "digest": content_digest(arrays)}
     path.unlink(missing_ok=True)  # a stale cache of a now-broken scan must not be used
     return sid, {**entry, "status": "failed", "error": error}
 

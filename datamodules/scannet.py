@@ -1,6 +1,6 @@
 """ScanNet v2 constants and the reader of one scan folder.
 
-Layout (REFERENCE.md section 1)::
+Layout (docs/facts.md section 1)::
 
     <root>/scans/sceneXXXX_YY/sceneXXXX_YY.txt                 "key = value" lines (may end in \\r\\n)
     <root>/scans/sceneXXXX_YY/sceneXXXX_YY_vh_clean_2.ply        vertices x y z float, red green blue alpha uchar
@@ -26,7 +26,7 @@ SCENE_TYPES: tuple[str, ...] = (
 )
 NUM_SCENE_TYPES = len(SCENE_TYPES)  # 21: models always predict all of them
 SCENE_TYPE_IDS: dict[str, int] = {name: i + 1 for i, name in enumerate(SCENE_TYPES)}
-# The 13 classes the ScanNet benchmark evaluates (REFERENCE.md section 2).
+# The 13 classes the ScanNet benchmark evaluates (docs/facts.md section 2).
 BENCHMARK_SCENE_TYPES: tuple[int, ...] = (1, 2, 3, 4, 8, 9, 13, 14, 15, 16, 18, 20, 21)
 SHORT_NAMES: dict[int, str] = {
     1: "apartment", 2: "bathroom", 3: "bedroom", 4: "library", 5: "classroom", 6: "closet",

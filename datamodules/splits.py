@@ -1,7 +1,7 @@
 """Train / val / test splits: the official ScanNet v2 lists, the paper's lists, and ``rooms``.
 
 ``paper`` re-splits official train+val *by scan*, so 350 of its 500 val scans are re-scans of a
-space that is also in train (REFERENCE.md section 1). ``rooms`` is our leakage-free split: all
+space that is also in train (docs/facts.md section 6). ``rooms`` is our leakage-free split: all
 scans of one space (``sceneXXXX`` of ``sceneXXXX_YY``) land on one side, stratified by scene
 type, seeded, for any dataset root.
 """

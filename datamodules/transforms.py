@@ -1,4 +1,4 @@
-"""Augmentations as small seeded callables over one scene (REFERENCE.md section 7).
+"""Augmentations as small seeded callables over one scene (docs/facts.md section 8).
 
 A scene is a dict with ``xyz`` (N, 3) float32, ``rgb`` (N, 3) uint8 and ``sem`` (N,) int64;
 every transform takes ``(scene, rng)`` with a numpy Generator and returns a new dict. Per-point

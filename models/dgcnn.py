@@ -1,4 +1,4 @@
-"""DGCNN classifier (REFERENCE.md section 6).
+"""DGCNN classifier (docs/facts.md section 7).
 
 EdgeConv 64, 64, 128, 256 (BN, LeakyReLU 0.2, max over the k neighbours), each on a kNN graph
 rebuilt from the previous layer's features; concatenation (512) -> 1024 (BN, LeakyReLU);

@@ -1,4 +1,4 @@
-"""Classification and segmentation heads (the FC stacks of REFERENCE.md section 6)."""
+"""Classification and segmentation heads (the FC stacks of docs/facts.md section 7)."""
 from __future__ import annotations
 
 from torch import Tensor, nn

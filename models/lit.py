@@ -13,7 +13,7 @@ from lightning import LightningModule
 from torch import Tensor, nn
 from torchmetrics.classification import MulticlassJaccardIndex
 
-from datamodules.batch import SceneBatch
+from datamodules.batch import PADDING_ID, SceneBatch
 from datamodules.scannet import IGNORE, NUM_SCENE_TYPES, NUM_SEMANTIC_CLASSES, SEMANTIC_CLASSES
 from models.heads import MLPHead
 from models.metrics import SceneTypeMetrics
@@ -75,7 +75,8 @@ class SceneModule(LightningModule):
             metrics.update(logits[known].argmax(1), batch.label[known])
         probs = logits.float().softmax(1).cpu()
         for sid, t, p in zip(batch.scene_id, batch.label.tolist(), probs):
-            self._outputs[stage].append((sid, t + 1 if t != IGNORE else 0, p.tolist()))
+            if sid != PADDING_ID:
+                self._outputs[stage].append((sid, t + 1 if t != IGNORE else 0, p.tolist()))
 
     def validation_step(self, batch: SceneBatch, batch_idx: int) -> None:
         self._eval_step(batch, "val")
@@ -86,7 +87,7 @@ class SceneModule(LightningModule):
     def predict_step(self, batch: SceneBatch, batch_idx: int) -> list:
         probs = self.scene_logits(batch).float().softmax(1).cpu()
         return [(sid, t + 1 if t != IGNORE else 0, p.tolist())
-                for sid, t, p in zip(batch.scene_id, batch.label.tolist(), probs)]
+                for sid, t, p in zip(batch.scene_id, batch.label.tolist(), probs) if sid != PADDING_ID]
 
     def _eval_epoch_end(self, stage: str) -> None:
         metrics = self.val_metrics if stage == "val" else self.test_metrics

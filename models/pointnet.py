@@ -1,4 +1,4 @@
-"""PointNet without T-Nets (REFERENCE.md section 6).
+"""PointNet without T-Nets (docs/facts.md section 7).
 
 Shared per-point MLP 64-64-64-128-1024 (BN, ReLU) and a global max pool; the head (FC 512 with
 BN, ReLU, dropout 0.5, FC 21) is the SceneClassifier's MLPHead(1024, hidden=[512]). The 1x1

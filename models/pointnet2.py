@@ -1,4 +1,4 @@
-"""PointNet++ MSG classifier (REFERENCE.md section 6).
+"""PointNet++ MSG classifier (docs/facts.md section 7).
 
 SA1: 512 centres, radii 0.1/0.2/0.4, 16/32/128 samples, MLPs [32,32,64] [64,64,128] [64,96,128];
 SA2: 128 centres, radii 0.2/0.4/0.8, 32/64/128 samples, MLPs [64,64,128] [128,128,256]

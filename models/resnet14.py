@@ -1,4 +1,4 @@
-"""Sparse ResNet14 backbone (REFERENCE.md section 6).
+"""Sparse ResNet14 backbone (docs/facts.md section 7).
 
 conv k5 s2 -> 64 (BN, ReLU), max pool k2 s2, four stages of one BasicBlock 64/128/256/512
 (each stride 2, 1x1x1 conv + BN shortcut), conv k3 s3 512 -> 512 (BN, ReLU), global average

@@ -1,6 +1,6 @@
 """Multi-task sparse network: Res16UNet34C with a segmentation and a classification head.
 
-REFERENCE.md section 6. Parts, so that a training schedule can freeze them (put a frozen
+docs/facts.md section 7. Parts, so that a training schedule can freeze them (put a frozen
 part in ``eval()`` as well, so that its BatchNorm running statistics stay fixed too):
 
 - ``encoder``: conv0p1s1 (k3) + bn0, then four times a k2 s2 down conv + BN and a stage of
@@ -86,7 +86,7 @@ class UNetDecoder(nn.Module):
 
 
 class ClassificationHead(nn.Module):
-    """conv k3 s2, BN, conv k3 s2, BN, ReLU, global average pooling, linear (REFERENCE.md 6)."""
+    """conv k3 s2, BN, conv k3 s2, BN, ReLU, global average pooling, linear (docs/facts.md section 7)."""
 
     def __init__(self, in_channels: int = 256, width: int = 512, num_classes: int = 21):
         super().__init__()

@@ -90,11 +90,12 @@ def test_every_point_takes_its_voxels_label():
     np.testing.assert_array_equal(B._label_by_voxel(xyz, reps, np.array([7, 3, 11]), 0.1), [7, 7, 3, 11])
 
 
-def test_data_overrides_are_parsed_and_others_refused():
-    assert B._data_overrides(["--data.split=paper", "--data.val_fraction", "0.5"]) == \
-        {"split": "paper", "val_fraction": 0.5}
+def test_data_overrides_are_parsed_and_others_refused(tmp_path):
+    data = B.data_settings("smoke", tmp_path, ["--data.split=paper", "--data.val_fraction", "0.5"])
+    assert data["split"] == "paper" and data["val_fraction"] == 0.5 and data["data_root"] == str(tmp_path)
+    assert data["num_points"] == B.data_settings("smoke", tmp_path)["num_points"], "the profile's other settings"
     with pytest.raises(B.BaselineError):
-        B._data_overrides(["--model.lr=0.1"])
+        B.data_settings("smoke", tmp_path, ["--model.lr=0.1"])
 
 
 # --- the baselines on the synthetic set ------------------------------------------------------------

@@ -47,3 +47,56 @@ def test_classify_bad_input_is_one_line(checkpoint, tmp_path, what):
     p = run_cli(["classify", *args], cwd, cwd / "m.db")
     assert p.returncode == 2 and "Traceback" not in p.stderr
     assert len(p.stderr.strip().splitlines()) == 1 and p.stderr.startswith("scenebench: error:")
+
+
+def _evaluated(ckpt, root) -> dict:
+    """scene id -> probabilities of the checkpoint's evaluation (the path Table 1 takes)."""
+    from benchmark.evaluate import evaluate_checkpoint
+
+    [(_, rows, _)] = evaluate_checkpoint(ckpt, {"data_root": str(root), "num_workers": 0}, [{}])
+    return {sid: np.array(p) for sid, _, p in rows}
+
+
+def _voxel_checkpoint(tmp_path, seed: int = 3):
+    """A ResNet14 (colour) checkpoint in the format the CLI writes (model settings as plain data)."""
+    import torch
+
+    from benchmark.classify import _instantiate
+
+    spec = {"class_path": "models.lit.SceneClassifier",
+            "init_args": {"backbone": {"class_path": "models.resnet14.ResNet14", "init_args": {"in_channels": 3}}}}
+    torch.manual_seed(0)
+    model = _instantiate(spec)
+    path = tmp_path / "resnet14.ckpt"
+    torch.save({"state_dict": model.state_dict(),
+                "scenebench": {"model": spec, "data": {"input": "voxels", "voxel_size": 0.2, "use_color": True,
+                                                       "num_points": None, "voxel_num_points": None, "seed": seed}}},
+               path)
+    return path
+
+
+@pytest.mark.parametrize("kind", ["points", "voxels"])
+def test_classify_gives_the_probabilities_of_the_evaluation(checkpoint, train_dataset, tmp_path, kind):
+    """classify builds its input through the evaluation's own preprocessing (centred xy, the
+    cached FPS prefix or the same voxel draw): same checkpoint, same scan, same probabilities."""
+    from benchmark.classify import scan_probabilities
+
+    ckpt = checkpoint[0] if kind == "points" else _voxel_checkpoint(tmp_path)
+    evaluated = _evaluated(ckpt, train_dataset)
+    assert len(evaluated) >= 10
+    for sid in sorted(evaluated)[:6]:
+        name, probs = scan_probabilities(train_dataset / "scans" / sid, ckpt)
+        assert name == sid
+        np.testing.assert_allclose(probs.numpy(), evaluated[sid], atol=2e-6, err_msg=sid)
+
+
+def test_classify_input_is_centred_like_training(train_dataset):
+    """The defect this guards against: a 6 x 4 m room reached the network shifted by (3, 2) m."""
+    from benchmark.classify import model_input
+    from datamodules.scannet import read_scan
+
+    scan = read_scan(next(p for p in sorted((train_dataset / "scans").iterdir()) if p.is_dir()))
+    sample = model_input(scan.xyz, scan.rgb, {"input": "points", "num_points": 256}, scan.scene_id)
+    lo, hi = sample["xyz"][:, :2].min(0), sample["xyz"][:, :2].max(0)
+    np.testing.assert_allclose((lo + hi) / 2, 0, atol=1e-5)
+    assert sample["xyz"][:, 2].min() >= scan.xyz[:, 2].min() - 1e-6, "z untouched"

@@ -19,3 +19,104 @@ def test_smoke_evaluates_fewer_rows_and_quick_every_deep_row():
         assert len(run_specs(name, "quick")) == 9
     assert len(run_specs("sparsity-curve", "smoke")) == 4  # 2 rows x 2 point counts
     assert len(run_specs("sparsity-curve", "quick")) == 12
+
+
+# --- run keys ------------------------------------------------------------------------------------
+def _configs_copy(tmp_path, monkeypatch):
+    """A private copy of the packaged configs that the resolver reads instead."""
+    import shutil
+
+    from benchmark import config, experiments
+
+    copy = tmp_path / "configs"
+    shutil.copytree(config.configs_dir(), copy)
+    monkeypatch.setattr(config, "configs_dir", lambda: copy)
+    monkeypatch.setattr(experiments, "configs_dir", lambda: copy)
+    return copy
+
+
+def _keys(profile="quick"):
+    return {s.row: s.run_key for s in run_specs("table1", profile)}
+
+
+def test_run_key_ignores_comments_and_key_order(tmp_path, monkeypatch):
+    import yaml
+
+    copy = _configs_copy(tmp_path, monkeypatch)
+    before = _keys()
+    profile = copy / "profile" / "quick.yaml"
+    profile.write_text("# a corrected comment: 16 epochs\n" + profile.read_text().replace("# quick", "# Quick"))
+    model = copy / "model" / "pointnet2_xyz.yaml"
+    cfg = yaml.safe_load(model.read_text())
+    model.write_text(yaml.safe_dump(dict(reversed(list(cfg.items()))), sort_keys=False))  # no comments, keys reversed
+    assert _keys() == before
+
+
+def test_run_key_changes_with_a_value_of_any_layer(tmp_path, monkeypatch):
+    copy = _configs_copy(tmp_path, monkeypatch)
+    before = _keys()
+    overlay = copy / "profile" / "quick" / "pointnet2.yaml"
+    overlay.write_text(overlay.read_text().replace("max_epochs: 12", "max_epochs: 13"))
+    after = _keys()
+    changed = {r for r in before if before[r] != after[r]}
+    assert changed == {"pointnet2_xyz", "pointnet2_color"}, changed
+
+
+def test_run_key_holds_the_data_identity():
+    a = {s.row: s.run_key for s in run_specs("table1", "smoke", data={"source": "synthetic", "fingerprint": "aa"})}
+    b = {s.row: s.run_key for s in run_specs("table1", "smoke", data={"source": "scannet", "fingerprint": "aa"})}
+    c = {s.row: s.run_key for s in run_specs("table1", "smoke", data={"source": "synthetic", "fingerprint": "bb"})}
+    same = {s.row: s.run_key for s in run_specs("table1", "smoke", data={"fingerprint": "aa", "source": "synthetic"})}
+    assert a == same
+    assert all(a[r] != b[r] and a[r] != c[r] for r in a)
+    # evaluation runs inherit it through their source run
+    ev = [s.run_key for s in run_specs("crop-curve", "smoke", data={"source": "synthetic", "fingerprint": "aa"})]
+    ev2 = [s.run_key for s in run_specs("crop-curve", "smoke", data={"source": "synthetic", "fingerprint": "bb"})]
+    assert not set(ev) & set(ev2)
+
+
+def test_a_store_never_mixes_datasets_and_knows_the_same_data_elsewhere(tmp_path, monkeypatch):
+    """One store, three data folders: A, B (other scans) and a copy of A. B retrains, the copy of A
+    does not, and each table reads only its own data's runs."""
+    import shutil
+
+    import mlflow
+
+    from benchmark.dataset import DataRef
+    from benchmark.experiments import run_experiment
+    from benchmark.report import table1_frame
+    from datamodules.prepare import prepare
+    from tests.conftest import write_tiny_dataset
+
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path}/mlflow.db")
+    monkeypatch.chdir(tmp_path)
+    roots = {}
+    for name, seed in (("a", 0), ("b", 7)):
+        roots[name] = tmp_path / name
+        write_tiny_dataset(roots[name], num_spaces=8, n=600, seed=seed)
+        prepare(roots[name] / "scans", roots[name] / "cache", workers=1, progress=False)
+    roots["a_copy"] = tmp_path / "elsewhere" / "a"
+    shutil.copytree(roots["a"], roots["a_copy"])
+    exp = tmp_path / "exp.yaml"
+    exp.write_text("name: datakeys\nrows:\n"
+                   "  - {row: colour_hist, method: Colour histogram, input: colour, baseline: colour_histogram}\n"
+                   "  - {row: class_hist_oracle, method: oracle, input: labels, baseline: class_histogram_oracle}\n")
+
+    def runs():
+        mlflow.set_tracking_uri(f"sqlite:///{tmp_path}/mlflow.db")
+        return mlflow.search_runs(experiment_names=["datakeys"])
+
+    assert run_experiment(str(exp), "smoke", data="scannet", scannet_root=str(roots["a"])) == 0
+    assert len(runs()) == 2
+    assert run_experiment(str(exp), "smoke", data="scannet", scannet_root=str(roots["b"])) == 0
+    assert len(runs()) == 4, "other data: its own runs"
+    assert run_experiment(str(exp), "smoke", data="scannet", scannet_root=str(roots["a_copy"])) == 0
+    assert len(runs()) == 4, "the same data in another folder is the same data"
+    r = runs()
+    tables = {k: table1_frame(str(exp), "smoke", data=DataRef("scannet", roots[k])) for k in roots}
+    for k, fp_root in (("a", "a"), ("b", "b"), ("a_copy", "a")):
+        t = tables[k].set_index("row")
+        for row in ("colour_hist", "class_hist_oracle"):
+            mine = r[(r["tags.row"] == row) & (r["tags.data_root"] == str(roots[fp_root]))]
+            assert len(mine) == 1 and t.loc[row, "seeds"] == 1
+            assert t.loc[row, "run_ids"] == mine.iloc[0]["run_id"]

@@ -79,18 +79,47 @@ def test_same_seed_same_numbers_and_kill_resume_equals_straight(train_dataset, t
     assert ma == mb, "kill + resume: identical to the uninterrupted run"
 
 
-def test_ddp_two_processes_evaluate_every_scan_once(train_dataset, tmp_path):
-    store = tmp_path / "m.db"
-    p = _fit(train_dataset, tmp_path, store, 1, "--trainer.strategy", "ddp", "--trainer.devices", "2",
-             "--data.batch_size", "8")
-    assert p.returncode == 0, p.stderr[-3000:]
+@pytest.fixture(scope="module")
+def odd_dataset(tmp_path_factory):
+    """31 training and 9 validation scans (rooms split, val_fraction 0.2): odd for two processes."""
+    from datamodules.prepare import prepare
+    from tests.conftest import write_tiny_dataset
+
+    root = tmp_path_factory.mktemp("odd")
+    write_tiny_dataset(root, num_spaces=40, rescans=1, types=(2, 3, 13), n=800, seed=4)
+    prepare(root / "scans", root / "cache", workers=1, progress=False)
+    return root
+
+
+def test_ddp_on_an_odd_split_finishes_and_evaluates_like_one_process(odd_dataset, tmp_path):
+    """31 training scans, batch 16 on 2 processes: unpadded shards gave one rank 2 batches and the
+    other 1 (a hang at the first gradient all-reduce the short rank never joins)."""
+    import pandas as pd
+
     from datamodules.datamodule import ScanNetDataModule
 
-    dm = ScanNetDataModule(data_root=str(train_dataset))
+    dm = ScanNetDataModule(data_root=str(odd_dataset), val_fraction=0.2)
     dm.setup()
+    assert (len(dm.splits["train"]), len(dm.splits["val"])) == (31, 9)
+    store = tmp_path / "m.db"
+    split = ["--data.val_fraction", "0.2"]
+    p = _fit(odd_dataset, tmp_path, store, 2, "--trainer.strategy", "ddp", "--trainer.devices", "2", *split,
+             timeout=420)
+    assert p.returncode == 0, p.stderr[-3000:]
     r = _runs(store).iloc[0]
-    assert r["metrics.val/num_scans"] == len(dm.splits["val"])
-    assert r["status"] == "FINISHED"
+    assert r["status"] == "FINISHED" and r["metrics.val/num_scans"] == 9
+    client = mlflow.tracking.MlflowClient()
+    pred = pd.read_csv(client.download_artifacts(r["run_id"], "predictions_last.csv", str(tmp_path)))
+    assert sorted(pred["scene_id"]) == sorted(dm.splits["val"]), "every val scan once, no padding row"
+    # the same weights evaluated by one process: the same numbers
+    ckpt = next(tmp_path.glob("runs/unit/*/last.ckpt"))
+    v = run_cli(["validate", *FIT[1:], "--data.data_root", str(odd_dataset), *split, "--ckpt_path", str(ckpt)],
+                tmp_path, store)
+    assert v.returncode == 0, v.stderr[-3000:]
+    one = _runs(store).iloc[-1]
+    assert one["tags.stage"] == "validate"
+    for k in ("acc", "miou", "mrecall", "num_scans"):
+        assert one[f"metrics.val/{k}"] == r[f"metrics.last/{k}"], k
 
 
 @pytest.mark.parametrize("args, message", [

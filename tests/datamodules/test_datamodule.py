@@ -2,7 +2,8 @@ import numpy as np
 import pytest
 import torch
 
-from datamodules.datamodule import DataError, EpochSampler, ScanNetDataModule, centre_xy, crop_corner, voxelize_random
+from datamodules.datamodule import DataError, EpochSampler, ScanNetDataModule, crop_corner
+from datamodules.preprocess import centre_xy, voxelize_random
 from datamodules.splits import shared_space_count
 
 AUG = {"rotation": True, "scale": True, "translation": True, "jitter": True, "dropout": True, "cutout": True}
@@ -82,7 +83,7 @@ def test_crop_keeps_the_corner_box():
 
 def test_sampler_shards_without_duplicates_or_padding():
     s = EpochSampler(10, shuffle=True, seed=1)
-    full = [i for _, i in s]
+    full = [i for _, i, _ in s]
     assert sorted(full) == list(range(10))
 
 
@@ -92,3 +93,30 @@ def test_missing_data_root_is_a_clear_error(tmp_path):
         dm.prepare_data()
     with pytest.raises(DataError, match="no cache manifest"):
         dm.setup()
+
+
+@pytest.mark.parametrize("n", [1, 5, 7, 31, 32])
+@pytest.mark.parametrize("world", [2, 3])
+@pytest.mark.parametrize("shuffle", [True, False])
+def test_sampler_gives_every_rank_the_same_count_and_every_scene_once(n, world, shuffle):
+    shards = [list(EpochSampler(n, shuffle, seed=3, rank=r, world=world)) for r in range(world)]
+    assert len({len(s) for s in shards}) == 1, "unequal shards hang a DDP run"
+    assert all(len(s) == len(EpochSampler(n, shuffle, seed=3, rank=r, world=world)) for r, s in enumerate(shards))
+    real = sorted(i for s in shards for _, i, pad in s if not pad)
+    assert real == list(range(n)), "every scene exactly once apart from the padding"
+    pads = [i for s in shards for _, i, pad in s if pad]
+    assert len(pads) == -n % world
+
+
+def test_padding_items_of_an_evaluation_carry_no_labels(tiny_dataset):
+    from datamodules.batch import PADDING_ID
+    from datamodules.scannet import IGNORE
+
+    root, _ = tiny_dataset
+    ds = _dm(root)._dataset("val", False)
+    real, pad = ds[(0, 1, False)], ds[(0, 1, True)]
+    np.testing.assert_array_equal(real["xyz"], pad["xyz"])
+    assert real["label"] != IGNORE and real["scene_id"] == ds.scene_ids[1]
+    assert pad["label"] == IGNORE and pad["scene_id"] == PADDING_ID and (pad["sem"] == IGNORE).all()
+    train = _dm(root)._dataset("train", True)
+    assert train[(0, 1, True)]["scene_id"] == train.scene_ids[1], "padding trains like any other item"

@@ -121,7 +121,7 @@ def test_merge_state_sums_like_ddp():
 
 
 def _brute_force(pairs):
-    """Per-scan counting straight from the definitions in REFERENCE.md section 4."""
+    """Per-scan counting straight from the definitions in docs/facts.md section 4."""
     bench = set(BENCHMARK_SCENE_TYPES)
     labelled = [(g, p) for g, p in pairs if g is not None]
     acc = sum(g == p for g, p in labelled) / len(labelled)

@@ -24,7 +24,7 @@ def random_batch(b: int, n: int | list[int], channels: int, seed: int = 0, dtype
 
 
 def count_with_head(backbone: nn.Module, **head) -> int:
-    """Backbone + the SceneClassifier's MLPHead: what REFERENCE.md's parameter counts include."""
+    """Backbone + the SceneClassifier's MLPHead: what the parameter counts of docs/facts.md section 7 include."""
     full = nn.ModuleList([backbone, MLPHead(backbone.out_dim, **head)])
     return sum(p.numel() for p in full.parameters())
 

@@ -1,4 +1,4 @@
-"""ResNet14: parameter counts of REFERENCE.md section 6 and a training step on CPU."""
+"""ResNet14: parameter counts of docs/facts.md section 7 and a training step on CPU."""
 from __future__ import annotations
 
 import pytest
@@ -34,7 +34,7 @@ def test_parameter_count_with_linear_head(in_channels, expected_m):
     n = count(net, head)
     assert abs(n / 1e6 - expected_m) / expected_m < 0.01
     assert net.out_dim == 512
-    # The exact figure counted from the architecture (REFERENCE.md: 21.45 M with colour).
+    # The exact figure counted from the architecture (docs/facts.md section 7: 21.45 M with colour).
     assert n == {0: 21_435_477, 3: 21_451_477}[in_channels]
 
 

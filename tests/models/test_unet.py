@@ -11,7 +11,7 @@ from tests.models.test_resnet14 import count, room_batch
 
 def test_parameter_counts():
     net = Res16UNet34C(in_channels=3, num_sem_classes=20)
-    # REFERENCE.md section 6: encoder 24.62 M + classification head 10.63 M = 35.25 M (paper 35.3 M).
+    # docs/facts.md section 7: encoder 24.62 M + classification head 10.63 M = 35.25 M (paper 35.3 M).
     assert abs(count(net.encoder, net.cls_head) / 35.3e6 - 1) < 0.01
     assert round(count(net.encoder) / 1e6, 2) == 24.62
     assert round(count(net.cls_head) / 1e6, 2) == 10.63

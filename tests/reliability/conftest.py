@@ -19,8 +19,8 @@ PROFILE = "smoke"
 
 
 def complete_marker() -> str:
-    """The text benchmark.tools.ensure_data writes once the profile's synthetic set is complete."""
-    from benchmark.tools import profile_settings
+    """The text benchmark.dataset.ensure_data writes once the profile's synthetic set is complete."""
+    from benchmark.config import profile_settings
 
     s = profile_settings(PROFILE).get("synth") or {}
     return f"{s.get('scans')} {s.get('seed', 0)} {s.get('scale', 1.0)}"
@@ -28,7 +28,7 @@ def complete_marker() -> str:
 
 @pytest.fixture(scope="session")
 def smoke_data(tmp_path_factory) -> Path:
-    from benchmark.tools import profile_settings
+    from benchmark.config import profile_settings
     from datamodules.prepare import prepare
 
     root = tmp_path_factory.mktemp("smoke_data") / profile_settings(PROFILE)["data"]["data_root"]
@@ -41,7 +41,7 @@ def smoke_data(tmp_path_factory) -> Path:
 @pytest.fixture
 def smoke_cwd(smoke_data, tmp_path) -> Path:
     """A fresh working directory holding a copy of the dataset (mtimes kept: the cache stays valid)."""
-    from benchmark.tools import profile_settings
+    from benchmark.config import profile_settings
 
     cwd = tmp_path / "work"
     shutil.copytree(smoke_data, cwd / profile_settings(PROFILE)["data"]["data_root"])

@@ -162,10 +162,10 @@ def test_make_ui_serves_the_store_on_loopback_and_two_runners_share_it(smoke_cwd
 ENSURE = """
 import sys, time
 from pathlib import Path
-import benchmark.tools as tools
+import benchmark.dataset as dataset
 import datamodules.prepare, datamodules.synthetic as synthetic  # imported first: both start writing at once
 root = sys.argv[1]
-tools.profile_settings = lambda profile: {"data": {"data_root": root}, "synth": {"scans": 48, "seed": 0, "scale": 0.02}}
+dataset.profile_settings = lambda profile: {"data": {"data_root": root}, "synth": {"scans": 48, "seed": 0, "scale": 0.02}}
 generate = synthetic.generate
 def counted(*a, **k):
     print("generating", flush=True)
@@ -174,7 +174,7 @@ synthetic.generate = counted
 print("ready", flush=True)
 while not Path(sys.argv[2]).exists():
     time.sleep(0.01)
-tools.ensure_data("smoke", workers=1)
+dataset.ensure_data("smoke", workers=1)
 """
 
 

@@ -86,7 +86,7 @@ def test_experiment_configs_cannot_leave_the_configs_folder(tmp_path, config):
     from benchmark.experiments import run_specs
 
     exp = write_experiment(tmp_path / "evil.yaml", "evil", [{"row": "r", "method": "m", "configs": [config]}])
-    with pytest.raises(UsageError, match="not a file under"):
+    with pytest.raises(UsageError, match="is not a packaged config"):
         run_specs(str(exp), "smoke")
 
 

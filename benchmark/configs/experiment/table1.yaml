@@ -1,4 +1,4 @@
-# Table 1 of the paper (REFERENCE.md section 5): one entry per row, in the paper's order.
+# Table 1 of the paper (docs/facts.md section 12): one entry per row, in the paper's order.
 # `configs` are model configs under benchmark/configs/; the profile's YAML comes first and
 # profile/<profile>/<family>.yaml (when present) after them, so a profile can make one model
 # family cheaper (fewer PointNet++ centres, say) without touching layer widths.

@@ -1,4 +1,4 @@
-# Multi-task network (XYZ + colour), REFERENCE.md section 6: Res16UNet34C (sparse U-Net) with a
+# Multi-task network (XYZ + colour), docs/facts.md section 7: Res16UNet34C (sparse U-Net) with a
 # 20-class segmentation head and a scene classification head on the stride-16 encoder output;
 # 35.3 M parameters in encoder + classification head (48.5 M with the decoder).
 # Trained by the paper's three stages in one fit (benchmark/callbacks.py); the stage epochs

@@ -1,4 +1,4 @@
-# PointNet++ MSG (XYZ only), REFERENCE.md section 6: SA1 512 centres (radii 0.1/0.2/0.4, 16/32/128
+# PointNet++ MSG (XYZ only), docs/facts.md section 7: SA1 512 centres (radii 0.1/0.2/0.4, 16/32/128
 # samples), SA2 128 centres (0.2/0.4/0.8, 32/64/128), SA3 group-all; FC 512-256 (BN, dropout
 # 0.5), FC 21. Coordinates are multiplied by 0.25 as in the authors' code, so the radii are
 # 0.4 .. 3.2 m. Adam 1e-3, constant (the paper anneals only PointNet and DGCNN). 1.74 M parameters.

@@ -1,4 +1,4 @@
-# PointNet without T-Nets (REFERENCE.md section 6): 0.68 M parameters.
+# PointNet without T-Nets (docs/facts.md section 7): 0.68 M parameters.
 model:
   class_path: models.lit.SceneClassifier
   init_args:

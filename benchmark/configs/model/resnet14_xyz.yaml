@@ -1,4 +1,4 @@
-# Sparse ResNet14 (XYZ only), REFERENCE.md section 6: conv k5 s2 -> 64, pool, four BasicBlock stages
+# Sparse ResNet14 (XYZ only), docs/facts.md section 7: conv k5 s2 -> 64, pool, four BasicBlock stages
 # 64/128/256/512 (stride 2), conv k3 s3, global average pooling, linear 512 -> 21. Input: one
 # random point per voxel (the profile's data.voxel_size; the paper: 2 cm). Adam 1e-3, constant.
 # 21.4 M / 21.5 M parameters.

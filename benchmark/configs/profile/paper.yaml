@@ -1,4 +1,4 @@
-# paper: the paper's settings (REFERENCE.md section 7), for GPUs: 4096 FPS points, 2 cm voxels,
+# paper: the paper's settings (docs/facts.md section 8), for GPUs: 4096 FPS points, 2 cm voxels,
 # batch 16, 300 epochs, Adam 1e-3 (cosine for PointNet and DGCNN, in their model configs).
 # The embedded dataset at ScanNet's size and density (1513 labelled scans, ~150k points each).
 profile: paper

@@ -1,0 +1,86 @@
+"""Which data a run reads, and the data's identity.
+
+A run's numbers depend on its data as much as on its config: the identity of the data goes into
+every run key (``benchmark.experiments.RunSpec.run_key``) and so into every report query, so that
+a store filled from the embedded set and from real ScanNet never mixes the two in a table. The
+identity is the data source and the fingerprint of the prepared cache (format, parameters and
+every scan's size and label; no path, so the same data in another folder is the same data).
+The split and the evaluation edits are part of the run's resolved config.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from benchmark.config import profile_settings
+from benchmark.errors import UsageError
+
+SOURCES = ("synthetic", "scannet")
+
+
+@dataclass(frozen=True)
+class DataRef:
+    source: str  # "synthetic" (the embedded set) or "scannet"
+    root: Path  # holds scans/ and cache/
+
+    @property
+    def cache_dir(self) -> Path:
+        return self.root / "cache"
+
+    def identity(self) -> dict:
+        from benchmark.provenance import data_fingerprint
+
+        return {"source": self.source, "fingerprint": data_fingerprint(self.cache_dir)}
+
+
+def data_root(profile: str, data: str = "synthetic", scannet_root: str | None = None) -> Path:
+    if data not in SOURCES:
+        raise UsageError(f"unknown data source {data!r}; choose one of {', '.join(SOURCES)}")
+    if data == "scannet":
+        if not scannet_root:
+            raise UsageError("DATA=scannet needs SCANNET_ROOT=<folder holding scans/>")
+        return Path(scannet_root)
+    return Path(profile_settings(profile)["data"]["data_root"])
+
+
+def data_ref(profile: str, data: str = "synthetic", scannet_root: str | None = None) -> DataRef:
+    """The data of a profile as it is now (nothing generated or prepared)."""
+    return DataRef(data, data_root(profile, data, scannet_root))
+
+
+def ensure_data(profile: str, data: str = "synthetic", scannet_root: str | None = None, workers: int = 2) -> DataRef:
+    """The profile's data, generated (synthetic) and prepared when missing or stale."""
+    from datamodules.prepare import prepare as run_prepare
+
+    root = data_root(profile, data, scannet_root)
+    if data == "synthetic":
+        _ensure_synthetic(root, profile_settings(profile).get("synth") or {}, workers)
+    run_prepare(root / "scans", root / "cache", workers=workers)
+    return DataRef(data, root)
+
+
+def _ensure_synthetic(root: Path, s: dict, workers: int) -> None:
+    done = root / "scans" / ".complete"
+    want = f"{s.get('scans')} {s.get('seed', 0)} {s.get('scale', 1.0)}"
+
+    def stale() -> bool:
+        return not done.exists() or done.read_text() != want
+
+    if not stale():
+        return
+    import fcntl
+    import shutil
+
+    from datamodules.synthetic import generate
+
+    root.mkdir(parents=True, exist_ok=True)
+    with open(root / ".synth.lock", "a") as lock:
+        # Two runs started together must not write (and clean up) the same scans at once:
+        # the second waits, then finds the dataset complete.
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if stale():
+            if done.exists():  # our own synthetic root with other settings: no stale scans may remain
+                shutil.rmtree(root / "scans")
+            generate(root, int(s["scans"]), seed=int(s.get("seed", 0)), scale=float(s.get("scale", 1.0)),
+                     workers=workers)
+            done.write_text(want)
