@@ -69,8 +69,11 @@ class SceneCLI(LightningCLI):
         return config_hash(core), seed, cfg
 
     def run_dir(self) -> Path:
+        # `scenebench run` names the run by its run_key, which covers every config value (the
+        # stage schedule among the callbacks too) and the data; a plain fit by its config hash.
         h, seed, cfg = self.run_identity()
-        return Path(cfg.get("run_root") or "runs") / (cfg.get("experiment") or "scenebench") / f"{h}-s{seed}"
+        key = cfg.get("run_key") or h
+        return Path(cfg.get("run_root") or "runs") / (cfg.get("experiment") or "scenebench") / f"{key}-s{seed}"
 
     # --- trainer with logger, checkpoints and provenance ---------------------------------------
     def _instantiate_trainer(self, config: dict, callbacks: list):
