@@ -31,7 +31,6 @@ other row; a baseline has no epochs, so ``best/*`` = ``last/*`` = ``val/*``.
 from __future__ import annotations
 
 import json
-import pickle
 import tempfile
 import time
 from dataclasses import dataclass, field
@@ -143,7 +142,6 @@ def fit_predict(kind: str, x_train: np.ndarray, y_train: np.ndarray, x_eval: np.
 
 def scores(probs: np.ndarray, targets: np.ndarray) -> tuple[dict[str, float], np.ndarray]:
     """(scalar metrics, 21 x 21 confusion) from SceneTypeMetrics; targets are ScanNet ids, 0 = unknown."""
-    import torch
 
     from models.metrics import SceneTypeMetrics
 
@@ -199,49 +197,16 @@ def histogram_baseline(features: dict[str, np.ndarray], targets: dict[str, int],
 
 
 # --- predicted semantic labels ---------------------------------------------------------------------
-def _multitask_class():
-    try:
-        from models.multitask import MultiTaskSceneNet
-    except ImportError:
-        from models.lit import MultiTaskSceneNet  # docs/architecture.md section 4 places it in lit.py
-    return MultiTaskSceneNet
-
-
-def _checkpoint_keys(path: Path) -> set[str]:
-    try:
-        return set(torch.load(path, map_location="cpu", weights_only=True))
-    except Exception:  # noqa: BLE001 - not loadable as plain data: not one of ours
-        return set()
-
-
 def load_segmentation_model(checkpoint_path: str | Path, model_cls=None, trusted: bool = False,
                             map_location="cpu"):
-    """A LightningModule from a checkpoint, loaded with ``weights_only=True`` first.
+    """The segmentation network of a predicted-label baseline (benchmark.checkpoints.load_module)."""
+    from benchmark.checkpoints import load_module
+    from benchmark.errors import UsageError
 
-    ``weights_only=True`` refuses anything but tensors and plain containers, which is what a
-    checkpoint from an unknown source must be held to. A checkpoint that our own training
-    wrote may pickle more than that (hyper-parameters as config objects); ``trusted=True``
-    (used for checkpoints found through our own MLflow runs) then retries with
-    ``weights_only=False``, which can run arbitrary code from the file.
-    """
-    path = Path(checkpoint_path)
-    if not path.is_file():
-        raise BaselineError(f"{path}: no such checkpoint")
-    if model_cls is None and "scenebench" in _checkpoint_keys(path):
-        # Our own checkpoints carry their model settings as plain data (the CLI stores them):
-        # rebuilt with weights_only=True, nothing from the file is unpickled as code.
-        from benchmark.classify import load_model
-
-        model, _ = load_model(path)
-        return model.to(map_location)
-    cls = model_cls or _multitask_class()
     try:
-        return cls.load_from_checkpoint(path, map_location=map_location, weights_only=True)
-    except pickle.UnpicklingError as e:
-        if not trusted:
-            raise BaselineError(f"{path}: checkpoint holds more than weights ({e}); load it with "
-                                "trusted=True only if this suite wrote it") from None
-        return cls.load_from_checkpoint(path, map_location=map_location, weights_only=False)
+        return load_module(checkpoint_path, model_cls, trusted, map_location)
+    except UsageError as e:
+        raise BaselineError(str(e)) from None
 
 
 def _voxel_keys(xyz: np.ndarray, voxel_size: float) -> np.ndarray:
@@ -290,7 +255,6 @@ def predict_semantic_labels(checkpoint_path: str | Path, data_module_kwargs: dic
     voxelise). The model's ``forward(batch)`` returns ``(scene_logits, sem_logits)`` with
     per-point ``sem_logits`` (P, 20). ``model`` skips loading (a module already in memory).
     """
-    import torch
 
     from datamodules.batch import collate
     from datamodules.datamodule import ScanNetDataModule
@@ -329,16 +293,16 @@ def predict_semantic_labels(checkpoint_path: str | Path, data_module_kwargs: dic
 def find_source_run(spec, row: str):
     """The newest FINISHED MLflow run of ``row`` in the experiment of ``spec`` with its profile, seed
     and data (the fingerprint of the data it was trained on), or BaselineError."""
-    from benchmark.experiments import find_runs
+    from benchmark import tracking as T
 
-    tags = {"row": row, "profile": spec.profile, "seed": str(spec.seed)}
+    tags = {T.ROW: row, T.PROFILE: spec.profile, T.SEED: str(spec.seed)}
     if spec.data.get("fingerprint"):
-        tags["data_fingerprint"] = spec.data["fingerprint"]
-    for r in find_runs(spec.experiment, **tags):
-        if r.info.status == "FINISHED":
-            return r
-    raise BaselineError(f"no finished run of row {row!r} (profile {spec.profile}, seed {spec.seed}, this data) "
-                        f"in MLflow experiment {spec.experiment!r}: train it first")
+        tags[T.DATA_FINGERPRINT] = spec.data["fingerprint"]
+    run = T.finished(spec.experiment, **tags)
+    if run is None:
+        raise BaselineError(f"no finished run of row {row!r} (profile {spec.profile}, seed {spec.seed}, this data) "
+                            f"in MLflow experiment {spec.experiment!r}: train it first")
+    return run
 
 
 def _run_data_kwargs(run) -> dict:
@@ -494,32 +458,17 @@ def run_baseline(spec, data_root: Path) -> str:
     that), metrics and ``predictions.csv``; it ends FINISHED, or FAILED when anything raises
     (the error is re-raised). Returns the MLflow run id.
     """
-    from mlflow.tracking import MlflowClient
-
-    from benchmark.provenance import (
-        config_hash,
-        data_fingerprint,
-        environment_tags,
-        experiment_id,
-        git_state,
-        tracking_uri,
-    )
+    from benchmark.provenance import config_hash, run_tags
+    from benchmark.tracking import recorded_run
 
     params = dict(spec.params or {})
     data = data_settings(spec.profile, Path(data_root), spec.overrides, params.pop("data", None))
-    cache_dir = Path(data.get("cache_dir") or Path(data_root) / "cache")
     identity = {"baseline": spec.baseline, "params": params,
                 "data": {k: data.get(k) for k in (*_SPLIT_KEYS, "voxel_size") if k != "cache_dir"}}
-    commit, dirty = git_state()
-    tags = {"experiment": spec.experiment, "row": spec.row, "profile": spec.profile, "seed": str(spec.seed),
-            "config_hash": config_hash(identity), "run_key": spec.run_key, "git_commit": commit,
-            "git_dirty": str(dirty), "data_fingerprint": data_fingerprint(cache_dir), "data_root": str(data_root),
-            "stage": "baseline", "params_m": "-", "baseline": spec.baseline, "method": spec.method,
-            "input": spec.input, **environment_tags()}
-    client = MlflowClient(tracking_uri())
-    run = client.create_run(experiment_id(client, spec.experiment), run_name=spec.row, tags=tags)
-    run_id = run.info.run_id
-    try:
+    tags = run_tags(spec.experiment, spec.row, spec.profile, spec.seed, spec.run_key, data_root, "baseline",
+                    cache_dir=data.get("cache_dir"), config_hash=config_hash(identity), params_m="-", baseline=spec.baseline, method=spec.method,
+                    input=spec.input)
+    with recorded_run(spec.experiment, spec.row, tags) as (client, run_id):
         client.log_text(run_id, yaml.safe_dump({"baseline": spec.baseline, "params": params, "data": data},
                                                sort_keys=False), "config.yaml")
         checkpoint, predict_kwargs, trusted = None, None, False
@@ -536,8 +485,4 @@ def run_baseline(spec, data_root: Path) -> str:
         print(f"[{spec.experiment}] {spec.row}: {result.main.classifier} acc {m['acc']:.3f} miou {m['miou']:.3f}"
               f"{extra} ({result.settings['n_train']} train / {result.settings['n_eval']} eval scans, "
               f"{time.time() - t0:.1f} s)", flush=True)
-    except BaseException:
-        client.set_terminated(run_id, "FAILED")
-        raise
-    client.set_terminated(run_id, "FINISHED")
     return run_id

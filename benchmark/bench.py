@@ -393,7 +393,7 @@ def _latency_input(data_root: Path, cfg: dict, n: int) -> dict:
 
 def model_worker(name: str, data_root: Path, s: Sizes, threads: int, profile: str = PROFILE) -> dict:
     """Training step, FLOPs and peak RSS at ``threads`` threads, then (quick profile) latency at one thread."""
-    from benchmark.classify import _instantiate
+    from benchmark.checkpoints import instantiate as _instantiate
     from datamodules.batch import collate
     from models.optim import make_optimizer
 

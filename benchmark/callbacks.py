@@ -1,115 +1,79 @@
-"""StagedMultiTaskSchedule: the paper's three-stage multi-task training in one ``fit``.
+"""The Lightning callbacks every fit gets from the CLI (the multi-task stage schedule lives with its
+model, in models/multitask.py).
 
-Stages (docs/facts.md section 9), each with its epochs, loss weight, frozen parts and optimiser
-from YAML:
-
-1. alpha = 0: semantic segmentation only (authors: SGD lr 0.1, momentum 0.9, poly decay);
-2. encoder and decoder frozen, alpha = 1: only the classification head trains (Adam 1e-3);
-3. everything unfrozen, end-to-end fine-tuning with a small learning rate (Adam 1e-5).
-
-Frozen means frozen: no gradients, and the part stays in eval mode so that its BatchNorm
-running statistics do not move either. The stage is a function of the epoch, stored in the
-checkpoint, so a run resumed in the middle of a stage continues that stage with its own
-optimiser state, and one resumed at a boundary starts the next stage exactly as a straight run.
+- BestLastTracker: the paper protocol (best validation accuracy over epochs) beside the held-out
+  protocol (last epoch), with the predictions of both.
+- StepSeeder: model-side randomness of a step fixed by (seed, epoch, step, rank).
 """
 from __future__ import annotations
 
 import torch
 from lightning.pytorch import Callback
+from lightning.pytorch.utilities import rank_zero_only
 
-from models.optim import make_optimizer
-
-DEFAULT_STAGES = [
-    {"name": "segmentation", "epochs": 100, "alpha": 0.0, "freeze": [],
-     "optimizer": {"name": "sgd", "lr": 0.1, "momentum": 0.9, "weight_decay": 1e-4}, "scheduler": "poly"},
-    {"name": "classifier", "epochs": 100, "alpha": 1.0, "freeze": ["encoder", "decoder", "seg_head"],
-     "optimizer": {"name": "adam", "lr": 1e-3}, "scheduler": "none"},
-    {"name": "finetune", "epochs": 100, "alpha": 0.5, "freeze": [],
-     "optimizer": {"name": "adam", "lr": 1e-5}, "scheduler": "none"},
-]
-PARTS = ("encoder", "decoder", "seg_head", "cls_head")
+from benchmark.provenance import ScenebenchLogger, write_predictions
 
 
-class StagedMultiTaskSchedule(Callback):
-    """Args:
-        stages: list of {name, epochs, alpha, freeze: parts of the network (encoder, decoder,
-            seg_head, cls_head), optimizer: {name: sgd|adam, lr, momentum, weight_decay},
-            scheduler: poly|none}. The run lasts the sum of the stages' epochs (it sets
-            ``trainer.max_epochs``).
+class BestLastTracker(Callback):
+    """Paper protocol (best validation accuracy over epochs) and held-out protocol (last epoch).
+
+    Logs ``best/*`` each epoch and ``last/*`` at the end; keeps the predictions of the best and
+    the last epoch and writes them as ``predictions.csv`` / ``predictions_last.csv`` with the
+    confusion matrices. Its state survives a resume through the checkpoint.
     """
 
-    def __init__(self, stages: list[dict] | None = None):
-        self.stages = [dict(s) for s in (stages or DEFAULT_STAGES)]
-        for s in self.stages:
-            unknown = set(s) - {"name", "epochs", "alpha", "freeze", "optimizer", "scheduler"}
-            if unknown:
-                raise ValueError(f"unknown stage key(s): {', '.join(sorted(unknown))}")
-            bad = set(s.get("freeze", [])) - set(PARTS)
-            if bad:
-                raise ValueError(f"cannot freeze {', '.join(sorted(bad))}: parts are {', '.join(PARTS)}")
+    def __init__(self, monitor: str = "val/acc"):
+        self.monitor = monitor
+        self.best = {"value": -1.0, "epoch": -1, "metrics": {}, "rows": [], "confusion": None}
 
-    @property
-    def total_epochs(self) -> int:
-        return sum(int(s["epochs"]) for s in self.stages)
+    def state_dict(self) -> dict:
+        return {"best": self.best}
 
-    def stage_at(self, epoch: int) -> int:
-        end = 0
-        for i, s in enumerate(self.stages):
-            end += int(s["epochs"])
-            if epoch < end:
-                return i
-        return len(self.stages) - 1
+    def load_state_dict(self, state: dict) -> None:
+        self.best = state["best"]
 
-    def _stage_steps(self, trainer, index: int) -> int:
-        if trainer.train_dataloader is None:  # the first optimiser is built before the fit loop loads its data
-            trainer.fit_loop.setup_data()
-        per_epoch = max(1, int(trainer.num_training_batches)) if trainer.num_training_batches != float("inf") else 1
-        return max(1, per_epoch * int(self.stages[index]["epochs"]) // max(1, trainer.accumulate_grad_batches))
-
-    # --- hooks -------------------------------------------------------------------------------------
-    def setup(self, trainer, pl_module, stage: str) -> None:
-        pl_module.stage_schedule = self
-        if stage == "fit":  # the stages define the length of the run
-            trainer.fit_loop.max_epochs = self.total_epochs
-
-    def on_train_epoch_start(self, trainer, pl_module) -> None:
-        index = self.stage_at(trainer.current_epoch)
-        if index != pl_module.stage_index:
-            pl_module.stage_index = index
-            trainer.strategy.setup_optimizers(trainer)  # the new stage's optimiser, from configure_optimizers
-        self.apply(pl_module, index)
+    def on_validation_end(self, trainer, pl_module) -> None:
+        # on_validation_end, not on_validation_epoch_end: callbacks' epoch-end hooks run before the
+        # module's, whose metrics would then still be the previous epoch's. Runs before
+        # ModelCheckpoint, so a checkpoint holds the tracker state of its own epoch.
+        if trainer.sanity_checking or self.monitor not in trainer.callback_metrics:
+            return
+        value = float(trainer.callback_metrics[self.monitor])
+        metrics = {k: float(v) for k, v in trainer.callback_metrics.items()
+                   if k.startswith("val/") and torch.is_tensor(v) and v.ndim == 0}
+        if value > self.best["value"]:
+            cm = getattr(pl_module, "last_confusion", None)
+            self.best = {"value": value, "epoch": trainer.current_epoch, "metrics": metrics,
+                         "rows": pl_module.last_predictions.get("val", []),
+                         "confusion": cm.tolist() if cm is not None else None}
         if trainer.logger is not None:
-            trainer.logger.log_metrics({"train/stage": float(index + 1)}, step=trainer.global_step)
+            best = {"best/" + k[4:]: v for k, v in self.best["metrics"].items()}
+            trainer.logger.log_metrics({**best, "best/epoch": float(self.best["epoch"])}, step=trainer.global_step)
+
+    @rank_zero_only
+    def on_fit_end(self, trainer, pl_module) -> None:
+        logger = trainer.logger
+        if not isinstance(logger, ScenebenchLogger):
+            return
+        last = {k: float(v) for k, v in trainer.callback_metrics.items()
+                if k.startswith("val/") and torch.is_tensor(v) and v.ndim == 0}
+        logger.log_metrics({"last/" + k[4:]: v for k, v in last.items()}, step=trainer.global_step)
+        write_predictions(logger, self.best["rows"], self.best["confusion"], "predictions.csv", "confusion.png")
+        cm = getattr(pl_module, "last_confusion", None)
+        write_predictions(logger, pl_module.last_predictions.get("val", []),
+                          cm.tolist() if cm is not None else None, "predictions_last.csv", "confusion_last.png")
+
+
+class StepSeeder(Callback):
+    """Reseed torch before every training step from (seed, epoch, step, rank).
+
+    Model-side randomness (dropout) of a step then depends on nothing that ran before it, so a
+    run resumed from a checkpoint draws exactly what an uninterrupted one draws, whatever
+    Lightning or a data loader consumed from the global generator in between.
+    """
+
+    def __init__(self, seed: int):
+        self.seed = seed
 
     def on_train_batch_start(self, trainer, pl_module, batch, batch_idx: int) -> None:
-        # Lightning puts the whole module back in train mode after validation: keep frozen parts in eval.
-        self._set_modes(pl_module, self.stages[pl_module.stage_index])
-
-    # --- what a stage means ---------------------------------------------------------------------
-    def apply(self, pl_module, index: int) -> None:
-        stage = self.stages[index]
-        pl_module.alpha = float(stage["alpha"])
-        frozen = set(stage.get("freeze", []))
-        for part in PARTS:
-            for p in getattr(pl_module.network, part).parameters():
-                p.requires_grad_(part not in frozen)
-        self._set_modes(pl_module, stage)
-
-    @staticmethod
-    def _set_modes(pl_module, stage: dict) -> None:
-        frozen = set(stage.get("freeze", []))
-        for part in PARTS:
-            getattr(pl_module.network, part).train(pl_module.training and part not in frozen)
-
-    def optimizer_for(self, pl_module, index: int):
-        self.apply(pl_module, index)
-        stage = self.stages[index]
-        cfg = dict(stage.get("optimizer") or {"name": "adam", "lr": 1e-3})
-        name = cfg.pop("name", "adam").lower()
-        params = [p for p in pl_module.parameters() if p.requires_grad]
-        opt = make_optimizer(name, params, **cfg)
-        if stage.get("scheduler", "none") == "poly":
-            steps = self._stage_steps(pl_module.trainer, index)
-            sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda t: max(0.0, 1 - t / steps) ** 0.9)
-            return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}
-        return opt
+        torch.manual_seed(hash((self.seed, trainer.current_epoch, batch_idx, trainer.global_rank)) & 0x7FFFFFFF)

@@ -1,47 +1,20 @@
 """``scenebench classify SCAN --checkpoint CKPT``: the scene type of one new scan (robot use).
 
-The checkpoint carries its model and input settings (``scenebench`` entry, plain data), so
-it is loaded with ``torch.load(weights_only=True)``: no pickled code from the file runs.
+The checkpoint is read by benchmark.checkpoints (plain data, ``weights_only=True``); the scan goes
+through the evaluation's own preprocessing (datamodules.preprocess).
 """
 from __future__ import annotations
 
-import importlib
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from benchmark.checkpoints import load_model
 from benchmark.errors import UsageError
 from datamodules.batch import collate
 from datamodules.preprocess import evaluation_rng, network_input, select_points
 from datamodules.scannet import IGNORE, SCENE_TYPES, ScanError, read_scan
-
-
-def _instantiate(spec: dict):
-    module, name = spec["class_path"].rsplit(".", 1)
-    if module.split(".")[0] != "models":  # a checkpoint names classes: only our own may be built
-        raise UsageError(f"checkpoint names class {spec['class_path']!r} outside the models package")
-    cls = getattr(importlib.import_module(module), name)
-    args = dict(spec.get("init_args") or {})
-    for k, v in args.items():
-        if isinstance(v, dict) and "class_path" in v:
-            args[k] = _instantiate(v)
-    return cls(**args)
-
-
-def load_model(checkpoint: Path):
-    if not checkpoint.is_file():
-        raise UsageError(f"{checkpoint}: no such checkpoint")
-    try:
-        ckpt = torch.load(checkpoint, map_location="cpu", weights_only=True)
-    except Exception as e:  # noqa: BLE001 - any unreadable file is the same fault for the user
-        raise UsageError(f"{checkpoint}: not a readable checkpoint ({type(e).__name__})") from None
-    cfg = ckpt.get("scenebench")
-    if not cfg:
-        raise UsageError(f"{checkpoint}: not a scenebench checkpoint (no model settings inside)")
-    model = _instantiate(cfg["model"])
-    model.load_state_dict(ckpt["state_dict"])
-    return model.eval(), cfg["data"]
 
 
 def read_any(path: Path) -> tuple[np.ndarray, np.ndarray | None, str]:

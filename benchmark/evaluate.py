@@ -15,14 +15,8 @@ from pathlib import Path
 import torch
 import yaml
 
-from benchmark.provenance import (
-    data_fingerprint,
-    environment_tags,
-    experiment_id,
-    git_state,
-    predictions_frame,
-    tracking_uri,
-)
+from benchmark.provenance import predictions_frame, run_tags
+from benchmark.tracking import recorded_run
 
 
 def evaluate_checkpoint(checkpoint: Path, data_kwargs: dict, variants: list[dict],
@@ -32,7 +26,7 @@ def evaluate_checkpoint(checkpoint: Path, data_kwargs: dict, variants: list[dict
     there are any, for the ScanNet benchmark's submission file."""
     import lightning as L
 
-    from benchmark.classify import load_model
+    from benchmark.checkpoints import load_model
     from datamodules.datamodule import ScanNetDataModule
 
     model, data = load_model(checkpoint)
@@ -61,34 +55,23 @@ def submission_text(rows: list) -> str:
 def log_evaluation_run(spec, variant: dict, metrics: dict, rows: list, source_run, data_root: Path,
                        test_rows: list | None = None) -> str:
     from mlflow.entities import Metric
-    from mlflow.tracking import MlflowClient
 
-    client = MlflowClient(tracking_uri())
-    commit, dirty = git_state()
-    tags = {"experiment": spec.experiment, "row": spec.row, "profile": spec.profile, "seed": str(spec.seed),
-            "run_key": spec.run_key, "config_hash": spec.run_key, "git_commit": commit, "git_dirty": str(dirty),
-            "data_fingerprint": data_fingerprint(Path(data_root) / "cache"), "data_root": str(data_root),
-            "stage": "evaluate", "source_row": spec.params.get("source_row", ""),
-            "source_run_id": source_run.info.run_id, "params_m": source_run.data.tags.get("params_m", "-"),
-            "method": spec.method, "input": spec.input, **{f"variant.{k}": str(x) for k, x in variant.items()},
-            **environment_tags()}
-    run = client.create_run(experiment_id(client, spec.experiment), run_name=spec.row, tags=tags)
-    try:
+    tags = run_tags(spec.experiment, spec.row, spec.profile, spec.seed, spec.run_key, data_root, "evaluate",
+                    config_hash=spec.run_key, source_row=spec.params.get("source_row", ""),
+                    source_run_id=source_run.info.run_id, params_m=source_run.data.tags.get("params_m", "-"),
+                    method=spec.method, input=spec.input, **{f"variant.{k}": x for k, x in variant.items()})
+    with recorded_run(spec.experiment, spec.row, tags) as (client, run_id):
         now = int(time.time() * 1000)
-        client.log_batch(run.info.run_id, metrics=[Metric(k, v, now, 0) for k, v in metrics.items()])
-        client.log_text(run.info.run_id, yaml.safe_dump({"variant": variant, "source_run": source_run.info.run_id}),
+        client.log_batch(run_id, metrics=[Metric(k, v, now, 0) for k, v in metrics.items()])
+        client.log_text(run_id, yaml.safe_dump({"variant": variant, "source_run": source_run.info.run_id}),
                         "config.yaml")
         with tempfile.TemporaryDirectory() as tmp:
             path = Path(tmp) / "predictions.csv"
             predictions_frame(rows).to_csv(path, index=False)
-            client.log_artifact(run.info.run_id, str(path))
+            client.log_artifact(run_id, str(path))
             if test_rows:
                 path = Path(tmp) / "test_predictions.csv"
                 predictions_frame(test_rows).to_csv(path, index=False)
-                client.log_artifact(run.info.run_id, str(path))
-                client.log_text(run.info.run_id, submission_text(test_rows), "submission.txt")
-    except BaseException:
-        client.set_terminated(run.info.run_id, "FAILED")
-        raise
-    client.set_terminated(run.info.run_id, "FINISHED")
-    return run.info.run_id
+                client.log_artifact(run_id, str(path))
+                client.log_text(run_id, submission_text(test_rows), "submission.txt")
+    return run_id

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import yaml
 
+from benchmark import tracking
 from benchmark.config import config_layers, configs_dir, packaged, resolve
 from benchmark.errors import UsageError
 
@@ -140,26 +141,9 @@ def source_spec(spec: RunSpec) -> RunSpec:
 
 
 # --- MLflow look-ups -------------------------------------------------------------------------
-def find_runs(experiment: str, **tags) -> list:
-    """Runs of an MLflow experiment with the given tags (all statuses), newest first."""
-    from mlflow.tracking import MlflowClient
-
-    from benchmark.provenance import tracking_uri
-
-    client = MlflowClient(tracking_uri())
-    exp = client.get_experiment_by_name(experiment)
-    if exp is None:
-        return []
-    flt = " and ".join(f"tags.{k} = '{v}'" for k, v in tags.items())
-    return client.search_runs([exp.experiment_id], filter_string=flt, order_by=["attributes.start_time DESC"],
-                              max_results=1000)
-
-
 def finished_run(spec: RunSpec):
-    for r in find_runs(spec.experiment, run_key=spec.run_key):
-        if r.info.status == "FINISHED":
-            return r
-    return None
+    """The run's FINISHED MLflow run (found by its run key), or None."""
+    return tracking.finished(spec.experiment, **{tracking.RUN_KEY: spec.run_key})
 
 
 # --- claiming a run ----------------------------------------------------------------------------

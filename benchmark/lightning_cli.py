@@ -14,19 +14,12 @@ from pathlib import Path
 import torch
 from lightning.pytorch.callbacks import ModelCheckpoint
 from lightning.pytorch.cli import LightningCLI
-from lightning.pytorch.plugins.io import CheckpointIO, TorchCheckpointIO
+from lightning.pytorch.plugins.io import CheckpointIO
 
-from benchmark.provenance import (
-    BestLastTracker,
-    ScenebenchLogger,
-    StepSeeder,
-    config_hash,
-    data_fingerprint,
-    environment_tags,
-    flatten,
-    git_state,
-    tracking_uri,
-)
+from benchmark.callbacks import BestLastTracker, StepSeeder
+from benchmark.checkpoints import AtomicCheckpointIO, check_checkpoint
+from benchmark.provenance import ScenebenchLogger, config_hash, flatten, run_tags
+from benchmark.tracking import tracking_uri
 from datamodules.datamodule import ScanNetDataModule
 from models.lit import SceneModule
 
@@ -112,15 +105,12 @@ class SceneCLI(LightningCLI):
         h, seed, cfg, run_dir, logger = self._provenance
         import yaml
 
-        commit, dirty = git_state()
         dm = self.datamodule
-        tags = {"experiment": cfg.get("experiment"), "row": cfg.get("row") or "", "profile": cfg.get("profile"),
-                "seed": seed, "config_hash": h, "run_key": cfg.get("run_key") or h, "git_commit": commit, "git_dirty": dirty,
-                "data_fingerprint": data_fingerprint(dm.cache_dir) if dm is not None else "none",
-                "data_root": str(dm.data_root) if dm is not None else "", "stage": self.subcommand,
-                "run_dir": str(run_dir), "params_m": f"{self.model.reported_parameters() / 1e6:.4f}",
-                "params_total_m": f"{self.model.num_parameters() / 1e6:.4f}",
-                **environment_tags()}
+        tags = run_tags(cfg.get("experiment"), cfg.get("row"), cfg.get("profile"), seed, cfg.get("run_key") or h,
+                        dm.data_root if dm is not None else None, self.subcommand,
+                        cache_dir=dm.cache_dir if dm is not None else None, config_hash=h,
+                        run_dir=run_dir, params_m=f"{self.model.reported_parameters() / 1e6:.4f}",
+                        params_total_m=f"{self.model.num_parameters() / 1e6:.4f}")
         logger.set_tags(tags)
         data_keys = ("input", "num_points", "voxel_size", "use_color", "voxel_num_points", "seed")
         self.model.scenebench_config = {"model": cfg["model"],
@@ -156,60 +146,8 @@ class SceneCLI(LightningCLI):
     before_test = before_validate
 
 
-class AtomicCheckpointIO(TorchCheckpointIO):
-    """Checkpoints are written beside their final name, synced, then renamed over it.
-
-    Lightning's own save stages the file in the system temporary folder and moves it into
-    place; where that folder is another file system (a tmpfs /tmp) the move is a copy onto the
-    old file, so a kill or a full disk during it destroys the last good checkpoint. Loading
-    holds a checkpoint to plain tensors and containers (``weights_only``), as check_checkpoint does.
-    """
-
-    def save_checkpoint(self, checkpoint: dict, path, storage_options=None) -> None:
-        if storage_options is not None:
-            raise TypeError(f"{type(self).__name__} takes no storage_options")
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-        try:
-            with open(tmp, "wb") as f:
-                torch.save(checkpoint, f)
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, path)
-        except BaseException as e:
-            tmp.unlink(missing_ok=True)
-            if isinstance(e, OSError) and e.filename is None:  # a failed write() names no file
-                e.filename = str(path)
-            raise
-
-    def load_checkpoint(self, path, *args, weights_only: bool | None = None, **kwargs) -> dict:
-        return super().load_checkpoint(path, *args, weights_only=True if weights_only is None else weights_only,
-                                       **kwargs)
-
-
 def _is_main_process() -> bool:
     return int(os.environ.get("LOCAL_RANK", "0")) == 0 and int(os.environ.get("NODE_RANK", "0")) == 0
-
-
-def check_checkpoint(path: str, model) -> None:
-    """A checkpoint of another architecture is a usage error, not a 200-line state-dict diff."""
-    from benchmark.errors import UsageError
-
-    if path in ("best", "last", "hpc", "registry"):
-        return
-    if not Path(path).is_file():
-        raise UsageError(f"{path}: no such checkpoint")
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)["state_dict"]
-    except Exception as e:  # noqa: BLE001 - any unreadable file is the same fault for the user
-        raise UsageError(f"{path}: not a readable Lightning checkpoint ({type(e).__name__})") from None
-    mine = {k: tuple(v.shape) for k, v in model.state_dict().items()}
-    theirs = {k: tuple(v.shape) for k, v in state.items()}
-    if mine != theirs:
-        differ = sorted(set(mine.items()) ^ set(theirs.items()))
-        raise UsageError(f"{path}: checkpoint is for another architecture ({len(differ)} parameters differ, "
-                         f"first: {differ[0][0]})")
 
 
 def run_lightning_cli(args: list[str]) -> SceneCLI:

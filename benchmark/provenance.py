@@ -1,14 +1,10 @@
-"""What every run records in MLflow: resolved config, tags, best/last metrics, predictions.
-
-Tracking store: ``MLFLOW_TRACKING_URI`` or ``sqlite:///mlflow.db`` in the working directory
-(MLflow's own default). Each run is tagged so that ``scenebench run`` can find it again by
-config hash and seed.
+"""What every run records in MLflow besides its metrics: provenance tags (git, libraries, data
+fingerprint), the resolved config, predictions files. The store itself is benchmark.tracking's.
 """
 from __future__ import annotations
 
 import hashlib
 import json
-import os
 import platform
 import subprocess
 import tempfile
@@ -17,58 +13,10 @@ from pathlib import Path
 import lightning
 import numpy as np
 import torch
-from lightning.pytorch import Callback
 from lightning.pytorch.loggers import MLFlowLogger
 from lightning.pytorch.utilities import rank_zero_only
 
 from datamodules.scannet import NUM_SCENE_TYPES
-
-DEFAULT_TRACKING_URI = "sqlite:///mlflow.db"
-
-
-_READY: set[str] = set()  # SQLite stores this process has made sure exist
-
-
-def tracking_uri() -> str:
-    """The store's URI; a SQLite store is created first if need be, under a lock (see below)."""
-    uri = os.environ.get("MLFLOW_TRACKING_URI") or DEFAULT_TRACKING_URI
-    if uri.startswith("sqlite:///") and uri not in _READY:
-        _create_sqlite_store(uri)
-        _READY.add(uri)
-    return uri
-
-
-def _create_sqlite_store(uri: str) -> None:
-    """Create (migrate) a SQLite store while holding an exclusive lock beside it.
-
-    Two processes opening a new store at once both run MLflow's schema migrations and one
-    crashes (``table _alembic_tmp_experiments already exists``); after the first has finished,
-    opening the store only reads the schema version.
-    """
-    import fcntl
-
-    from mlflow.tracking import MlflowClient
-
-    db = Path(uri[len("sqlite:///"):].split("?", 1)[0])
-    if db.name in ("", ":memory:"):
-        return
-    db.parent.mkdir(parents=True, exist_ok=True)
-    with open(db.with_name(f".{db.name}.lock"), "a") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        MlflowClient(uri)  # opening the store creates and migrates it when needed
-
-
-def experiment_id(client, name: str) -> str:
-    """The MLflow experiment's id, created when missing (safe against a concurrent creator)."""
-    from mlflow.exceptions import MlflowException
-
-    exp = client.get_experiment_by_name(name)
-    if exp is not None:
-        return exp.experiment_id
-    try:
-        return client.create_experiment(name)
-    except MlflowException:
-        return client.get_experiment_by_name(name).experiment_id
 
 
 def config_hash(config: dict) -> str:
@@ -115,6 +63,21 @@ def data_fingerprint(cache_dir: Path) -> str:
              for sid, s in sorted(m.get("scans", {}).items())}
     core = {"format_version": m.get("format_version"), "params": m.get("params"), "scans": scans}
     return hashlib.sha256(json.dumps(core, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def run_tags(experiment: str, row: str, profile: str, seed: int, run_key: str, data_root, stage: str,
+             cache_dir=None, **extra) -> dict[str, str]:
+    """The tags every run of the suite carries (names: benchmark.tracking), with ``extra`` ones;
+    the data fingerprint is that of ``cache_dir`` (default ``<data_root>/cache``)."""
+    from benchmark import tracking as T
+
+    commit, dirty = git_state()
+    root = Path(data_root) if data_root else None
+    tags = {T.EXPERIMENT: experiment, T.ROW: row or "", T.PROFILE: profile, T.SEED: seed, T.RUN_KEY: run_key,
+            T.GIT_COMMIT: commit, T.GIT_DIRTY: dirty, T.STAGE: stage,
+            T.DATA_FINGERPRINT: data_fingerprint(Path(cache_dir) if cache_dir else root / "cache") if root else "none",
+            T.DATA_ROOT: str(root) if root else "", **environment_tags(), **extra}
+    return {k: str(v) for k, v in tags.items()}
 
 
 def environment_tags() -> dict[str, str]:
@@ -167,56 +130,6 @@ def predictions_frame(rows: list):
     return df
 
 
-class BestLastTracker(Callback):
-    """Paper protocol (best validation accuracy over epochs) and held-out protocol (last epoch).
-
-    Logs ``best/*`` each epoch and ``last/*`` at the end; keeps the predictions of the best and
-    the last epoch and writes them as ``predictions.csv`` / ``predictions_last.csv`` with the
-    confusion matrices. Its state survives a resume through the checkpoint.
-    """
-
-    def __init__(self, monitor: str = "val/acc"):
-        self.monitor = monitor
-        self.best = {"value": -1.0, "epoch": -1, "metrics": {}, "rows": [], "confusion": None}
-
-    def state_dict(self) -> dict:
-        return {"best": self.best}
-
-    def load_state_dict(self, state: dict) -> None:
-        self.best = state["best"]
-
-    def on_validation_end(self, trainer, pl_module) -> None:
-        # on_validation_end, not on_validation_epoch_end: callbacks' epoch-end hooks run before the
-        # module's, whose metrics would then still be the previous epoch's. Runs before
-        # ModelCheckpoint, so a checkpoint holds the tracker state of its own epoch.
-        if trainer.sanity_checking or self.monitor not in trainer.callback_metrics:
-            return
-        value = float(trainer.callback_metrics[self.monitor])
-        metrics = {k: float(v) for k, v in trainer.callback_metrics.items()
-                   if k.startswith("val/") and torch.is_tensor(v) and v.ndim == 0}
-        if value > self.best["value"]:
-            cm = getattr(pl_module, "last_confusion", None)
-            self.best = {"value": value, "epoch": trainer.current_epoch, "metrics": metrics,
-                         "rows": pl_module.last_predictions.get("val", []),
-                         "confusion": cm.tolist() if cm is not None else None}
-        if trainer.logger is not None:
-            best = {"best/" + k[4:]: v for k, v in self.best["metrics"].items()}
-            trainer.logger.log_metrics({**best, "best/epoch": float(self.best["epoch"])}, step=trainer.global_step)
-
-    @rank_zero_only
-    def on_fit_end(self, trainer, pl_module) -> None:
-        logger = trainer.logger
-        if not isinstance(logger, ScenebenchLogger):
-            return
-        last = {k: float(v) for k, v in trainer.callback_metrics.items()
-                if k.startswith("val/") and torch.is_tensor(v) and v.ndim == 0}
-        logger.log_metrics({"last/" + k[4:]: v for k, v in last.items()}, step=trainer.global_step)
-        write_predictions(logger, self.best["rows"], self.best["confusion"], "predictions.csv", "confusion.png")
-        cm = getattr(pl_module, "last_confusion", None)
-        write_predictions(logger, pl_module.last_predictions.get("val", []),
-                          cm.tolist() if cm is not None else None, "predictions_last.csv", "confusion_last.png")
-
-
 def write_predictions(logger: ScenebenchLogger, rows: list, confusion, csv_name: str, png_name: str) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / csv_name
@@ -228,18 +141,3 @@ def write_predictions(logger: ScenebenchLogger, rows: list, confusion, csv_name:
             png = Path(tmp) / png_name
             plot_confusion(np.asarray(confusion), png)
             logger.log_file(png)
-
-
-class StepSeeder(Callback):
-    """Reseed torch before every training step from (seed, epoch, step, rank).
-
-    Model-side randomness (dropout) of a step then depends on nothing that ran before it, so a
-    run resumed from a checkpoint draws exactly what an uninterrupted one draws, whatever
-    Lightning or a data loader consumed from the global generator in between.
-    """
-
-    def __init__(self, seed: int):
-        self.seed = seed
-
-    def on_train_batch_start(self, trainer, pl_module, batch, batch_idx: int) -> None:
-        torch.manual_seed(hash((self.seed, trainer.current_epoch, batch_idx, trainer.global_rank)) & 0x7FFFFFFF)

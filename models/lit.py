@@ -11,10 +11,9 @@ import torch
 import torch.nn.functional as F
 from lightning import LightningModule
 from torch import Tensor, nn
-from torchmetrics.classification import MulticlassJaccardIndex
 
 from datamodules.batch import PADDING_ID, SceneBatch
-from datamodules.scannet import IGNORE, NUM_SCENE_TYPES, NUM_SEMANTIC_CLASSES, SEMANTIC_CLASSES
+from datamodules.scannet import IGNORE, NUM_SCENE_TYPES
 from models.heads import MLPHead
 from models.metrics import SceneTypeMetrics
 from models.optim import make_optimizer
@@ -151,82 +150,3 @@ class SceneClassifier(SceneModule):
         loss = self._loss(self(batch), batch)
         self.log("train/loss", loss, on_step=False, on_epoch=True, batch_size=batch.batch_size, sync_dist=True)
         return loss
-
-
-class MultiTaskSceneNet(SceneModule):
-    """Scene classification with auxiliary semantic segmentation: L = alpha L_cls + (1 - alpha) L_sem.
-
-    Args:
-        network: returns (scene logits (B, 21), semantic logits (P, 20)) and has the parts
-            ``encoder``, ``decoder``, ``seg_head``, ``cls_head`` (models.unet.Res16UNet34C).
-        alpha: the loss weight when no schedule sets it (StagedMultiTaskSchedule sets it per stage).
-        lr, weight_decay, scheduler: the optimiser when no schedule gives one (Adam).
-    """
-
-    def __init__(self, network: nn.Module, alpha: float = 0.5, lr: float = 1e-3, weight_decay: float = 0.0,
-                 scheduler: str = "none", label_smoothing: float = 0.0):
-        super().__init__()
-        self.save_hyperparameters(ignore=["network"])
-        self.network = network
-        self.alpha = alpha
-        self.stage_schedule = None  # set by benchmark.callbacks.StagedMultiTaskSchedule.setup
-        self.stage_index = 0
-        self.seg_metrics = nn.ModuleDict({s: MulticlassJaccardIndex(NUM_SEMANTIC_CLASSES, average="none",
-                                                                   ignore_index=IGNORE) for s in ("val", "test")})
-
-    def reported_parameters(self) -> int:
-        # The paper's 35.3 M counts the encoder and the classification head, not the decoder.
-        parts = (self.network.encoder, self.network.cls_head)
-        return sum(p.numel() for part in parts for p in part.parameters())
-
-    def forward(self, batch: SceneBatch) -> tuple[Tensor, Tensor | None]:
-        # Stage 2 (alpha = 1, decoder frozen) needs no segmentation: skip the decoder's cost.
-        return self.network(batch, segment=self.alpha < 1.0 or not self.training)
-
-    def training_step(self, batch: SceneBatch, batch_idx: int) -> Tensor:
-        scene, sem = self(batch)
-        loss = scene.new_zeros(())
-        if self.alpha > 0:
-            l_cls = self._loss(scene, batch)
-            loss = loss + self.alpha * l_cls
-            self.log("train/loss_cls", l_cls, on_step=False, on_epoch=True, batch_size=batch.batch_size)
-        if self.alpha < 1 and sem is not None and bool((batch.sem != IGNORE).any()):
-            l_sem = F.cross_entropy(sem, batch.sem, ignore_index=IGNORE)
-            loss = loss + (1 - self.alpha) * l_sem
-            self.log("train/loss_sem", l_sem, on_step=False, on_epoch=True, batch_size=batch.batch_size)
-        self.log("train/loss", loss, on_step=False, on_epoch=True, batch_size=batch.batch_size, sync_dist=True)
-        self.log("train/alpha", float(self.alpha), on_step=False, on_epoch=True, batch_size=batch.batch_size)
-        return loss
-
-    def _eval_step(self, batch: SceneBatch, stage: str) -> None:
-        super()._eval_step(batch, stage)
-        _, sem = self._cached
-        if sem is not None and bool((batch.sem != IGNORE).any()):
-            self.seg_metrics[stage].update(sem.argmax(1), batch.sem)
-
-    def scene_logits(self, batch: SceneBatch) -> Tensor:
-        self._cached = self(batch)
-        return self._cached[0]
-
-    def _eval_epoch_end(self, stage: str) -> None:
-        super()._eval_epoch_end(stage)
-        metric = self.seg_metrics[stage]
-        if metric.update_called and not self.trainer.sanity_checking:
-            iou = metric.compute()
-            self.log(f"{stage}/seg_miou", float(iou.mean()))
-            for name, v in zip(SEMANTIC_CLASSES, iou.tolist()):
-                self.log(f"{stage}/seg_iou/{name}", v)
-        metric.reset()
-
-    def on_save_checkpoint(self, checkpoint: dict) -> None:
-        super().on_save_checkpoint(checkpoint)
-        checkpoint["scenebench_stage"] = self.stage_index
-
-    def on_load_checkpoint(self, checkpoint: dict) -> None:
-        # Before the optimiser is built on resume: configure_optimizers then builds the stage's own.
-        self.stage_index = int(checkpoint.get("scenebench_stage", 0))
-
-    def configure_optimizers(self):
-        if self.stage_schedule is None:
-            return self._adam([p for p in self.parameters() if p.requires_grad])
-        return self.stage_schedule.optimizer_for(self, self.stage_index)

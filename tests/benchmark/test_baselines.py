@@ -13,8 +13,9 @@ import torch
 from lightning import LightningModule
 
 from benchmark import baselines as B
+from benchmark import checkpoints
 from benchmark.experiments import RunSpec, finished_run
-from benchmark.provenance import experiment_id
+from benchmark.tracking import experiment_id
 from datamodules.scannet import IGNORE, NUM_SCENE_TYPES, NUM_SEMANTIC_CLASSES, Scan, write_scan
 from tests.conftest import make_room
 
@@ -209,12 +210,10 @@ def test_untrusted_checkpoint_with_pickled_objects_is_refused(tmp_path):
     assert isinstance(B.load_segmentation_model(path, OracleSegNet, trusted=True), OracleSegNet)
 
 
-def test_real_multitask_class_is_found_when_written():
-    try:
-        cls = B._multitask_class()
-    except ImportError:
-        pytest.skip("MultiTaskSceneNet is not written yet (models.multitask or models.lit)")
-    assert issubclass(cls, LightningModule)
+def test_segmentation_checkpoints_load_as_the_multitask_module():
+    from models.multitask import MultiTaskSceneNet
+
+    assert checkpoints._multitask_class() is MultiTaskSceneNet and issubclass(MultiTaskSceneNet, LightningModule)
 
 
 # --- MLflow record -------------------------------------------------------------------------------
@@ -264,7 +263,7 @@ def test_run_baseline_records_metrics_tags_and_predictions(dataset, store, tmp_p
 
 
 def test_failing_baseline_is_marked_failed(dataset, store):
-    from benchmark.experiments import find_runs
+    from benchmark.tracking import find_runs
 
     root, _ = dataset
     spec = _spec("class_hist_pred", "class_histogram_predicted", experiment="no_multitask",
@@ -287,7 +286,7 @@ def test_predicted_baseline_uses_the_finished_multitask_run(dataset, store, chec
     for k, v in {"input": "voxels", "voxel_size": 0.1, "use_color": True}.items():
         client.log_param(src.info.run_id, f"data.{k}", v if isinstance(v, str) else json.dumps(v))
     client.set_terminated(src.info.run_id, "FINISHED")
-    monkeypatch.setattr(B, "_multitask_class", lambda: OracleSegNet)
+    monkeypatch.setattr(checkpoints, "_multitask_class", lambda: OracleSegNet)
 
     spec = _spec("class_hist_pred", "class_histogram_predicted", after=["multitask_color"])
     run = client.get_run(B.run_baseline(spec, root))

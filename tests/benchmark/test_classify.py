@@ -61,7 +61,7 @@ def _voxel_checkpoint(tmp_path, seed: int = 3):
     """A ResNet14 (colour) checkpoint in the format the CLI writes (model settings as plain data)."""
     import torch
 
-    from benchmark.classify import _instantiate
+    from benchmark.checkpoints import instantiate as _instantiate
 
     spec = {"class_path": "models.lit.SceneClassifier",
             "init_args": {"backbone": {"class_path": "models.resnet14.ResNet14", "init_args": {"in_channels": 3}}}}

@@ -90,7 +90,7 @@ PAPER_PARAMS_M = {"pointnet": 0.68, "dgcnn": 1.80, "pointnet2": 1.74, "resnet14"
 @pytest.mark.parametrize("model", MODELS)
 def test_every_model_builds_in_every_profile(model, profile, tmp_path):
     """The resolved model and data module are built (no training); widths never change with the profile."""
-    from benchmark.classify import _instantiate
+    from benchmark.checkpoints import instantiate as _instantiate
     from datamodules.datamodule import ScanNetDataModule
 
     cfg = resolve(profile, [model])

@@ -20,3 +20,21 @@ def test_write_table_writes_csv_markdown_and_latex_with_the_format(tmp_path):
     tex = (tmp_path / "t.tex").read_text()
     assert "\\begin{tabular}" in tex and "0.500" in tex and "\\caption{Caption.}" in tex
     assert not list(tmp_path.glob(".*")), "no temporary file left behind"
+
+
+def test_tables_print_empty_cells_as_a_dash_and_are_readable_by_all(tmp_path):
+    import os
+    import stat
+
+    df = pd.DataFrame({"method": ["M", "N"], "acc": [51.25, np.nan], "seeds": [1, 0]})
+    write_table(df, tmp_path, "t", "Caption.")
+    md = (tmp_path / "t.md").read_text()
+    import re
+
+    assert "nan" not in md.lower() and re.search(r"\|\s+-\s+\|", md) and "51.2" in md
+    assert "nan" not in (tmp_path / "t.tex").read_text().lower()
+    umask = os.umask(0)
+    os.umask(umask)
+    for suffix in ("csv", "md", "tex"):
+        mode = stat.S_IMODE((tmp_path / f"t.{suffix}").stat().st_mode)
+        assert mode == 0o666 & ~umask, oct(mode)

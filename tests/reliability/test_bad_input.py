@@ -133,7 +133,7 @@ def degenerate_cache(tmp_path_factory):
 
 @pytest.mark.parametrize("name, cfg", list(_model_configs()), ids=lambda v: v if isinstance(v, str) else "")
 def test_single_point_and_duplicate_scans_run_through_every_model(degenerate_cache, name, cfg):
-    from benchmark.classify import _instantiate
+    from benchmark.checkpoints import instantiate as _instantiate
 
     cache, ids = degenerate_cache
     augment = yaml.safe_load((configs_dir() / "profile" / "smoke.yaml").read_text())["data"]["augment"]
@@ -170,7 +170,7 @@ def test_scannet_folder_without_colour_is_one_clear_error(tmp_path):
 
 def _checkpoint(path, config: str):
     """A checkpoint as `scenebench fit` writes it (weights plus the model and input settings)."""
-    from benchmark.classify import _instantiate
+    from benchmark.checkpoints import instantiate as _instantiate
 
     cfg = yaml.safe_load((configs_dir() / "model" / config).read_text())
     model = _instantiate(cfg["model"])

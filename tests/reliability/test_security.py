@@ -18,8 +18,8 @@ from tests.reliability.conftest import REPO, write_experiment
 
 PACKAGES = ("benchmark", "models", "datamodules")
 # The one place allowed to unpickle: checkpoints this suite wrote itself (found through its own
-# MLflow runs), after loading with weights_only=True has failed (benchmark/baselines.py).
-TRUSTED_FALLBACK = {("benchmark/baselines.py", "load_segmentation_model")}
+# MLflow runs), after loading with weights_only=True has failed (benchmark/checkpoints.py).
+TRUSTED_FALLBACK = {("benchmark/checkpoints.py", "load_module")}
 
 
 def _calls():
@@ -65,7 +65,7 @@ def test_no_unpickling_of_untrusted_files():
 
 def test_resuming_a_fit_refuses_pickled_objects(tmp_path):
     """The checkpoint reader `scenebench fit` resumes through holds the file to plain data."""
-    from benchmark.lightning_cli import AtomicCheckpointIO
+    from benchmark.checkpoints import AtomicCheckpointIO
 
     io = AtomicCheckpointIO()
     plain, odd = tmp_path / "plain.ckpt", tmp_path / "odd.ckpt"

@@ -6,7 +6,7 @@ data:
   voxel_size: 0.15
 trainer:
   callbacks:
-    - class_path: benchmark.callbacks.StagedMultiTaskSchedule
+    - class_path: models.multitask.StagedMultiTaskSchedule
       init_args:
         stages:
           - {name: segmentation, epochs: 5, alpha: 0.0, freeze: [],

@@ -1,7 +1,7 @@
 # smoke: the three stages in 1 + 1 + 1 epochs (the paper profile: 100 each).
 trainer:
   callbacks:
-    - class_path: benchmark.callbacks.StagedMultiTaskSchedule
+    - class_path: models.multitask.StagedMultiTaskSchedule
       init_args:
         stages:
           - {name: segmentation, epochs: 1, alpha: 0.0, freeze: [],

@@ -13,10 +13,9 @@ import yaml
 from lightning.pytorch import Callback
 from lightning.pytorch.callbacks import ModelCheckpoint
 
-from benchmark.callbacks import PARTS, StagedMultiTaskSchedule
-from benchmark.provenance import StepSeeder
+from benchmark.callbacks import StepSeeder
 from datamodules.datamodule import ScanNetDataModule
-from models.lit import MultiTaskSceneNet
+from models.multitask import PARTS, MultiTaskSceneNet, StagedMultiTaskSchedule
 from models.unet import Res16UNet34C
 
 CONFIGS = Path(__file__).resolve().parents[2] / "benchmark" / "configs"
@@ -25,7 +24,7 @@ BATCHES = 2  # training batches per epoch (limit_train_batches)
 
 def _config_stages(path: Path) -> list[dict]:
     [cb] = [c for c in yaml.safe_load(path.read_text())["trainer"]["callbacks"]
-            if c["class_path"] == "benchmark.callbacks.StagedMultiTaskSchedule"]
+            if c["class_path"] == "models.multitask.StagedMultiTaskSchedule"]
     return cb["init_args"]["stages"]
 
 
@@ -112,7 +111,7 @@ def _state(module):
 
 
 def _poly_lr(t):
-    """The poly decay of benchmark/callbacks.py: lr0 (1 - t / steps)^0.9 over the stage's optimiser steps."""
+    """The poly decay of models/multitask.py: lr0 (1 - t / steps)^0.9 over the stage's optimiser steps."""
     return STAGES[0]["optimizer"]["lr"] * max(0.0, 1 - t / POLY_STEPS) ** 0.9
 
 

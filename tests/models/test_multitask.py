@@ -8,10 +8,9 @@ import torch
 from lightning.pytorch import Callback
 from lightning.pytorch.callbacks import ModelCheckpoint
 
-from benchmark.callbacks import StagedMultiTaskSchedule
-from benchmark.provenance import StepSeeder
+from benchmark.callbacks import StepSeeder
 from datamodules.datamodule import ScanNetDataModule
-from models.lit import MultiTaskSceneNet
+from models.multitask import MultiTaskSceneNet, StagedMultiTaskSchedule
 from models.unet import Res16UNet34C
 
 pytestmark = pytest.mark.slow

@@ -1,0 +1,140 @@
+"""MLflow runs -> the paper's tables and figures under results/<profile>/, from MLflow alone.
+
+Every number comes from a FINISHED run of the experiment, found by its run key
+(:mod:`benchmark.report.frames`); nothing is recomputed from checkpoints here, so a report can be
+rebuilt anywhere the store is reachable. Frames become tables (:mod:`.tables`) and figures
+(:mod:`.figures`); every file of a report also lands in one MLflow report run.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from benchmark import tracking
+from benchmark.dataset import DataRef, data_ref
+from benchmark.errors import UsageError
+from benchmark.experiments import load_experiment, run_specs
+from benchmark.report import figures
+from benchmark.report.frames import (
+    best_model,
+    class_removal_frame,
+    finished_runs_by_spec,
+    identity,
+    is_missing,
+    run_predictions,
+    study_frame,
+    table1_frame,
+    table2_frame,
+)
+from benchmark.report.paper import TABLE1 as PAPER_TABLE1
+from benchmark.report.paper import TABLE2_RECALL as PAPER_TABLE2_RECALL
+from benchmark.report.tables import atomic_write_text, copy_predictions, copy_text_artifact, write_table
+
+__all__ = ["PAPER_TABLE1", "PAPER_TABLE2_RECALL", "REPORTS", "atomic_write_text", "best_model", "build_report",
+           "study_frame", "table1_frame", "write_table"]
+
+
+def log_report_run(name: str, profile: str, files: list[Path]) -> None:
+    """Every figure and table of a report also lands in MLflow, in one report run per experiment."""
+    from benchmark.provenance import git_state
+
+    commit, dirty = git_state()
+    tags = {tracking.EXPERIMENT: name, tracking.PROFILE: profile, tracking.STAGE: "report",
+            tracking.GIT_COMMIT: commit, tracking.GIT_DIRTY: dirty}
+    with tracking.recorded_run(f"{name}-report", f"{name} ({profile})", tags) as (client, run_id):
+        for f in files:
+            if f.is_file():
+                client.log_artifact(run_id, str(f))
+
+
+def report_table1(name: str, profile: str, out: Path, seeds: str | None = None, data: DataRef | None = None) -> int:
+    df = table1_frame(name, profile, seeds, data)
+    out_dir = out / profile
+    caption = (f"Table 1 ({profile} profile): scene-type accuracy and mIoU (%) on the validation split, "
+               f"best epoch (paper protocol); acc_last = last epoch; paper_* = the paper's numbers.")
+    write_table(df, out_dir, "table1", caption)
+    copy_predictions(finished_runs_by_spec(run_specs(name, profile, seeds, identity(profile, data))), out_dir)
+    missing = df[df["seeds"] == 0]["row"].tolist()
+    print(f"wrote {out_dir}/table1.csv, .md, .tex" + (f" (rows without runs: {', '.join(missing)})" if missing else ""))
+    return 0
+
+
+def report_sparsity(name: str, profile: str, out: Path, seeds: str | None = None, data: DataRef | None = None) -> int:
+    out_dir = out / profile
+    df = study_frame(name, profile, seeds, require=True, data=data)
+    df["num_points"] = [("full" if is_missing(v) else int(v)) for v in df["value"]]
+    table = df[["method", "input", "num_points", "acc", "miou", "seeds", "run_ids"]]
+    write_table(table, out_dir, "sparsity", f"Accuracy vs number of input points ({profile} profile), best epoch.")
+    files = [out_dir / "sparsity.csv", *figures.sparsity_figures(df, out_dir, profile, data)]
+    log_report_run(name, profile, files)
+    print(f"wrote {out_dir}/sparsity.csv and figures")
+    return 0
+
+
+def report_crop(name: str, profile: str, out: Path, seeds: str | None = None, data: DataRef | None = None) -> int:
+    out_dir = out / profile
+    df = study_frame(name, profile, seeds, require=True, data=data).rename(columns={"value": "crop_ratio"})
+    write_table(df[["method", "input", "crop_ratio", "acc", "miou", "seeds", "run_ids"]], out_dir, "crop",
+                f"Accuracy vs crop ratio of the evaluation scenes ({profile} profile); models trained on complete scenes.")
+    log_report_run(name, profile, [out_dir / "crop.csv", figures.crop_figure(df, out_dir, profile)])
+    print(f"wrote {out_dir}/crop.csv and crop_curve.png")
+    return 0
+
+
+def report_class_removal(name: str, profile: str, out: Path, seeds: str | None = None,
+                         data: DataRef | None = None) -> int:
+    out_dir = out / profile
+    res = class_removal_frame(study_frame(name, profile, seeds, require=True, data=data))
+    atomic_write_text(out_dir / "class_removal.csv", res.to_csv(index=False, float_format="%.3f"))
+    files = [out_dir / "class_removal.csv"]
+    if not res.empty:
+        files.append(figures.class_removal_figure(res, out_dir, profile))
+        types = [c for c in res.columns if c not in ("model", "removed_class", "acc_change")]
+        mean = res.groupby("removed_class", sort=False)[types].mean().to_numpy(dtype=float)
+        print(f"mean absolute recall change: {np.nanmean(np.abs(mean)):.2f} pp")
+    log_report_run(name, profile, files)
+    print(f"wrote {out_dir}/class_removal.csv and class_removal.png")
+    return 0
+
+
+def report_table2(name: str, profile: str, out: Path, seeds: str | None = None, data: DataRef | None = None) -> int:
+    out_dir = out / profile
+    r = best_model(study_frame(name, profile, seeds, require=True, data=data))
+    write_table(table2_frame(r), out_dir, "table2",
+                f"Table 2 ({profile} profile): per-class recall and IoU of the best Table 1 model, {r['method']} "
+                f"({r['input']}, accuracy {r['acc']:.1f} %), on the evaluation split (official ScanNet protocol), "
+                f"beside the paper's test-set recall (its multi-task network).", floatfmt=".3f")
+    files = [out_dir / "table2.csv"]
+    text = copy_text_artifact(r["run_ids"].split()[0], "submission.txt", out_dir / "table2_submission.txt")
+    if text is not None:
+        files.append(out_dir / "table2_submission.txt")
+        note = f"; {out_dir}/table2_submission.txt: {text.count(chr(10))} test scans in ScanNet's submission format"
+    else:
+        note = " (the split has no test scans with withheld labels: no submission file)"
+    print(f"wrote {out_dir}/table2.csv, .md, .tex" + note)
+    log_report_run(name, profile, files)
+    return 0
+
+
+def report_figures(name: str, profile: str, out: Path, seeds: str | None = None, data: DataRef | None = None) -> int:
+    """Confusion matrix, hard samples, scene-type distribution of the split, an example scene per type."""
+    out_dir = out / profile
+    best = best_model(study_frame(name, profile, seeds, require=True, data=data))
+    files = figures.model_figures(best, run_predictions(best["run_ids"].split()[0]), out_dir, profile, data)
+    log_report_run(name, profile, files)
+    print(f"wrote {len(files)} figures to {out_dir}")
+    return 0
+
+
+REPORTS = {"table1": report_table1, "table2": report_table2, "sparsity-curve": report_sparsity,
+           "crop-curve": report_crop, "class-removal": report_class_removal, "figures": report_figures}
+
+
+def build_report(name: str, profile: str, out: Path = Path("results"), data: str = "synthetic",
+                 seeds: str | None = None, scannet_root: str | None = None) -> int:
+    """An experiment's tables and figures from the finished runs of this profile on this data."""
+    load_experiment(name)
+    if name not in REPORTS:
+        raise UsageError(f"no report for experiment {name!r} yet; available: {', '.join(REPORTS)}")
+    return REPORTS[name](name, profile, out, seeds, data_ref(profile, data, scannet_root))

@@ -1,0 +1,160 @@
+"""MLflow runs -> DataFrames: the numbers of a report, read from FINISHED runs alone.
+
+Runs are found by their run key (benchmark.experiments.RunSpec.run_key), which holds the data's
+identity: a frame reads only the runs of the data it is asked about.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from benchmark import tracking
+from benchmark.dataset import DataRef, data_ref
+from benchmark.errors import UsageError
+from benchmark.experiments import RunSpec, load_experiment, run_specs
+from benchmark.report.paper import TABLE1
+
+
+def identity(profile: str, data: DataRef | None) -> dict:
+    """The identity of the data whose runs a report reads (the embedded set by default)."""
+    return (data or data_ref(profile)).identity()
+
+
+def finished_runs_by_spec(specs: list[RunSpec]) -> dict[str, list]:
+    """row -> its FINISHED runs (one per seed, newest when a run key was trained more than once)."""
+    out: dict[str, list] = {}
+    for spec in specs:
+        run = tracking.finished(spec.experiment, **{tracking.RUN_KEY: spec.run_key})
+        if run is not None:
+            out.setdefault(spec.row, []).append(run)
+    return out
+
+
+def _metric(run, key: str) -> float:
+    return float(run.data.metrics.get(key, np.nan))
+
+
+def _mean(a: np.ndarray) -> float:
+    a = a[np.isfinite(a)]
+    return float(a.mean()) if len(a) else np.nan
+
+
+def _std(a: np.ndarray) -> float:
+    a = a[np.isfinite(a)]
+    return float(a.std(ddof=1)) if len(a) > 1 else np.nan
+
+
+def table1_frame(name: str, profile: str, seeds: str | None = None, data: DataRef | None = None) -> pd.DataFrame:
+    """One line per Table 1 row: mean and std over seeds of the best-epoch acc and mIoU (%)."""
+    exp = load_experiment(name)
+    runs = finished_runs_by_spec(run_specs(name, profile, seeds, identity(profile, data)))
+    rows = []
+    for r in exp["rows"]:
+        rs = runs.get(r["row"], [])
+        acc = np.array([_metric(x, "best/acc") for x in rs]) * 100
+        miou = np.array([_metric(x, "best/miou") for x in rs]) * 100
+        acc_last = np.array([_metric(x, "last/acc") for x in rs]) * 100
+        params = rs[0].data.tags.get(tracking.PARAMS_M) if rs else None
+        paper = TABLE1.get(r["row"], (np.nan,) * 3)
+        rows.append({
+            "row": r["row"], "method": r["method"], "input": r.get("input", ""),
+            "acc": _mean(acc), "miou": _mean(miou),
+            "params_m": float(params) if params not in (None, "", "-") else np.nan,
+            "acc_std": _std(acc), "miou_std": _std(miou), "seeds": len(rs), "acc_last": _mean(acc_last),
+            "paper_acc": paper[0], "paper_miou": paper[1], "paper_params_m": paper[2],
+            "run_ids": " ".join(x.info.run_id for x in rs),
+        })
+    return pd.DataFrame(rows)
+
+
+def is_missing(v) -> bool:
+    """None or NaN: the "all points" value of a study, as pandas hands it back."""
+    return v is None or (isinstance(v, float) and np.isnan(v))
+
+
+def study_frame(name: str, profile: str, seeds: str | None = None, prefix: str = "best",
+                require: bool = False, data: DataRef | None = None) -> pd.DataFrame:
+    """One line per (row, value) with the mean over seeds of acc, miou and every per-class recall.
+
+    ``require``: no finished run at all is a usage error (the experiment has not been run).
+    """
+    specs = run_specs(name, profile, seeds, identity(profile, data))
+    found = finished_runs_by_spec(specs)
+    lines = []
+    for spec in specs:
+        if any(x["row"] == spec.row and x["seed"] == spec.seed for x in lines):
+            continue
+        for run in found.get(spec.row, []):
+            if run.data.tags.get(tracking.SEED) != str(spec.seed):
+                continue
+            m = run.data.metrics
+            pre = "val" if spec.is_evaluation else prefix
+            line = {"row": spec.row, "model": spec.params.get("base_row", spec.row), "method": spec.method,
+                    "input": spec.input, "value": spec.params.get("value"), "seed": spec.seed,
+                    "acc": 100 * m.get(f"{pre}/acc", np.nan), "miou": 100 * m.get(f"{pre}/miou", np.nan),
+                    "run_id": run.info.run_id}
+            for k, v in m.items():
+                if k.startswith((f"{pre}/recall/", f"{pre}/iou/")):
+                    line[k.split("/", 1)[1]] = v
+            lines.append(line)
+    df = pd.DataFrame(lines)
+    if df.empty:
+        if require:
+            raise UsageError(f"{name}: no finished runs for profile {profile} "
+                             f"(run `scenebench run {name} --profile {profile}` first)")
+        return df
+    keys = ["model", "method", "input", "value"]
+    num = [c for c in df.columns if c not in keys + ["row", "seed", "run_id"]]
+    agg = df.groupby(keys, dropna=False, sort=False)[num].mean().reset_index()
+    agg["seeds"] = df.groupby(keys, dropna=False, sort=False).size().values
+    agg["run_ids"] = df.groupby(keys, dropna=False, sort=False)["run_id"].apply(" ".join).values
+    return agg
+
+
+def best_model(df: pd.DataFrame) -> pd.Series:
+    """The evaluated model with the highest accuracy (ties: the earlier row of Table 1)."""
+    return df.loc[df["acc"].fillna(-1).idxmax()]
+
+
+def class_removal_frame(df: pd.DataFrame) -> pd.DataFrame:
+    """Per model and removed class: the change of accuracy and of every class's recall (pp) against
+    the same model on complete scenes (the study's ``null`` value)."""
+    from datamodules.scannet import SEMANTIC_CLASSES
+
+    recall_cols = [c for c in df.columns if c.startswith("recall/")]
+    lines = []
+    for model, g in df.groupby("model", sort=False):
+        base = g[[is_missing(v) for v in g["value"]]]
+        if base.empty:
+            continue
+        for _, r in g.iterrows():
+            if is_missing(r["value"]):
+                continue
+            line = {"model": model, "removed_class": SEMANTIC_CLASSES[int(r["value"])],
+                    "acc_change": r["acc"] - float(base["acc"].iloc[0])}
+            for c in recall_cols:
+                line[c.split("/", 1)[1]] = 100 * (r[c] - float(base[c].iloc[0]))
+            lines.append(line)
+    return pd.DataFrame(lines)
+
+
+def table2_frame(best: pd.Series) -> pd.DataFrame:
+    """Per-class recall and IoU of the best model beside the paper's test-set recall."""
+    from benchmark.report.paper import TABLE2_AVG_RECALL, TABLE2_MIOU, TABLE2_RECALL
+
+    classes = list(TABLE2_RECALL)
+    return pd.DataFrame([
+        {"": "recall (ours)", **{c: best.get(f"recall/{c}", np.nan) for c in classes},
+         "avg recall": float(np.nanmean([best.get(f"recall/{c}", np.nan) for c in classes])),
+         "mIoU": best["miou"] / 100},
+        {"": "IoU (ours)", **{c: best.get(f"iou/{c}", np.nan) for c in classes}, "avg recall": np.nan,
+         "mIoU": best["miou"] / 100},
+        {"": "recall (paper, test set)", **TABLE2_RECALL, "avg recall": TABLE2_AVG_RECALL, "mIoU": TABLE2_MIOU}])
+
+
+def run_predictions(run_id: str, name: str = "predictions.csv") -> pd.DataFrame:
+    """A run's predictions file as a frame (scene_id, target, prediction, prob_1 .. prob_21)."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        return pd.read_csv(tracking.client().download_artifacts(run_id, name, tmp))

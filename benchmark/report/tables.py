@@ -1,0 +1,80 @@
+"""DataFrames -> the tables under results/<profile>/: CSV, Markdown and LaTeX, written atomically."""
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+import pandas as pd
+
+from benchmark import tracking
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+_FILE_MODE = 0o666 & ~_umask()  # what open() would give: results are for everyone to read
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    """Write then rename: a killed report never leaves half a table behind."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
+    os.chmod(tmp, _FILE_MODE)  # mkstemp makes 0600
+    os.replace(tmp, path)
+
+
+def _shown(df: pd.DataFrame) -> pd.DataFrame:
+    """The printed columns (run ids and row keys stay in the CSV), empty cells as None."""
+    shown = df.drop(columns=[c for c in ("run_ids", "row") if c in df.columns])
+    return shown.astype(object).where(shown.notna(), None)
+
+
+def write_table(df: pd.DataFrame, out_dir: Path, stem: str, caption: str, floatfmt: str = ".1f",
+                note: str = "") -> None:
+    """``stem``.csv (every column, 4 decimals), .md and .tex (``floatfmt``, empty cells as -);
+    ``note`` is a line printed under the caption in the Markdown and LaTeX tables."""
+    atomic_write_text(out_dir / f"{stem}.csv", df.to_csv(index=False, float_format="%.4f"))
+    shown = _shown(df)
+    head = f"{caption}\n\n" + (f"{note}\n\n" if note else "")
+    atomic_write_text(out_dir / f"{stem}.md",
+                      head + shown.to_markdown(index=False, floatfmt=floatfmt, missingval="-") + "\n")
+    full_caption = f"{caption} {note}".strip()
+    atomic_write_text(out_dir / f"{stem}.tex", df.drop(columns=[c for c in ("run_ids", "row") if c in df.columns])
+                      .to_latex(index=False, float_format=f"%{floatfmt}", na_rep="-", caption=full_caption,
+                                label=f"tab:{stem}"))
+
+
+def copy_predictions(runs: dict[str, list], out_dir: Path) -> None:
+    """Each row's predictions.csv (best epoch, first seed) -> results/<profile>/predictions/<row>.csv."""
+    client = tracking.client()
+    dest = out_dir / "predictions"
+    dest.mkdir(parents=True, exist_ok=True)
+    for row, rs in runs.items():
+        with tempfile.TemporaryDirectory() as tmp:
+            try:
+                path = client.download_artifacts(rs[0].info.run_id, "predictions.csv", tmp)
+            except Exception as e:  # noqa: BLE001 - a run without predictions is reported, not fatal
+                print(f"scenebench: {row}: no predictions.csv ({type(e).__name__})")
+                continue
+            tmp_dest = dest / f".{row}.csv.tmp"
+            shutil.copyfile(path, tmp_dest)
+            os.chmod(tmp_dest, _FILE_MODE)
+            os.replace(tmp_dest, dest / f"{row}.csv")
+
+
+def copy_text_artifact(run_id: str, name: str, dest: Path) -> str | None:
+    """A run's text artifact ``name`` written to ``dest``; its text, or None when the run has none."""
+    client = tracking.client()
+    if not any(a.path == name for a in client.list_artifacts(run_id)):
+        return None
+    with tempfile.TemporaryDirectory() as tmp:
+        text = Path(client.download_artifacts(run_id, name, tmp)).read_text()
+    atomic_write_text(dest, text)
+    return text

@@ -1,0 +1,104 @@
+"""The tracking store: one client factory, the tag names, run look-ups, and one way to record a run.
+
+Store: ``MLFLOW_TRACKING_URI`` or ``sqlite:///mlflow.db`` in the working directory (MLflow's own
+default). Every module that talks to MLflow goes through here, so the store's set-up (a SQLite
+file created under a lock), the names of the tags runs are found by, and the rule that a run ends
+FINISHED or FAILED are each written once.
+"""
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+DEFAULT_TRACKING_URI = "sqlite:///mlflow.db"
+
+# Tags every run of the suite carries (docs/architecture.md section 8).
+EXPERIMENT, ROW, PROFILE, SEED = "experiment", "row", "profile", "seed"
+RUN_KEY, CONFIG_HASH = "run_key", "config_hash"
+GIT_COMMIT, GIT_DIRTY = "git_commit", "git_dirty"
+DATA_FINGERPRINT, DATA_ROOT = "data_fingerprint", "data_root"
+STAGE, RUN_DIR, PARAMS_M = "stage", "run_dir", "params_m"
+
+_READY: set[str] = set()  # SQLite stores this process has made sure exist
+
+
+def tracking_uri() -> str:
+    """The store's URI; a SQLite store is created first if need be, under a lock (see below)."""
+    uri = os.environ.get("MLFLOW_TRACKING_URI") or DEFAULT_TRACKING_URI
+    if uri.startswith("sqlite:///") and uri not in _READY:
+        _create_sqlite_store(uri)
+        _READY.add(uri)
+    return uri
+
+
+def _create_sqlite_store(uri: str) -> None:
+    """Create (migrate) a SQLite store while holding an exclusive lock beside it.
+
+    Two processes opening a new store at once both run MLflow's schema migrations and one
+    crashes (``table _alembic_tmp_experiments already exists``); after the first has finished,
+    opening the store only reads the schema version.
+    """
+    import fcntl
+
+    from mlflow.tracking import MlflowClient
+
+    db = Path(uri[len("sqlite:///"):].split("?", 1)[0])
+    if db.name in ("", ":memory:"):
+        return
+    db.parent.mkdir(parents=True, exist_ok=True)
+    with open(db.with_name(f".{db.name}.lock"), "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        MlflowClient(uri)  # opening the store creates and migrates it when needed
+
+
+def client():
+    """An ``MlflowClient`` of the store."""
+    from mlflow.tracking import MlflowClient
+
+    return MlflowClient(tracking_uri())
+
+
+def experiment_id(mlflow_client, name: str) -> str:
+    """The MLflow experiment's id, created when missing (safe against a concurrent creator)."""
+    from mlflow.exceptions import MlflowException
+
+    exp = mlflow_client.get_experiment_by_name(name)
+    if exp is not None:
+        return exp.experiment_id
+    try:
+        return mlflow_client.create_experiment(name)
+    except MlflowException:
+        return mlflow_client.get_experiment_by_name(name).experiment_id
+
+
+def find_runs(experiment: str, **tags) -> list:
+    """Runs of an MLflow experiment with the given tags (all statuses), newest first."""
+    c = client()
+    exp = c.get_experiment_by_name(experiment)
+    if exp is None:
+        return []
+    flt = " and ".join(f"tags.{k} = '{v}'" for k, v in tags.items())
+    return c.search_runs([exp.experiment_id], filter_string=flt, order_by=["attributes.start_time DESC"],
+                         max_results=1000)
+
+
+def finished(experiment: str, **tags):
+    """The newest FINISHED run with these tags, or None."""
+    return next((r for r in find_runs(experiment, **tags) if r.info.status == "FINISHED"), None)
+
+
+@contextmanager
+def recorded_run(experiment: str, run_name: str, tags: dict) -> Iterator[tuple[object, str]]:
+    """(client, run id) of a new run; it ends FINISHED when the block completes and FAILED when
+    it raises (the error goes on), so no run is left RUNNING by an expected fault."""
+    c = client()
+    run = c.create_run(experiment_id(c, experiment), run_name=run_name,
+                       tags={k: str(v) for k, v in tags.items()})
+    try:
+        yield c, run.info.run_id
+    except BaseException:
+        c.set_terminated(run.info.run_id, "FAILED")
+        raise
+    c.set_terminated(run.info.run_id, "FINISHED")
