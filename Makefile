@@ -15,7 +15,7 @@ RUN_ARGS = --profile $(PROFILE) --data $(DATA) $(if $(SCANNET_ROOT),--scannet-ro
            $(if $(SEEDS),--seeds $(SEEDS)) $(if $(DEVICES),--devices $(DEVICES))
 JOBS_ARG = $(if $(filter-out 1,$(JOBS)),--jobs $(JOBS))
 
-.PHONY: help install test data table1 table2 sparsity-curve crop-curve class-removal figures \
+.PHONY: help install test test-fast data table1 table2 sparsity-curve crop-curve class-removal figures \
         all-results bench ui lint clean
 
 help:  ## list every target
@@ -36,6 +36,9 @@ TEST_WORKERS ?= 2
 
 test: install  ## run the test suite (fast tests and the slow smoke-profile end-to-end tests)
 	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile
+
+test-fast: install  ## the suite without the slow end-to-end tests (minutes)
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile -m "not slow"
 
 data: install  ## write the embedded synthetic ScanNet-format dataset and its cache for PROFILE
 	$(VENV)/bin/scenebench data $(RUN_ARGS)
@@ -67,14 +70,14 @@ figures: install  ## the paper's figures (confusion matrix, hard samples, distri
 all-results: table1 table2 sparsity-curve crop-curve class-removal figures  ## every table and figure
 
 bench: install  ## performance benchmarks -> results/bench/ (the first run makes ocnn's scratch venv)
-	$(PY) -m benchmark.bench
+	$(PY) -m perf.bench
 
 ui: install  ## MLflow UI for the store (127.0.0.1 only)
 	$(VENV)/bin/mlflow ui --host 127.0.0.1 --port $${PORT:-5000} \
 	  --backend-store-uri $${MLFLOW_TRACKING_URI:-sqlite:///mlflow.db}
 
 lint: install  ## ruff
-	$(VENV)/bin/ruff check benchmark models datamodules tests
+	$(VENV)/bin/ruff check benchmark models datamodules perf tests
 
 clean:  ## remove the virtual environment and caches (keeps mlflow.db and results/)
 	rm -rf $(VENV) .pytest_cache

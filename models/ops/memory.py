@@ -3,7 +3,7 @@
 A training step allocates and frees the same few hundred MB-sized activations every step. glibc
 serves allocations above 32 MB with fresh ``mmap`` pages and unmaps them on free, so each step
 pays a page fault (and a kernel zeroing) per 4 KB of activation: on 2 CPU cores that is about a
-third of a PointNet++ or DGCNN training step (benchmark/bench_points.py --return-memory).
+third of a PointNet++ or DGCNN training step (perf/points.py --return-memory).
 Disabling ``mmap`` for large blocks and heap trimming makes the second and later steps reuse
 the pages the first step faulted in; ``MALLOC_MMAP_MAX_=0`` with a huge ``MALLOC_TRIM_THRESHOLD_``
 in the environment, or jemalloc/tcmalloc, do the same. The cost: the process keeps its peak

@@ -21,7 +21,7 @@ try:
 except ImportError:  # optional: brute force is the fallback
     cKDTree = None
 
-# k-d trees beat brute force on CPU only in low dimension (bench_points.py measures the cross-over).
+# k-d trees beat brute force on CPU only in low dimension (perf/points.py measures the cross-over).
 KDTREE_MAX_DIM = 8
 
 
@@ -60,7 +60,7 @@ def _knn_kdtree(query: Tensor, ref: Tensor, k: int) -> tuple[Tensor, Tensor]:
 
     def one(i: int, workers: int) -> None:
         # Unbalanced, non-compact trees build faster and query no slower on scanned surfaces
-        # (bench_points.py); the result is the same exact kNN.
+        # (perf/points.py); the result is the same exact kNN.
         tree = cKDTree(r[i], balanced_tree=False, compact_nodes=False)
         d, j = tree.query(q[i], k, workers=workers)
         dist[i], idx[i] = np.asarray(d).reshape(-1, k), np.asarray(j).reshape(-1, k)

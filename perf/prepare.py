@@ -1,6 +1,6 @@
 """Speed of ``prepare`` on ScanNet-sized scans (target: at most 0.5 s per scan per core).
 
-    python -m benchmark.bench_prepare [--scans 6] [--points 150000] [--workers 1 2]
+    python -m perf.prepare [--scans 6] [--points 150000] [--workers 1 2]
 
 Writes synthetic scans in ScanNet's layout (150k vertices and twice as many faces, the
 paper's average; points on the floor, walls and a few boxes, as a mesh's vertices are), then
@@ -20,23 +20,7 @@ import numpy as np
 from datamodules.prepare import FPS_K, _write_npz_atomic, prepare
 from datamodules.sampling import fps_order
 from datamodules.scannet import IGNORE, Scan, read_scan, write_scan
-
-
-def surface_room(rng: np.random.Generator, n: int) -> np.ndarray:
-    size = np.array([5.5, 5.1, 2.4])  # the paper's average extent
-    pts = rng.random((n, 3)) * size
-    side = rng.integers(0, 6, n)  # floor, 4 walls, 1 = furniture
-    pts[side == 0, 2] = 0.0
-    pts[side == 1, 0] = 0.0
-    pts[side == 2, 0] = size[0]
-    pts[side == 3, 1] = 0.0
-    pts[side == 4, 1] = size[1]
-    box = side == 5
-    corner = rng.integers(0, 8, box.sum())
-    lo, hi = corner[:, None] * 0.6, corner[:, None] * 0.6 + 0.5
-    pts[box] = lo + rng.random((box.sum(), 3)) * (hi - lo)
-    pts[box, rng.integers(0, 3, box.sum())] = lo[:, 0]  # on a face of its box
-    return pts.astype(np.float32)
+from perf.common import surface_room
 
 
 def make_scans(root: Path, count: int, n: int, seed: int = 0) -> list[Path]:

@@ -1,7 +1,7 @@
 """``make bench``: the suite's speed, memory and utilisation on this machine, against alternatives.
 
-    python -m benchmark.bench [--quick] [--out results/bench] [--threads 2] [--sections fps ...]
-    python -m benchmark.bench --setup-ocnn     # once: a scratch venv with ocnn, for the sparse-conv row
+    python -m perf.bench [--quick] [--out results/bench] [--threads 2] [--sections fps ...]
+    python -m perf.bench --setup-ocnn     # once: a scratch venv with ocnn, for the sparse-conv row
 
 Writes ``<out>/bench.csv`` and ``<out>/bench.md``. One CSV row per side-by-side comparison
 (``benchmark, ours, alternative, ours_value, alternative_value, unit, speedup``, then
@@ -59,8 +59,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from benchmark.bench_points import best_time, brute_ball, brute_knn, kdtree_ball, kdtree_knn, matmul_peak, room_cloud
-from benchmark.bench_prepare import surface_room
+from perf.common import best_time, matmul_peak, room_cloud, surface_room
+from perf.points import brute_ball, brute_knn, kdtree_ball, kdtree_knn
 
 COLUMNS = ["benchmark", "ours", "alternative", "ours_value", "alternative_value", "unit", "speedup",
            "target", "met", "note"]
@@ -271,8 +271,8 @@ def _neighbour_rows(what: str, fns: dict, repeats: dict[str, int], ours_name: st
 
 
 def bench_conv(s: Sizes, threads: int) -> list[Row]:
-    from benchmark.bench_sparse import OcnnUnavailable, bench_ocnn
-    from benchmark.bench_sparse import bench_conv as conv_times
+    from perf.sparse import OcnnUnavailable, bench_ocnn
+    from perf.sparse import bench_conv as conv_times
 
     c = conv_times(s.conv_voxel, s.conv_repeats, dense=True, points=s.conv_points)
     secs = c["secs"]
@@ -468,7 +468,7 @@ def run_model(name: str, data_root: Path, quick: bool, threads: int, timeout: fl
               profile: str = PROFILE) -> dict:
     """:func:`model_worker` in a fresh interpreter, so that its RSS high-water mark is this model's alone."""
     with tempfile.NamedTemporaryFile(suffix=".json") as f:
-        cmd = [sys.executable, "-m", "benchmark.bench", "--worker", name, "--data-root", str(data_root),
+        cmd = [sys.executable, "-m", "perf.bench", "--worker", name, "--data-root", str(data_root),
                "--threads", str(threads), "--worker-out", f.name, "--worker-profile", profile] + \
               (["--quick"] if quick else [])
         env = dict(os.environ, OMP_NUM_THREADS=str(threads))
@@ -687,14 +687,14 @@ def main(argv: list[str] | None = None) -> int:
         a.worker_out.write_text(json.dumps(model_worker(a.worker, a.data_root, s, a.threads, a.worker_profile)))
         return 0
     if a.setup_ocnn:
-        from benchmark.bench_sparse import OCNN_VENV, setup_ocnn
+        from perf.sparse import OCNN_VENV, setup_ocnn
 
         setup_ocnn()
         print(f"ocnn venv ready: {OCNN_VENV}")
         return 0
 
     if "conv" in a.sections and not a.quick:
-        from benchmark.bench_sparse import OCNN_VENV, setup_ocnn
+        from perf.sparse import OCNN_VENV, setup_ocnn
 
         if not (OCNN_VENV / "bin" / "python").is_file():  # ocnn is not a dependency: its own scratch venv
             setup_ocnn()

@@ -1,6 +1,6 @@
 """Speed of the pure-PyTorch sparse convolution (not a test; prints a report).
 
-Run: ``python -m benchmark.bench_sparse`` (``--quick`` for a short run, ``--threads 1 2`` to
+Run: ``python -m perf.sparse`` (``--quick`` for a short run, ``--threads 1 2`` to
 choose the thread counts; each is measured in the same run).
 
 1. Submanifold 3x3x3 conv, 32 -> 32 channels, forward + backward, on two surface-like rooms
@@ -30,7 +30,6 @@ import os
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
@@ -43,28 +42,7 @@ from models.resnet14 import ResNet14
 from models.sparse import SubmanifoldConv3d, sparse_input, voxelize
 from models.sparse.functional import per_offset_only
 from models.unet import Res16UNet34C
-
-ROOM = (6.0, 5.0, 2.5)
-
-
-def room_points(n: int, g: torch.Generator, furniture: int = 6) -> torch.Tensor:
-    """n points on the surfaces of a 6 x 5 x 2.5 m room and of a few boxes inside it."""
-    boxes = [(torch.zeros(3), torch.tensor(ROOM))]
-    for _ in range(furniture):
-        size = torch.rand(3, generator=g) * torch.tensor([1.5, 1.5, 1.0]) + 0.3
-        lo = torch.rand(3, generator=g) * (torch.tensor(ROOM) - size)
-        lo[2] = 0.0
-        boxes.append((lo, size))
-    area = torch.tensor([float(2 * (s[0] * s[1] + s[1] * s[2] + s[0] * s[2])) for _, s in boxes])
-    which = torch.multinomial(area, n, replacement=True, generator=g)
-    lo = torch.stack([b[0] for b in boxes])[which]
-    size = torch.stack([b[1] for b in boxes])[which]
-    xyz = lo + torch.rand(n, 3, generator=g) * size
-    axis = torch.randint(0, 3, (n,), generator=g)
-    side = torch.randint(0, 2, (n,), generator=g).to(xyz.dtype)
-    rows = torch.arange(n)
-    xyz[rows, axis] = lo[rows, axis] + side * size[rows, axis]
-    return xyz
+from perf.common import best_of, mm_rates, room_points
 
 
 def room_batch(batch_size: int, points: int, voxel_size: float, seed: int = 0) -> SceneBatch:
@@ -73,29 +51,6 @@ def room_batch(batch_size: int, points: int, voxel_size: float, seed: int = 0) -
     return SceneBatch(xyz=xyz, feats=torch.zeros(len(xyz), 0), offsets=torch.arange(batch_size + 1) * points,
                       label=torch.randint(0, 21, (batch_size,), generator=g),
                       sem=torch.zeros(len(xyz), dtype=torch.int64), voxel_size=voxel_size)
-
-
-def best_of(fns: dict, repeats: int) -> dict[str, tuple[float, float]]:
-    """(wall s, CPU s per thread) of the fastest repeat of each callable, repeats interleaved."""
-    for fn in fns.values():
-        fn()  # warm-up: allocator, thread pool, lazy initialisation
-    best = {k: (float("inf"), float("inf")) for k in fns}
-    threads = torch.get_num_threads()
-    for _ in range(repeats):
-        for k, fn in fns.items():
-            w, c = time.perf_counter(), time.process_time()
-            fn()
-            w, c = time.perf_counter() - w, (time.process_time() - c) / threads
-            best[k] = (min(best[k][0], w), min(best[k][1], c))
-    return best
-
-
-def mm_rates(repeats: int) -> dict[str, float]:
-    """GFLOP/s (wall) of a large square fp32 product and of a thin (16k x 32) @ (32 x 32) one."""
-    a, b = torch.randn(2048, 2048), torch.randn(2048, 2048)
-    t, w = torch.randn(16384, 32), torch.randn(32, 32)
-    secs = best_of({"square": lambda: a @ b, "thin": lambda: t @ w}, repeats)
-    return {"square": 2 * 2048**3 / secs["square"][0] / 1e9, "thin": 2 * 16384 * 32 * 32 / secs["thin"][0] / 1e9}
 
 
 def bench_conv(voxel_size: float, repeats: int, dense: bool, points: int = 100_000) -> dict:
@@ -195,7 +150,7 @@ def bench_ocnn(coords: torch.Tensor, repeats: int, threads: int, venv: Path = OC
     method the best (wall s, CPU s per thread)}. Raises :class:`OcnnUnavailable` when that venv or ocnn is missing or fails."""
     python = venv / "bin" / "python"
     if not python.is_file():
-        raise OcnnUnavailable(f"no venv at {venv} (python -m benchmark.bench --setup-ocnn makes one)")
+        raise OcnnUnavailable(f"no venv at {venv} (python -m perf.bench --setup-ocnn makes one)")
     with tempfile.TemporaryDirectory(prefix="bench_ocnn_") as tmp:
         path = Path(tmp) / "coords.npy"
         np.save(path, coords.numpy())

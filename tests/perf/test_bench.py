@@ -1,4 +1,4 @@
-"""`make bench` (benchmark.bench): its result files, and the pieces its numbers rest on."""
+"""`make bench` (perf.bench): its result files, and the pieces its numbers rest on."""
 import csv
 import math
 import os
@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from benchmark.bench import MODELS, Row, compare, parse_wall_time, peak_extra_mib, single, table1_row
+from perf.bench import MODELS, Row, compare, parse_wall_time, peak_extra_mib, single, table1_row
 
 REQUIRED = ["benchmark", "ours", "alternative", "ours_value", "alternative_value", "unit", "speedup"]
 
@@ -63,7 +63,7 @@ def test_peak_extra_mib_sees_a_fresh_allocation():
 def test_quick_bench_writes_complete_finite_results(tmp_path):
     out = tmp_path / "bench"
     env = dict(os.environ, OMP_NUM_THREADS="1")
-    proc = subprocess.run([sys.executable, "-m", "benchmark.bench", "--quick", "--out", str(out),
+    proc = subprocess.run([sys.executable, "-m", "perf.bench", "--quick", "--out", str(out),
                            "--table1-wall", str(tmp_path / "absent.txt")],
                           check=False, capture_output=True, text=True, timeout=600, env=env,
                           cwd=Path(__file__).resolve().parents[2])

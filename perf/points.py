@@ -12,13 +12,12 @@ rate measured here with a large ``torch.mm``. Two counts per model:
 Then kNN (k=20, 16 x 4096), ball query (PointNet++ SA1 settings) and FPS (16384 of 150k points)
 against scipy, brute-force torch and open3d. The machine is shared: compare ratios from one run.
 
-    OMP_NUM_THREADS=2 .venv/bin/python -m benchmark.bench_points [--models pointnet2 dgcnn] [--profile]
+    OMP_NUM_THREADS=2 .venv/bin/python -m perf.points [--models pointnet2 dgcnn] [--profile]
 """
 from __future__ import annotations
 
 import argparse
 import json
-import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -35,35 +34,13 @@ from models.ops.memory import retain_freed_memory
 from models.ops.neighbours import multi_scale_ball_query
 from models.pointnet import PointNet
 from models.pointnet2 import PointNet2
+from perf.common import best_time, matmul_peak, room_cloud
 
-ROOM = (5.5, 5.1, 2.4)  # metres: a typical ScanNet scan's extent (docs/facts.md section 1)
 MODELS: dict[str, tuple[Callable[..., nn.Module], dict]] = {
     "pointnet": (PointNet, {"hidden": [512]}),
     "pointnet2": (PointNet2, {"hidden": [512, 256]}),
     "dgcnn": (DGCNN, {"hidden": [512, 256], "activation": "leaky_relu"}),
 }
-
-
-def best_time(fn: Callable[[], object], repeats: int, warmup: int = 1) -> float:
-    for _ in range(warmup):
-        fn()
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return min(times)
-
-
-def matmul_peak(n: int = 4096, repeats: int = 5) -> float:
-    """fp32 FLOP/s of a large square torch.mm: the machine's attainable matmul rate."""
-    a, b = torch.randn(n, n), torch.randn(n, n)
-    return 2 * n**3 / best_time(lambda: torch.mm(a, b), repeats)
-
-
-def room_cloud(b: int, n: int, seed: int = 0) -> torch.Tensor:
-    g = torch.Generator().manual_seed(seed)
-    return torch.rand(b, n, 3, generator=g) * torch.tensor(ROOM)
 
 
 def random_batch(b: int, n: int, channels: int) -> SceneBatch:
