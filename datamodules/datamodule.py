@@ -99,7 +99,7 @@ class SceneDataset(Dataset):
         return len(self.scene_ids)
 
     def __getitem__(self, item) -> dict:
-        epoch, i, padding = item if isinstance(item, tuple) else (0, item, False)
+        epoch, i, padding = (*item, False)[:3] if isinstance(item, tuple) else (0, item, False)
         sid = self.scene_ids[i]
         # Evaluation draws depend on neither the epoch nor the scene's place in the split: the same
         # scene is the same input every time, and the same as `scenebench classify` builds.

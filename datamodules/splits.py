@@ -1,9 +1,12 @@
-"""Train / val / test splits: the official ScanNet v2 lists, the paper's lists, and ``rooms``.
+"""Train / val / test splits: the official ScanNet v2 lists, the paper's lists, ``rooms`` and ``scans``.
 
 ``paper`` re-splits official train+val *by scan*, so 350 of its 500 val scans are re-scans of a
 space that is also in train (docs/facts.md section 6). ``rooms`` is our leakage-free split: all
 scans of one space (``sceneXXXX`` of ``sceneXXXX_YY``) land on one side, stratified by scene
-type, seeded, for any dataset root.
+type, seeded, for any dataset root. ``scans`` is the paper's protocol for any dataset root: the
+same scans and the same number of val scans per type as ``rooms``, drawn by scan, so re-scans of
+training rooms land in val (the leakage structure of ``paper``); Table 1 on both says how much
+that leakage inflates each row.
 """
 from __future__ import annotations
 
@@ -14,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-SPLIT_NAMES = ("official", "paper", "rooms")
+SPLIT_NAMES = ("official", "paper", "rooms", "scans")
 _LIST_FILES = {"official": "scannetv2_{}.txt", "paper": "paper_{}.txt"}
 _SCENE_ID = re.compile(r"^scene\d{4}_\d{2}$")
 
@@ -80,6 +83,28 @@ def rooms_split(scene_types: dict[str, int], val_fraction: float = 0.3, seed: in
     return {"train": sorted(train), "val": sorted(val), "test": test}
 
 
+def scans_split(scene_types: dict[str, int], val_fraction: float = 0.3, seed: int = 0) -> dict[str, list[str]]:
+    """By-scan split with the val size per scene type of :func:`rooms_split` (same seed and
+    fraction): within each type the labelled scans are shuffled and that many go to val, whatever
+    room they belong to. Scans of unknown type form the test part, as there."""
+    rooms = rooms_split(scene_types, val_fraction=val_fraction, seed=seed)
+    want: dict[int, int] = defaultdict(int)
+    for sid in rooms["val"]:
+        want[scene_types[sid]] += 1
+    by_type: dict[int, list[str]] = defaultdict(list)
+    for sid in sorted(scene_types):
+        if scene_types[sid]:
+            by_type[scene_types[sid]].append(sid)
+    rng = np.random.default_rng([seed, 1])
+    train, val = [], []
+    for t in sorted(by_type):
+        scans = list(by_type[t])
+        rng.shuffle(scans)
+        val += scans[: want[t]]
+        train += scans[want[t]:]
+    return {"train": sorted(train), "val": sorted(val), "test": rooms["test"]}
+
+
 def make_split(split: str, available: dict[str, int], seed: int = 0, val_fraction: float = 0.3,
                strict: bool = True) -> dict[str, list[str]]:
     """Scene ids per part. ``available`` maps every scene id present in the cache to its type.
@@ -89,6 +114,8 @@ def make_split(split: str, available: dict[str, int], seed: int = 0, val_fractio
     """
     if split == "rooms":
         return rooms_split(available, val_fraction=val_fraction, seed=seed)
+    if split == "scans":
+        return scans_split(available, val_fraction=val_fraction, seed=seed)
     if split not in _LIST_FILES:
         raise SplitError(f"unknown split {split!r}; choose one of {', '.join(SPLIT_NAMES)}")
     out = {}

@@ -64,3 +64,19 @@ def test_split_list_cannot_escape_the_data_root(tmp_path):
 def test_unknown_split_name():
     with pytest.raises(SplitError, match="unknown split"):
         make_split("nope", {})
+
+
+def test_scans_split_has_the_rooms_split_sizes_and_leaks_rescans():
+    from collections import Counter
+
+    from datamodules.splits import rooms_split, scans_split, shared_space_count
+
+    types = {f"scene{s:04d}_{r:02d}": (2, 3, 13, 18)[s % 4] for s in range(40) for r in range(3)}
+    types.update({f"scene{900 + s:04d}_00": 0 for s in range(3)})
+    rooms, scans = rooms_split(types, seed=1), scans_split(types, seed=1)
+    assert Counter(types[s] for s in rooms["val"]) == Counter(types[s] for s in scans["val"])
+    assert sorted(scans["train"] + scans["val"]) == sorted(rooms["train"] + rooms["val"])
+    assert scans["test"] == rooms["test"] and not set(scans["train"]) & set(scans["val"])
+    assert shared_space_count(rooms["train"], rooms["val"]) == 0
+    assert shared_space_count(scans["train"], scans["val"]) > len(scans["val"]) // 2, "re-scans of train rooms"
+    assert scans_split(types, seed=1) == scans, "seeded"

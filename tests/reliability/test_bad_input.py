@@ -13,7 +13,8 @@ import torch
 import yaml
 from plyfile import PlyData, PlyElement
 
-from benchmark.cli import configs_dir, main
+from benchmark.cli import main
+from benchmark.config import configs_dir
 from datamodules.batch import collate
 from datamodules.datamodule import SceneDataset
 from datamodules.prepare import cache_path, load_cached, prepare
@@ -101,14 +102,11 @@ def test_stray_files_beside_and_inside_scan_folders(tmp_path):
 
 # --- degenerate clouds through the data path and every model ---------------------------------------------
 def _model_configs():
+    """Each model as the smoke profile resolves it (its cheaper PointNet++ sampling: same layers)."""
+    from benchmark.config import resolve
+
     for path in sorted((configs_dir() / "model").glob("*.yaml")):
-        cfg = yaml.safe_load(path.read_text())
-        smoke = configs_dir() / "profile" / "smoke" / f"{path.stem.split('_')[0]}.yaml"
-        if smoke.is_file():  # the smoke profile's cheaper PointNet++ (same layers)
-            backbone = (yaml.safe_load(smoke.read_text()).get("model") or {}).get("init_args", {}).get("backbone")
-            if backbone:
-                cfg["model"]["init_args"]["backbone"]["init_args"].update(backbone["init_args"])
-        yield path.stem, cfg
+        yield path.stem, resolve("smoke", [f"model/{path.name}"])
 
 
 @pytest.fixture(scope="module")
