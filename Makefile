@@ -43,8 +43,9 @@ test-fast: install  ## the suite without the slow end-to-end tests (minutes)
 data: install  ## write the embedded synthetic ScanNet-format dataset and its cache for PROFILE
 	$(VENV)/bin/scenebench data $(RUN_ARGS)
 
-table1: install  ## Table 1: every method on the validation split (CSV, Markdown, LaTeX)
+table1: install  ## Table 1 on the room-disjoint split and the by-scan protocol, findings, learning curves
 	$(VENV)/bin/scenebench run table1 $(RUN_ARGS) $(JOBS_ARG)
+	$(VENV)/bin/scenebench run table1-by-scan $(RUN_ARGS) $(JOBS_ARG)
 	$(VENV)/bin/scenebench report table1 $(RUN_ARGS)
 
 table2: install  ## Table 2: per-class recall and IoU of the best model

@@ -14,8 +14,9 @@ scikit-learn (docs/facts.md section 10).
 - ``class_histogram_oracle``: normalised histogram of the ground-truth semantic train ids
   (20 bins) over the scan's labelled points (IGNORE points left out) -> Random Forest.
 - ``class_histogram_predicted``: the same with the labels the finished multi-task network
-  (row ``multitask_color``, same MLflow experiment, profile and seed) predicts for every point
-  of every train and val scan (each point takes the label of its voxel) -> Random Forest.
+  (row ``multitask_color``, same MLflow experiment, profile, seed and data; its checkpoint of the
+  best validation segmentation, ``best_seg.ckpt``, where the run has one) predicts for every
+  point of every train and val scan (each point takes the label of its voxel) -> Random Forest.
 - ``class_histogram_oracle_128`` / ``class_histogram_predicted_128``: the same on the first
   128 points of the cached FPS order (``params: {num_points: N}`` changes the count). The
   predicted one needs a segmentation network trained on such clouds: ``params.source_row``
@@ -442,7 +443,8 @@ def _source(spec) -> tuple[Path, dict, dict, bool]:
         run = find_source_run(spec, row)
         if "run_dir" not in run.data.tags:
             raise BaselineError(f"run {run.info.run_id} of row {row!r} has no run_dir tag")
-        ckpt = Path(run.data.tags["run_dir"]) / "best.ckpt"
+        run_dir = Path(run.data.tags["run_dir"])
+        ckpt = run_dir / "best_seg.ckpt" if (run_dir / "best_seg.ckpt").is_file() else run_dir / "best.ckpt"
         kw = _run_data_kwargs(run)
         tags, trusted = {"source_row": row, "source_run_id": run.info.run_id}, True
     if spec.baseline.endswith("_128"):

@@ -23,6 +23,8 @@ from benchmark.tracking import tracking_uri
 from datamodules.datamodule import ScanNetDataModule
 from models.lit import SceneModule
 
+SEGMENTATION_CHECKPOINT = "best_seg"  # <run_dir>/best_seg.ckpt: the epoch of the best val/seg_miou
+
 # Keys that say how or where a run executes, not what it computes: left out of the config hash.
 _RUN_KEYS = ("experiment", "row", "profile", "run_root", "ckpt_path", "config", "seed_everything", "synth", "run_key")
 _TRAINER_RUN_KEYS = ("logger", "callbacks", "default_root_dir", "enable_progress_bar", "devices",
@@ -93,6 +95,11 @@ class SceneCLI(LightningCLI):
             ModelCheckpoint(dirpath=run_dir, filename="best", monitor="val/acc", mode="max", save_last=True,
                             auto_insert_metric_name=False, enable_version_counter=False),
             BestLastTracker(), StepSeeder(seed)]
+        if hasattr(self.model, "seg_metrics"):  # the multi-task net: its best segmentation feeds the
+            # predicted-label histogram, whatever epoch classified best
+            config["callbacks"].append(ModelCheckpoint(
+                dirpath=run_dir, filename=SEGMENTATION_CHECKPOINT, monitor="val/seg_miou", mode="max",
+                auto_insert_metric_name=False, enable_version_counter=False))
         plugins = config.get("plugins") or []
         plugins = list(plugins) if isinstance(plugins, (list, tuple)) else [plugins]
         if not any(isinstance(p, CheckpointIO) for p in plugins):

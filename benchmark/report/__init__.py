@@ -15,10 +15,12 @@ from benchmark import tracking
 from benchmark.dataset import DataRef, data_ref
 from benchmark.errors import UsageError
 from benchmark.experiments import load_experiment, run_specs
-from benchmark.report import figures
+from benchmark.report import curves, figures
+from benchmark.report.findings import findings, protocol_inflation, write_findings
 from benchmark.report.frames import (
     best_model,
     class_removal_frame,
+    convergence,
     finished_runs_by_spec,
     identity,
     is_missing,
@@ -48,15 +50,53 @@ def log_report_run(name: str, profile: str, files: list[Path]) -> None:
                 client.log_artifact(run_id, str(f))
 
 
+BY_SCAN = "table1-by-scan"  # Table 1 on the by-scan split (the paper's protocol), beside the default
+
+
+def profile_note(profile: str) -> str:
+    """What a reader must know before reading a table of this profile."""
+    if profile == "smoke":
+        return ("SMOKE PROFILE: a pipeline check (tiny data, a few epochs), not results; "
+                "use the quick or paper profile for numbers.")
+    return ""
+
+
+def update_findings(profile: str, out_dir: Path, seeds: str | None, data: DataRef | None) -> list[Path]:
+    """findings.{md,csv} from every study with finished runs (each report rewrites them), with the
+    by-scan protocol's inflation of each Table 1 row where both protocols ran."""
+    rooms = table1_frame("table1", profile, seeds, data)
+    scans = table1_frame(BY_SCAN, profile, seeds, data)
+    inflation = protocol_inflation(rooms, scans) if (scans["seeds"] > 0).any() else None
+    return write_findings(findings(profile, seeds, data), out_dir, profile, inflation)
+
+
 def report_table1(name: str, profile: str, out: Path, seeds: str | None = None, data: DataRef | None = None) -> int:
-    df = table1_frame(name, profile, seeds, data)
     out_dir = out / profile
-    caption = (f"Table 1 ({profile} profile): scene-type accuracy and mIoU (%) on the validation split, "
-               f"best epoch (paper protocol); acc_last = last epoch; paper_* = the paper's numbers.")
-    write_table(df, out_dir, "table1", caption)
-    copy_predictions(finished_runs_by_spec(run_specs(name, profile, seeds, identity(profile, data))), out_dir)
-    missing = df[df["seeds"] == 0]["row"].tolist()
-    print(f"wrote {out_dir}/table1.csv, .md, .tex" + (f" (rows without runs: {', '.join(missing)})" if missing else ""))
+    files, missing = [], []
+    for exp, stem, what in ((name, "table1", "the room-disjoint validation split"),
+                            (BY_SCAN, "table1_by_scan", ("the by-scan split (re-scans of training rooms in "
+                                                         "validation: the paper's protocol)"))):
+        df = table1_frame(exp, profile, seeds, data)
+        if exp == BY_SCAN and not (df["seeds"] > 0).any():
+            continue
+        df = convergence(df)
+        caption = (f"Table 1 ({profile} profile): scene-type accuracy and mIoU (%) on {what}, best epoch "
+                   f"(paper protocol); acc_last = last epoch; late_gain = accuracy gained over the last quarter "
+                   f"of the epochs; seg_miou = best validation segmentation mIoU; paper_* = the paper's numbers.")
+        write_table(df, out_dir, stem, caption, note=profile_note(profile))
+        files += [out_dir / f"{stem}.{ext}" for ext in ("csv", "md", "tex")]
+        runs = finished_runs_by_spec(run_specs(exp, profile, seeds, identity(profile, data)))
+        if exp == name:
+            copy_predictions(runs, out_dir)
+            missing = df[df["seeds"] == 0]["row"].tolist()
+        data_curves = curves.curves(runs)
+        if data_curves:
+            files.append(curves.learning_curves_figure(data_curves, out_dir / f"learning_curves{stem[6:]}.png",
+                                                       f"Learning curves, {stem.replace('_', ' ')} ({profile})"))
+    files += update_findings(profile, out_dir, seeds, data)
+    log_report_run(name, profile, files)
+    print(f"wrote {out_dir}/table1.csv, .md, .tex, findings.md, learning curves"
+          + (f" (rows without runs: {', '.join(missing)})" if missing else ""))
     return 0
 
 
@@ -65,8 +105,10 @@ def report_sparsity(name: str, profile: str, out: Path, seeds: str | None = None
     df = study_frame(name, profile, seeds, require=True, data=data)
     df["num_points"] = [("full" if is_missing(v) else int(v)) for v in df["value"]]
     table = df[["method", "input", "num_points", "acc", "miou", "seeds", "run_ids"]]
-    write_table(table, out_dir, "sparsity", f"Accuracy vs number of input points ({profile} profile), best epoch.")
-    files = [out_dir / "sparsity.csv", *figures.sparsity_figures(df, out_dir, profile, data)]
+    write_table(table, out_dir, "sparsity", f"Accuracy vs number of input points ({profile} profile), best epoch.",
+                note=profile_note(profile))
+    files = [out_dir / "sparsity.csv", *figures.sparsity_figures(df, out_dir, profile, data),
+             *update_findings(profile, out_dir, seeds, data)]
     log_report_run(name, profile, files)
     print(f"wrote {out_dir}/sparsity.csv and figures")
     return 0
@@ -76,8 +118,10 @@ def report_crop(name: str, profile: str, out: Path, seeds: str | None = None, da
     out_dir = out / profile
     df = study_frame(name, profile, seeds, require=True, data=data).rename(columns={"value": "crop_ratio"})
     write_table(df[["method", "input", "crop_ratio", "acc", "miou", "seeds", "run_ids"]], out_dir, "crop",
-                f"Accuracy vs crop ratio of the evaluation scenes ({profile} profile); models trained on complete scenes.")
-    log_report_run(name, profile, [out_dir / "crop.csv", figures.crop_figure(df, out_dir, profile)])
+                f"Accuracy vs crop ratio of the evaluation scenes ({profile} profile); models trained on complete scenes.",
+                note=profile_note(profile))
+    log_report_run(name, profile, [out_dir / "crop.csv", figures.crop_figure(df, out_dir, profile),
+                                   *update_findings(profile, out_dir, seeds, data)])
     print(f"wrote {out_dir}/crop.csv and crop_curve.png")
     return 0
 
@@ -93,6 +137,7 @@ def report_class_removal(name: str, profile: str, out: Path, seeds: str | None =
         types = [c for c in res.columns if c not in ("model", "removed_class", "acc_change")]
         mean = res.groupby("removed_class", sort=False)[types].mean().to_numpy(dtype=float)
         print(f"mean absolute recall change: {np.nanmean(np.abs(mean)):.2f} pp")
+    files += update_findings(profile, out_dir, seeds, data)
     log_report_run(name, profile, files)
     print(f"wrote {out_dir}/class_removal.csv and class_removal.png")
     return 0
@@ -104,7 +149,8 @@ def report_table2(name: str, profile: str, out: Path, seeds: str | None = None, 
     write_table(table2_frame(r), out_dir, "table2",
                 f"Table 2 ({profile} profile): per-class recall and IoU of the best Table 1 model, {r['method']} "
                 f"({r['input']}, accuracy {r['acc']:.1f} %), on the evaluation split (official ScanNet protocol), "
-                f"beside the paper's test-set recall (its multi-task network).", floatfmt=".3f")
+                f"beside the paper's test-set recall (its multi-task network).", floatfmt=".3f",
+                note=profile_note(profile))
     files = [out_dir / "table2.csv"]
     text = copy_text_artifact(r["run_ids"].split()[0], "submission.txt", out_dir / "table2_submission.txt")
     if text is not None:

@@ -67,6 +67,24 @@ def table1_frame(name: str, profile: str, seeds: str | None = None, data: DataRe
     return pd.DataFrame(rows)
 
 
+def convergence(df: pd.DataFrame) -> pd.DataFrame:
+    """Table 1's frame with ``late_gain`` (pp the row still gained over the last quarter of its
+    epochs, mean over seeds; benchmark.report.curves) and ``seg_miou`` (the multi-task net's best
+    validation segmentation mIoU, %)."""
+    from benchmark.report.curves import history, late_gain
+
+    gains, seg = [], []
+    for ids in df["run_ids"]:
+        runs = ids.split()
+        g = [late_gain(history(r, "val/acc")) for r in runs]
+        gains.append(float(np.nanmean(g)) if any(np.isfinite(g)) else np.nan)
+        s = [history(r, "val/seg_miou").max() for r in runs]
+        s = [x for x in s if np.isfinite(x)]
+        seg.append(100 * float(np.mean(s)) if s else np.nan)
+    out = df.assign(late_gain=gains, seg_miou=seg)
+    return out[[c for c in out.columns if c != "run_ids"] + ["run_ids"]]
+
+
 def is_missing(v) -> bool:
     """None or NaN: the "all points" value of a study, as pandas hands it back."""
     return v is None or (isinstance(v, float) and np.isnan(v))

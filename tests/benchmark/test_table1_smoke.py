@@ -42,8 +42,17 @@ def test_table1_smoke_end_to_end_then_nothing_to_train(smoke_table1):
     for row in df["row"]:
         pred = pd.read_csv(out / "predictions" / f"{row}.csv")
         assert list(pred.columns[:3]) == ["scene_id", "target", "prediction"] and len(pred) > 0
-    assert (out / "table1.md").read_text().count("\n") >= 14
+    md = (out / "table1.md").read_text()
+    assert md.count("\n") >= 14 and "SMOKE PROFILE" in md and "pipeline check" in md, "smoke is not results"
     assert "\\begin{tabular}" in (out / "table1.tex").read_text()
+    assert {"late_gain", "seg_miou"} <= set(df.columns) and df["seg_miou"].notna().sum() == 1, "multi-task only"
+    assert (out / "learning_curves.png").stat().st_size > 0
+    findings = pd.read_csv(out / "findings.csv")
+    assert list(findings["claim"]) == [f"C{i}" for i in range(1, 12)]
+    assert set(findings["verdict"]) <= {"holds", "does not hold", "inconclusive", "not run"}
+    assert (findings.set_index("claim").loc[["C8", "C9", "C10", "C11"], "verdict"] == "not run").all()
+    ran = findings.set_index("claim").loc[["C1", "C2", "C3", "C4", "C5", "C6", "C7"]]
+    assert (ran["verdict"] != "not run").all() and (ran["ci_low"] <= ran["d"]).all() and (ran["d"] <= ran["ci_high"]).all()
     tables = {p.name: p.read_bytes() for p in out.glob("table1.*")}
 
     second = run_cli(["run", "table1", "--profile", "smoke"], tmp_path, store)
@@ -51,6 +60,13 @@ def test_table1_smoke_end_to_end_then_nothing_to_train(smoke_table1):
     assert "training" not in second.stdout and "baseline " not in second.stdout, "all runs found finished"
     assert run_cli(["report", "table1", "--profile", "smoke"], tmp_path, store).returncode == 0
     assert {p.name: p.read_bytes() for p in out.glob("table1.*")} == tables
+
+    by_scan = run_cli(["run", "table1-by-scan", "--profile", "smoke"], tmp_path, store, timeout=1800)
+    assert by_scan.returncode == 0, by_scan.stdout[-2000:] + by_scan.stderr[-3000:]
+    assert run_cli(["report", "table1", "--profile", "smoke"], tmp_path, store).returncode == 0
+    scans = pd.read_csv(out / "table1_by_scan.csv").set_index("row")
+    assert scans.loc[["colour_hist", "pointnet_xyz"], "seeds"].tolist() == [1, 1]
+    assert "by-scan split inflates" in (out / "findings.md").read_text()
 
 
 def _report_runs(store, experiment: str) -> int:
@@ -86,6 +102,7 @@ def test_every_study_runs_and_reports_from_the_table1_store(smoke_table1):
         for f in files:
             assert (out / f).stat().st_size > 0, f
         assert _report_runs(store, name) == 1, f"{name}: figures and tables logged to one MLflow report run"
+    assert (out / "findings.md").stat().st_size > 0, "every study's report rewrites the findings"
 
     crop = pd.read_csv(out / "crop.csv")
     assert sorted(crop["crop_ratio"].unique()) == [0.5, 1.0] and crop["acc"].between(0, 100).all()

@@ -1,0 +1,276 @@
+"""The paper's qualitative claims, checked on our runs: one line per claim with its evidence in the
+paper, our numbers with their uncertainty and a verdict.
+
+Uncertainty has two sources, both reported: the seeds (mean and standard deviation of each row's
+accuracy over its runs) and the evaluation scans (a paired bootstrap: the evaluation scans are
+resampled with replacement, the same draw for every row, and each row's accuracy is the mean
+over its seeds of the per-scan correctness on the draw). A claim is a statement about a number
+``d`` (a difference of accuracies, in points) against a threshold; its verdict:
+
+- **holds**: the 95 % bootstrap interval of ``d`` lies on the claim's side of the threshold;
+- **does not hold**: the interval lies on the other side;
+- **inconclusive**: the interval straddles the threshold;
+- **not run**: a study the claim needs has no finished runs.
+
+C9 needs the 128-point class-histogram baselines, which no packaged experiment trains yet: it
+reads "not run" until one does.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from benchmark.dataset import DataRef
+from benchmark.report.frames import finished_runs_by_spec, identity, is_missing, run_predictions, study_frame
+
+BOOTSTRAP = 2000
+LEVEL = 0.95
+
+
+@dataclass
+class Claim:
+    id: str
+    statement: str
+    evidence: str  # where the paper shows it
+    threshold: str  # the test, in words
+    needs: tuple[str, ...]  # experiments
+    verdict: str = "not run"
+    estimate: float = np.nan
+    low: float = np.nan
+    high: float = np.nan
+    ours: str = ""
+
+
+CLAIMS = [
+    Claim("C1", "The multi-task net is the best row of Table 1.",
+          "Table 1: multi-task 90.3 %, next best PointNet++ xyz 87.8 %.",
+          "d = acc(multi-task) - max acc(every other row) > 0", ("table1",)),
+    Claim("C2", "Multi-task beats ResNet14 with colour (same encoder and input).",
+          "Table 1: 90.3 vs 87.4 %.", "d = acc(multi-task) - acc(ResNet14 colour) > 0", ("table1",)),
+    Claim("C3", "PointNet++ and ResNet14 beat PointNet and DGCNN (locality matters).",
+          "Table 1: 83.6-87.8 vs 57.4-77.2 %.",
+          "d = mean acc(PointNet++, ResNet14 rows) - mean acc(PointNet, DGCNN rows) > 0", ("table1",)),
+    Claim("C4", "Colour helps PointNet.", "Table 1: 70.8 vs 57.4 %.",
+          "d = acc(PointNet colour) - acc(PointNet xyz) > 0", ("table1",)),
+    Claim("C5", "Colour changes PointNet++ and ResNet14 by only a few points.",
+          "Table 1: -3.0 (PointNet++), +3.8 (ResNet14).",
+          "d = max |acc(colour) - acc(xyz)| over the two < 5", ("table1",)),
+    Claim("C6", "The predicted class histogram comes close to the oracle one.",
+          "Table 1: 82.8 vs 85.0 %.", "d = acc(oracle histogram) - acc(predicted histogram) < 5", ("table1",)),
+    Claim("C7", "The oracle class histogram beats the colour histogram by far.",
+          "Table 1: 85.0 vs 57.1 %.", "d = acc(oracle histogram) - acc(colour histogram) > 15", ("table1",)),
+    Claim("C8", "Accuracy saturates between 512 and 1024 points and stays high at 128.",
+          "Sparsity figure: PointNet++ 84.4 / 87.0 / 87.8 % at 512 / 1024 / 4096, 79.6 % at 128.",
+          "d = max over models of max(acc(>= 1024) - acc(512), acc(largest) - acc(128) - 10) < 3",
+          ("sparsity-curve",)),
+    Claim("C9", "At 128 points the predicted class histogram collapses while the oracle holds.",
+          "Section 'Geometry or semantics?': 42 % (predicted) vs 81 % (oracle) at 128 points.",
+          "d = acc(oracle, 128) - acc(predicted, 128) > 20", ("class-histograms-128",)),
+    Claim("C10", "Cropping to ratio 0.5 costs much more than cropping to 0.8.",
+          "Completeness figure: < 58 % at 0.5, < 5 pp loss at 0.8.",
+          "d = mean over models of loss(0.5) - loss(0.8) > 10 (loss = acc(1.0) - acc(r))", ("crop-curve",)),
+    Claim("C11", "Removing any one object class changes recall by a few points on average.",
+          "Class-removal figure: about 2 pp on average.",
+          "d = mean |recall change| over removed classes, scene types and models < 5", ("class-removal",)),
+]
+
+
+# --- per-scan correctness and the paired bootstrap ---------------------------------------------
+def correctness(runs: list) -> pd.Series:
+    """scene id -> mean over the runs (seeds) of 1 if the run's best-epoch prediction is right."""
+    cols = []
+    for run in runs:
+        p = run_predictions(run.info.run_id)
+        p = p[p["target"] > 0]
+        cols.append(pd.Series((p["prediction"] == p["target"]).astype(float).values, index=p["scene_id"]))
+    return pd.concat(cols, axis=1).mean(axis=1)
+
+
+def _draws(n: int, seed: int = 0) -> np.ndarray:
+    return np.random.default_rng(seed).integers(0, n, (BOOTSTRAP, n))
+
+
+def bootstrap(table: pd.DataFrame, stat) -> tuple[float, float, float]:
+    """(estimate, low, high) of ``stat(mean accuracy per column, in %)`` on the scans of ``table``
+    (rows: scans, columns: rows of the table) and on its bootstrap resamples."""
+    table = table.dropna()
+    x = table.to_numpy(dtype=float)
+    point = float(stat(dict(zip(table.columns, 100 * x.mean(0)))))
+    idx = _draws(len(x))
+    means = 100 * x[idx].mean(1)  # (B, columns)
+    stats = np.array([stat(dict(zip(table.columns, m))) for m in means], dtype=float)
+    lo, hi = np.quantile(stats, [(1 - LEVEL) / 2, (1 + LEVEL) / 2])
+    return point, float(lo), float(hi)
+
+
+def verdict(low: float, high: float, threshold: float, above: bool) -> str:
+    if above:
+        return "holds" if low > threshold else "does not hold" if high < threshold else "inconclusive"
+    return "holds" if high < threshold else "does not hold" if low > threshold else "inconclusive"
+
+
+def _seed_text(name: str, runs: list, key: str = "best/acc") -> str:
+    acc = np.array([100 * r.data.metrics.get(key, np.nan) for r in runs])
+    if len(acc) > 1:
+        return f"{name} {np.nanmean(acc):.1f} ± {np.nanstd(acc, ddof=1):.1f} ({len(acc)} seeds)"
+    return f"{name} {acc[0]:.1f} (1 seed)" if len(acc) else f"{name} -"
+
+
+# --- the claims ------------------------------------------------------------------------------------
+def _table1(claims: dict[str, Claim], runs: dict[str, list]) -> None:
+    have = {r: correctness(rs) for r, rs in runs.items() if rs}
+    table = pd.DataFrame(have)
+    others = [r for r in have if r != "multitask_color"]
+
+    def check(cid, rows, stat, threshold, above):
+        c = claims[cid]
+        if not all(r in have for r in rows):
+            c.verdict = "not run"
+            c.ours = "missing rows: " + ", ".join(r for r in rows if r not in have)
+            return
+        c.estimate, c.low, c.high = bootstrap(table[list(rows)], stat)
+        c.verdict = verdict(c.low, c.high, threshold, above)
+        c.ours = "; ".join(_seed_text(r, runs[r]) for r in rows)
+
+    check("C1", ["multitask_color", *others], lambda a: a["multitask_color"] - max(a[r] for r in others), 0, True)
+    check("C2", ["multitask_color", "resnet14_color"], lambda a: a["multitask_color"] - a["resnet14_color"], 0, True)
+    local, other = ["pointnet2_xyz", "pointnet2_color", "resnet14_xyz", "resnet14_color"], \
+        ["pointnet_xyz", "pointnet_color", "dgcnn_xyz", "dgcnn_color"]
+    check("C3", local + other, lambda a: np.mean([a[r] for r in local]) - np.mean([a[r] for r in other]), 0, True)
+    check("C4", ["pointnet_color", "pointnet_xyz"], lambda a: a["pointnet_color"] - a["pointnet_xyz"], 0, True)
+    check("C5", ["pointnet2_xyz", "pointnet2_color", "resnet14_xyz", "resnet14_color"],
+          lambda a: max(abs(a["pointnet2_color"] - a["pointnet2_xyz"]), abs(a["resnet14_color"] - a["resnet14_xyz"])),
+          5, False)
+    check("C6", ["class_hist_oracle", "class_hist_pred"], lambda a: a["class_hist_oracle"] - a["class_hist_pred"],
+          5, False)
+    check("C7", ["class_hist_oracle", "colour_hist"], lambda a: a["class_hist_oracle"] - a["colour_hist"], 15, True)
+
+
+def _by_value(name: str, profile: str, seeds, data) -> dict[tuple[str, object], list]:
+    """(model row, value) -> its finished runs, for a study experiment."""
+    from benchmark.experiments import run_specs
+
+    specs = run_specs(name, profile, seeds, identity(profile, data))
+    found = finished_runs_by_spec(specs)
+    out: dict = {}
+    for s in specs:
+        for r in found.get(s.row, []):
+            if r.data.tags.get("seed") == str(s.seed):
+                v = s.params.get("value")
+                out.setdefault((s.params.get("base_row", s.row), None if is_missing(v) else v), []).append(r)
+    return out
+
+
+def _sparsity(c: Claim, profile: str, seeds, data) -> None:
+    runs = _by_value("sparsity-curve", profile, seeds, data)
+    if not runs:
+        return
+    counts = sorted({v for _, v in runs if v is not None})
+    if 128 not in counts or 512 not in counts or not any(v >= 1024 for v in counts):
+        c.verdict, c.ours = "not run", f"point counts {counts}: need 128, 512 and at least 1024"
+        return
+    models = sorted({m for m, _ in runs})
+    table = pd.DataFrame({f"{m}@{v}": correctness(rs) for (m, v), rs in runs.items() if v is not None})
+    big = [v for v in counts if v >= 1024]
+
+    def stat(a):
+        worst = []
+        for m in models:
+            if f"{m}@512" not in a or f"{m}@128" not in a:
+                continue
+            top = max(a[f"{m}@{v}"] for v in big if f"{m}@{v}" in a)
+            worst.append(max(top - a[f"{m}@512"], a[f"{m}@{max(big)}"] - a[f"{m}@128"] - 10))
+        return max(worst)
+
+    c.estimate, c.low, c.high = bootstrap(table, stat)
+    c.verdict = verdict(c.low, c.high, 3, False)
+    c.ours = "; ".join(f"{m}: " + ", ".join(f"{v}: {100 * correctness(runs[(m, v)]).mean():.1f}"
+                                            for v in counts if (m, v) in runs) for m in models)
+
+
+def _crop(c: Claim, profile: str, seeds, data) -> None:
+    runs = _by_value("crop-curve", profile, seeds, data)
+    models = sorted({m for m, v in runs if v == 1.0 and (m, 0.5) in runs and (m, 0.8) in runs})
+    if not models:
+        return
+    table = pd.DataFrame({f"{m}@{v}": correctness(runs[(m, v)]) for m in models for v in (1.0, 0.8, 0.5)})
+    c.estimate, c.low, c.high = bootstrap(table, lambda a: np.mean(
+        [(a[f"{m}@1.0"] - a[f"{m}@0.5"]) - (a[f"{m}@1.0"] - a[f"{m}@0.8"]) for m in models]))
+    c.verdict = verdict(c.low, c.high, 10, True)
+    c.ours = "; ".join(f"{m}: " + ", ".join(f"{v}: {100 * correctness(runs[(m, v)]).mean():.1f}"
+                                            for v in (1.0, 0.8, 0.5)) for m in models)
+
+
+def _class_removal(c: Claim, profile: str, seeds, data) -> None:
+    from benchmark.report.frames import class_removal_frame
+
+    df = study_frame("class-removal", profile, seeds, data=data)
+    if df.empty:
+        return
+    res = class_removal_frame(df)
+    types = [k for k in res.columns if k not in ("model", "removed_class", "acc_change")]
+    if res.empty or not types:
+        return
+    changes = np.abs(res[types].to_numpy(dtype=float))
+    # bootstrap over the (model, removed class) evaluations: the recall changes are per-class means
+    # over scans, so their spread is what the data gives here
+    rows = changes[np.isfinite(changes).any(1)]
+    means = np.array([np.nanmean(rows[i]) for i in _draws(len(rows))])
+    c.estimate = float(np.nanmean(rows))
+    c.low, c.high = (float(x) for x in np.quantile(means, [(1 - LEVEL) / 2, (1 + LEVEL) / 2]))
+    c.verdict = verdict(c.low, c.high, 5, False)
+    c.ours = (f"{len(res)} evaluations ({res['model'].nunique()} models x {res['removed_class'].nunique()} classes); "
+              f"mean |acc change| {res['acc_change'].abs().mean():.2f} pp")
+
+
+def findings(profile: str, seeds: str | None = None, data: DataRef | None = None) -> pd.DataFrame:
+    """One line per claim (module docstring), from every study that has finished runs."""
+    from benchmark.experiments import run_specs
+
+    claims = {c.id: Claim(**{k: getattr(c, k) for k in ("id", "statement", "evidence", "threshold", "needs")})
+              for c in CLAIMS}
+    runs = finished_runs_by_spec(run_specs("table1", profile, seeds, identity(profile, data)))
+    if runs:
+        _table1(claims, runs)
+    _sparsity(claims["C8"], profile, seeds, data)
+    _crop(claims["C10"], profile, seeds, data)
+    _class_removal(claims["C11"], profile, seeds, data)
+    return pd.DataFrame([{"claim": c.id, "statement": c.statement, "paper": c.evidence, "test": c.threshold,
+                          "ours": c.ours, "d": c.estimate, "ci_low": c.low, "ci_high": c.high,
+                          "verdict": c.verdict} for c in claims.values()])
+
+
+def protocol_inflation(rooms: pd.DataFrame, scans: pd.DataFrame) -> pd.DataFrame:
+    """Per Table 1 row: accuracy on the room-disjoint split, on the by-scan split, and the difference
+    (frames of :func:`benchmark.report.frames.table1_frame`)."""
+    both = rooms[["row", "method", "input", "acc", "acc_std"]].merge(
+        scans[["row", "acc", "acc_std"]], on="row", suffixes=("_rooms", "_scans"))
+    both["inflation"] = both["acc_scans"] - both["acc_rooms"]
+    return both
+
+
+def write_findings(df: pd.DataFrame, out_dir: Path, profile: str, inflation: pd.DataFrame | None = None) -> list[Path]:
+    from benchmark.report.tables import atomic_write_text
+
+    atomic_write_text(out_dir / "findings.csv", df.to_csv(index=False, float_format="%.2f"))
+    held = int((df["verdict"] == "holds").sum())
+    lines = [f"# Findings ({profile} profile): {held} of {len(df)} claims of the paper hold", "",
+             ("d: the claim's number in percentage points (module docstring of benchmark/report/findings.py); "
+              f"[low, high]: {int(LEVEL * 100)} % paired bootstrap interval over the evaluation scans "
+              f"({BOOTSTRAP} resamples); ours: accuracy per row, mean ± std over seeds."), ""]
+    for _, r in df.iterrows():
+        ci = "-" if not np.isfinite(r["d"]) else f"{r['d']:.1f} [{r['ci_low']:.1f}, {r['ci_high']:.1f}]"
+        lines += [f"## {r['claim']}: {r['verdict']}", "", f"- claim: {r['statement']}", f"- paper: {r['paper']}",
+                  f"- test: {r['test']}", f"- d: {ci}", f"- ours: {r['ours'] or '-'}", ""]
+    if inflation is not None and not inflation.empty:
+        from benchmark.report.tables import _shown
+
+        lines += ["## Protocol: how much the by-scan split inflates each row", "",
+                  ("acc on the by-scan split (re-scans of training rooms in validation, the paper's protocol) "
+                   "minus acc on the room-disjoint split, same scans, same settings."), "",
+                  _shown(inflation).to_markdown(index=False, floatfmt=".1f", missingval="-"), ""]
+    atomic_write_text(out_dir / "findings.md", "\n".join(lines) + "\n")
+    return [out_dir / "findings.csv", out_dir / "findings.md"]
