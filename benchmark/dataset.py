@@ -59,9 +59,16 @@ def ensure_data(profile: str, data: str = "synthetic", scannet_root: str | None 
     return DataRef(data, root)
 
 
+def complete_marker(synth: dict, version: int) -> str:
+    """What ``scans/.complete`` holds once a synthetic set of these settings is fully written."""
+    return f"{synth.get('scans')} {synth.get('seed', 0)} {synth.get('scale', 1.0)} v{version}"
+
+
 def _ensure_synthetic(root: Path, s: dict, workers: int) -> None:
+    from datamodules.synthetic import GENERATOR_VERSION
+
     done = root / "scans" / ".complete"
-    want = f"{s.get('scans')} {s.get('seed', 0)} {s.get('scale', 1.0)}"
+    want = complete_marker(s, GENERATOR_VERSION)
 
     def stale() -> bool:
         return not done.exists() or done.read_text() != want

@@ -38,9 +38,12 @@ the ceiling, wall tops above a per-wall height, missing wall stretches, round ho
 unscanned part of the room, a smooth density field), leaves some objects and patches
 unannotated (NYU40 0), adds depth noise with a heavy tail and stray points, and colours the
 points: per-class palettes with per-object variation, shading under the room's light, uneven
-illumination, exposure and white balance. Wall and floor colours are drawn per space from
-palettes shared by all types, with a tendency to the type's usual material (tiles in
-bathrooms, carpet in offices, wood in bedrooms, concrete in storage). About 10k-150k points
+illumination, exposure and white balance. Wall and floor colours are drawn per space, most of
+the time from the finishes of the room's function and otherwise from generic palettes
+(``furniture.FINISHES``: tiled bathrooms and kitchens, carpeted offices and conference rooms,
+wooden floors at home, wood-panelled and dark-floored libraries, painted classrooms on lino,
+rubber gym floors, stone lobbies, concrete storage); the finishes share colours across types,
+so colour is evidence for a type, never proof. About 10k-150k points
 per scan at ``scale`` 1 (more surface, more points; 68k on average); ``scale`` multiplies the
 count and changes nothing else about the scan. Points are written in a frame turned by a
 random yaw and shifted; the ``axisAlignment`` line maps them back to the aligned room (floor
@@ -63,6 +66,9 @@ from ..scannet import NUM_SCENE_TYPES, SCENE_TYPES, Scan, nyu40_to_train, write_
 from .scenes import FREQUENCY, build
 from .sensor import capture
 
+# Bumped whenever the same (seed, scans, scale) would give other scans, so that a dataset written
+# by an older generator is rewritten (benchmark.dataset compares it with the .complete marker).
+GENERATOR_VERSION = 2  # 2: finishes by room function
 SPACE_SIZES = (1, 2, 3)
 SPACE_SIZE_P = (0.3, 0.45, 0.25)
 

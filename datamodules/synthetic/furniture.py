@@ -29,6 +29,8 @@ _RGB: dict[str, tuple[float, float, float]] = {
     "olive": (0.5, 0.5, 0.3), "brown": (0.45, 0.32, 0.24), "orange": (0.85, 0.5, 0.2),
     "yellow": (0.88, 0.78, 0.35), "steel": (0.68, 0.69, 0.71), "teal": (0.2, 0.5, 0.5),
     "purple": (0.45, 0.3, 0.5), "pink": (0.85, 0.6, 0.65), "glass": (0.72, 0.8, 0.86),
+    "terracotta": (0.72, 0.42, 0.3), "lightgreen": (0.65, 0.8, 0.6), "cream": (0.93, 0.89, 0.76),
+    "sand": (0.8, 0.72, 0.55),
 }
 PALETTES: dict[str, tuple[str, ...]] = {
     "wall": ("white", "white", "offwhite", "offwhite", "beige", "lightgrey", "lightblue", "yellow", "pink",
@@ -50,7 +52,42 @@ PALETTES: dict[str, tuple[str, ...]] = {
     "counter": ("white", "lightgrey", "darkgrey", "black", "beige", "lightwood", "wood"),
     "curtain": ("white", "beige", "offwhite", "blue", "red", "green", "grey", "brown", "yellow", "purple"),
     "any": tuple(_RGB),
+    # finishes (FINISHES): the materials buildings use by room function; they overlap on purpose
+    "bath_tile": ("white", "white", "offwhite", "lightblue", "lightgrey", "beige", "teal"),
+    "kitchen_floor": ("terracotta", "lightgrey", "beige", "white", "grey", "lightwood", "darkgrey"),
+    "kitchen_wall": ("white", "offwhite", "cream", "yellow", "lightgreen"),
+    "utility_tile": ("lightgrey", "grey", "white", "beige"),
+    "warm_paint": ("offwhite", "cream", "beige", "pink", "lightblue", "yellow", "sand"),
+    "home_floor": ("lightwood", "wood", "darkwood", "beige", "brown", "sand"),
+    "office_carpet": ("grey", "darkgrey", "blue", "navy", "teal", "lightgrey"),
+    "office_paint": ("white", "offwhite", "lightgrey", "lightgrey"),
+    "school_paint": ("yellow", "lightgreen", "lightblue", "cream", "offwhite"),
+    "lino": ("lightgrey", "beige", "green", "blue", "sand", "grey"),
+    "library_floor": ("darkwood", "wood", "red", "green", "brown", "navy"),
+    "library_wall": ("cream", "darkwood", "green", "red", "beige", "offwhite"),
+    "rubber": ("black", "darkgrey", "blue", "red", "grey"),
+    "stone": ("lightgrey", "beige", "white", "darkgrey", "sand"),
+    "game_wall": ("red", "navy", "purple", "darkgrey", "yellow", "green", "orange"),
 }
+
+# Per recipe: (floor palette, wall palette) it tends to use. Materials go with room function as
+# buildings are furnished (tiled bathrooms and kitchens, carpeted offices and bedrooms, wooden
+# libraries, painted classrooms, rubber gym floors), but never always: shell() takes them most of
+# the time and the generic palettes otherwise, the palettes share colours across types, and each
+# space draws its own shade. Colour therefore says something about the type, not everything.
+FINISHES: dict[str, tuple[str, str]] = {
+    "apartment": ("home_floor", "warm_paint"), "bathroom": ("bath_tile", "bath_tile"),
+    "bedroom": ("home_floor", "warm_paint"), "library": ("library_floor", "library_wall"),
+    "classroom": ("lino", "school_paint"), "closet": ("carpet", "warm_paint"),
+    "computer_cluster": ("office_carpet", "office_paint"), "conference_room": ("office_carpet", "office_paint"),
+    "copy_room": ("lino", "office_paint"), "dining_room": ("timber", "warm_paint"),
+    "game_room": ("carpet", "game_wall"), "gym": ("rubber", "wall"), "hallway": ("lino", "office_paint"),
+    "kitchen": ("kitchen_floor", "kitchen_wall"), "laundry_room": ("utility_tile", "utility_tile"),
+    "living_room": ("home_floor", "warm_paint"), "lobby": ("stone", "wall"),
+    "office": ("office_carpet", "office_paint"), "stairs": ("concrete", "wall"),
+    "storage": ("concrete", "concrete"), "misc": ("floor", "wall"),
+}
+FINISH_P = (0.75, 0.65)  # how often a space takes its type's floor / wall finish
 
 
 class Ctx:
@@ -101,11 +138,11 @@ class Ctx:
 
 # --- the shell ------------------------------------------------------------------------------
 def shell(ctx: Ctx, floor: str = "floor", wall: str = "wall") -> None:
-    """Walls, floor and ceiling. ``floor``/``wall``: the palette this type tends to use (some
-    of the time: materials go with room function, but no colour is unique to a type)."""
+    """Walls, floor and ceiling. ``floor``/``wall``: the palettes this type tends to use
+    (FINISHES; some of the time: materials go with room function, no colour is unique to a type)."""
     room, s = ctx.room, ctx.s
-    wall_colour = ctx.colour(wall if ctx.chance(0.5) else "wall", 0.03)
-    floor_colour = ctx.colour(floor if ctx.chance(0.7) else "floor", 0.03)
+    wall_colour = ctx.colour(wall if ctx.chance(FINISH_P[1]) else "wall", 0.03)
+    floor_colour = ctx.colour(floor if ctx.chance(FINISH_P[0]) else "floor", 0.03)
     obj = s.new_obj()
     for i, w in enumerate(room.walls):
         o = np.array([w.p0[0], w.p0[1], 0.0])

@@ -22,8 +22,10 @@ FREQUENCY: dict[int, float] = {
 
 
 # --- room and building blocks --------------------------------------------------------------
-def start(rng, srng, w, d, h, *, l_shape=0.0, doors=(1, 1), windows=(0, 1), curtains=0.3, blinds=0.15,
-          door_width=None, notch=None, floor="floor", wall="wall") -> Ctx:
+def start(rng, srng, kind: str, w, d, h, *, l_shape=0.0, doors=(1, 1), windows=(0, 1), curtains=0.3,
+          blinds=0.15, door_width=None, notch=None) -> Ctx:
+    """The room of a recipe: footprint, height, shell in the finishes of its ``kind``
+    (furniture.FINISHES), doors and windows."""
     W, D = float(rng.uniform(*w)), float(rng.uniform(*d))
     if rng.random() < 0.5 and notch is None:  # a given notch fixes the orientation
         W, D = D, W
@@ -35,7 +37,7 @@ def start(rng, srng, w, d, h, *, l_shape=0.0, doors=(1, 1), windows=(0, 1), curt
         y0 = D - ny if top else 0.0
         notch = (x0, y0, x0 + nx, y0 + ny)
     ctx = Ctx(Room(W, D, H, notch), rng, srng)
-    f.shell(ctx, floor, wall)
+    f.shell(ctx, *f.FINISHES[kind])
     for _ in range(int(rng.integers(doors[0], doors[1] + 1))):
         f.door(ctx, width=door_width)
     for _ in range(int(rng.integers(windows[0], windows[1] + 1))):
@@ -289,8 +291,8 @@ def bath_core(ctx: Ctx, region=None):
 
 # --- the 21 recipes ------------------------------------------------------------------------
 def apartment(rng, srng):
-    ctx = start(rng, srng, (5.5, 10.0), (4.5, 8.0), (2.4, 2.8), l_shape=0.5, doors=(2, 3), windows=(1, 3),
-                curtains=0.5, floor="timber")
+    ctx = start(rng, srng, "apartment", (5.5, 10.0), (4.5, 8.0), (2.4, 2.8), l_shape=0.5, doors=(2, 3), windows=(1, 3),
+                curtains=0.5)
     room = ctx.room
     long_x = room.W >= room.D
     parts = ["bed", "living"]
@@ -313,8 +315,7 @@ def apartment(rng, srng):
 
 
 def bathroom(rng, srng):
-    ctx = start(rng, srng, (1.5, 3.0), (1.8, 3.6), (2.3, 2.7), l_shape=0.1, windows=(0, 1), curtains=0.2,
-                floor="tile", wall="tile")
+    ctx = start(rng, srng, "bathroom", (1.5, 3.0), (1.8, 3.6), (2.3, 2.7), l_shape=0.1, windows=(0, 1), curtains=0.2)
     bath_core(ctx)
     if ctx.chance(0.25):
         cabinets_along(ctx, 1, h=(0.8, 2.0), w=(0.4, 0.8), d=(0.3, 0.45))
@@ -329,16 +330,15 @@ def bathroom(rng, srng):
 
 
 def bedroom(rng, srng):
-    ctx = start(rng, srng, (2.8, 5.0), (3.0, 5.5), (2.4, 2.8), l_shape=0.15, doors=(1, 2), windows=(1, 2),
-                curtains=0.6, floor="timber")
+    ctx = start(rng, srng, "bedroom", (2.8, 5.0), (3.0, 5.5), (2.4, 2.8), l_shape=0.15, doors=(1, 2), windows=(1, 2),
+                curtains=0.6)
     bedroom_core(ctx)
     hangings(ctx, (0, 2))
     return ctx
 
 
 def library(rng, srng):
-    ctx = start(rng, srng, (6.0, 12.0), (5.0, 10.0), (2.6, 3.5), l_shape=0.3, doors=(1, 3), windows=(1, 3),
-                floor="carpet")
+    ctx = start(rng, srng, "library", (6.0, 12.0), (5.0, 10.0), (2.6, 3.5), l_shape=0.3, doors=(1, 3), windows=(1, 3))
     room = ctx.room
     store = ctx.chance(0.3)
     sh = (1.0, 1.5) if store else (1.5, 2.2)
@@ -377,8 +377,7 @@ def library(rng, srng):
 
 
 def classroom(rng, srng):
-    ctx = start(rng, srng, (6.0, 10.0), (5.5, 9.0), (2.7, 3.3), doors=(1, 2), windows=(1, 4), blinds=0.4,
-                floor="carpet")
+    ctx = start(rng, srng, "classroom", (6.0, 10.0), (5.5, 9.0), (2.7, 3.3), doors=(1, 2), windows=(1, 4), blinds=0.4)
     room = ctx.room
     front = int(rng.integers(4))  # the class faces this wall
     if ctx.chance(0.9):
@@ -418,7 +417,7 @@ def classroom(rng, srng):
 
 
 def closet(rng, srng):
-    ctx = start(rng, srng, (0.9, 2.4), (1.0, 2.8), (2.3, 2.7), windows=(0, 0), floor="carpet")
+    ctx = start(rng, srng, "closet", (0.9, 2.4), (1.0, 2.8), (2.3, 2.7), windows=(0, 0))
     for _ in range(ctx.n(1, 3)):
         kind = rng.choice(3, p=(0.45, 0.3, 0.25))
         w = ctx.u(0.6, 1.8)
@@ -445,8 +444,7 @@ def closet(rng, srng):
 
 
 def computer_cluster(rng, srng):
-    ctx = start(rng, srng, (5.0, 10.0), (4.5, 8.0), (2.5, 3.2), doors=(1, 2), windows=(0, 2), blinds=0.4,
-                floor="carpet")
+    ctx = start(rng, srng, "computer_cluster", (5.0, 10.0), (4.5, 8.0), (2.5, 3.2), doors=(1, 2), windows=(0, 2), blinds=0.4)
     room = ctx.room
     station = ctx.u(0.8, 1.1)
     colour, chair_col = ctx.colour("wood"), ctx.colour("chair")
@@ -494,8 +492,8 @@ def _stations(ctx: Ctx, cx, cy, yaw, n, station, d, chair_col):
 
 
 def conference_room(rng, srng):
-    ctx = start(rng, srng, (4.0, 9.0), (3.5, 7.0), (2.5, 3.2), doors=(1, 2), windows=(0, 3), curtains=0.2,
-                blinds=0.3, floor="carpet")
+    ctx = start(rng, srng, "conference_room", (4.0, 9.0), (3.5, 7.0), (2.5, 3.2), doors=(1, 2), windows=(0, 3), curtains=0.2,
+                blinds=0.3)
     room = ctx.room
     long_ = max(room.W, room.D)
     short = min(room.W, room.D)
@@ -525,7 +523,7 @@ def conference_room(rng, srng):
 
 
 def copy_room(rng, srng):
-    ctx = start(rng, srng, (2.0, 4.5), (2.0, 4.5), (2.4, 2.9), doors=(1, 2), windows=(0, 1), floor="carpet")
+    ctx = start(rng, srng, "copy_room", (2.0, 4.5), (2.0, 4.5), (2.4, 2.9), doors=(1, 2), windows=(0, 1))
     for _ in range(ctx.n(1, 2) if ctx.chance(0.9) else 0):
         w, d, h = ctx.u(0.55, 1.0), ctx.u(0.55, 0.75), ctx.u(0.9, 1.25)
         along(ctx, f.machine, w, d, h, w, d, h, reserve=0.7)
@@ -546,8 +544,7 @@ def copy_room(rng, srng):
 
 
 def dining_room(rng, srng):
-    ctx = start(rng, srng, (3.0, 6.0), (3.0, 6.0), (2.4, 3.0), doors=(1, 2), windows=(1, 2), curtains=0.5,
-                floor="timber")
+    ctx = start(rng, srng, "dining_room", (3.0, 6.0), (3.0, 6.0), (2.4, 3.0), doors=(1, 2), windows=(1, 2), curtains=0.5)
     table_set(ctx, w=(1.3, 2.4), d=(0.8, 1.1), round_=0.3, spacing=ctx.u(0.6, 0.75))
     if ctx.chance(0.6):
         cabinets_along(ctx, 1, h=(0.8, 1.0), w=(1.2, 2.0), d=(0.4, 0.5))
@@ -563,7 +560,7 @@ def dining_room(rng, srng):
 
 
 def game_room(rng, srng):
-    ctx = start(rng, srng, (4.0, 8.0), (4.0, 7.0), (2.5, 3.0), doors=(1, 2), windows=(0, 2), floor="carpet")
+    ctx = start(rng, srng, "game_room", (4.0, 8.0), (4.0, 7.0), (2.5, 3.0), doors=(1, 2), windows=(0, 2))
     for _ in range(ctx.n(1, 2)):
         kind = rng.choice(3, p=(0.45, 0.35, 0.2))
         w, d, h = [(2.5, 1.35, 0.8), (2.74, 1.52, 0.76), (1.4, 0.75, 0.9)][kind]
@@ -595,8 +592,7 @@ def game_room(rng, srng):
 
 
 def gym(rng, srng):
-    ctx = start(rng, srng, (5.0, 12.0), (5.0, 10.0), (2.6, 3.5), doors=(1, 2), windows=(0, 3),
-                floor="concrete")
+    ctx = start(rng, srng, "gym", (5.0, 12.0), (5.0, 10.0), (2.6, 3.5), doors=(1, 2), windows=(0, 3))
     for _ in range(ctx.n(1, 5)):
         spot = wall_spot(ctx, 0.9, 2.0, 1.4, reserve=0.4) if ctx.chance(0.6) else \
             ctx.room.free_spot(ctx.rng, 0.9, 2.0, margin=0.3)
@@ -630,10 +626,10 @@ def hallway(rng, srng):
         right, top = rng.random() < 0.5, rng.random() < 0.5
         nx, ny = b - w, a - w
         x0, y0 = (b - nx if right else 0.0), (a - ny if top else 0.0)
-        ctx = start(rng, srng, (b, b), (a, a), (2.4, 3.0), notch=(x0, y0, x0 + nx, y0 + ny), doors=(2, 6),
-                    windows=(0, 1), floor="carpet")
+        ctx = start(rng, srng, "hallway", (b, b), (a, a), (2.4, 3.0), notch=(x0, y0, x0 + nx, y0 + ny), doors=(2, 6),
+                    windows=(0, 1))
     else:
-        ctx = start(rng, srng, (w, w), (4.0, 13.0), (2.4, 3.0), doors=(2, 6), windows=(0, 1), floor="carpet")
+        ctx = start(rng, srng, "hallway", (w, w), (4.0, 13.0), (2.4, 3.0), doors=(2, 6), windows=(0, 1))
     if ctx.chance(0.3):
         for _ in range(ctx.n(1, 3)):
             spot = wall_spot(ctx, 0.5, 0.5, 1.0, reserve=0.2)
@@ -654,8 +650,7 @@ def hallway(rng, srng):
 
 
 def kitchen(rng, srng):
-    ctx = start(rng, srng, (2.4, 5.0), (2.4, 5.5), (2.4, 2.8), l_shape=0.15, doors=(1, 2), windows=(0, 2),
-                floor="tile")
+    ctx = start(rng, srng, "kitchen", (2.4, 5.0), (2.4, 5.5), (2.4, 2.8), l_shape=0.15, doors=(1, 2), windows=(0, 2))
     kitchen_core(ctx, runs=(1, 3))
     if ctx.chance(0.25):
         w = ctx.u(1.2, 2.0)
@@ -672,7 +667,7 @@ def kitchen(rng, srng):
 def laundry_room(rng, srng):
     public = rng.random() < 0.2
     size = ((4.0, 7.0), (3.5, 6.0)) if public else ((1.8, 4.5), (2.0, 4.5))
-    ctx = start(rng, srng, *size, (2.3, 2.8), doors=(1, 1), windows=(0, 1), floor="tile")
+    ctx = start(rng, srng, "laundry_room", *size, (2.3, 2.8), doors=(1, 1), windows=(0, 1))
     for _ in range(ctx.n(2, 3) if public else 1):
         n = ctx.n(3, 6) if public else ctx.n(1, 3)
         w = 0.65 * n
@@ -711,8 +706,7 @@ def laundry_room(rng, srng):
 def living_room(rng, srng):
     lounge = rng.random() < 0.25
     size = ((6.0, 10.0), (5.0, 8.0)) if lounge else ((3.5, 7.0), (3.5, 6.5))
-    ctx = start(rng, srng, *size, (2.4, 3.0), l_shape=0.2, doors=(1, 2), windows=(1, 3), curtains=0.6,
-                floor="timber")
+    ctx = start(rng, srng, "living_room", *size, (2.4, 3.0), l_shape=0.2, doors=(1, 2), windows=(1, 3), curtains=0.6)
     living_core(ctx, groups=ctx.n(2, 3) if lounge else 1, free=None)
     if ctx.chance(0.2):
         table_set(ctx, w=(1.2, 1.8), d=(0.8, 1.0))
@@ -723,8 +717,8 @@ def living_room(rng, srng):
 
 
 def lobby(rng, srng):
-    ctx = start(rng, srng, (6.0, 14.0), (5.0, 11.0), (2.7, 4.0), l_shape=0.4, doors=(2, 5),
-                windows=(1, 4), floor="tile")
+    ctx = start(rng, srng, "lobby", (6.0, 14.0), (5.0, 11.0), (2.7, 4.0), l_shape=0.4, doors=(2, 5),
+                windows=(1, 4))
     if ctx.chance(0.5):
         f.door(ctx, width=ctx.u(1.5, 2.0))
     for _ in range(ctx.n(1, 3)):
@@ -756,8 +750,7 @@ def lobby(rng, srng):
 def office(rng, srng):
     open_plan = rng.random() < 0.2
     size = ((5.5, 10.0), (5.0, 8.0)) if open_plan else ((2.5, 5.5), (2.5, 5.5))
-    ctx = start(rng, srng, *size, (2.4, 3.0), l_shape=0.1, doors=(1, 2), windows=(0, 2), blinds=0.4,
-                floor="carpet")
+    ctx = start(rng, srng, "office", *size, (2.4, 3.0), l_shape=0.1, doors=(1, 2), windows=(0, 2), blinds=0.4)
     if open_plan:
         for _ in range(ctx.n(2, 4)):
             dw, dd = ctx.u(1.2, 1.6), ctx.u(0.7, 0.8)
@@ -800,7 +793,7 @@ def office(rng, srng):
 
 
 def stairs(rng, srng):
-    ctx = start(rng, srng, (2.2, 3.4), (3.5, 6.5), (3.5, 6.0), doors=(1, 2), windows=(0, 1), floor="concrete")
+    ctx = start(rng, srng, "stairs", (2.2, 3.4), (3.5, 6.5), (3.5, 6.0), doors=(1, 2), windows=(0, 1))
     room = ctx.room
     long_y = room.D >= room.W
     span, other = (room.D, room.W) if long_y else (room.W, room.D)
@@ -850,7 +843,7 @@ def stairs(rng, srng):
 def storage(rng, srng):
     garage = rng.random() < 0.2
     size = ((5.0, 8.0), (5.0, 8.0)) if garage else ((3.0, 9.0), (3.0, 8.0))
-    ctx = start(rng, srng, *size, (2.2, 3.2), l_shape=0.3, doors=(1, 2), windows=(0, 1), floor="concrete")
+    ctx = start(rng, srng, "storage", *size, (2.2, 3.2), l_shape=0.3, doors=(1, 2), windows=(0, 1))
     if garage:
         f.door(ctx, width=ctx.u(2.4, 3.0))
         spot = ctx.room.free_spot(ctx.rng, 1.8, 4.5, margin=0.3)
@@ -905,7 +898,7 @@ def misc(rng, srng):
         ctx = RECIPES[other](rng, srng)
         ctx.fragment = True
         return ctx
-    ctx = start(rng, srng, (1.8, 9.0), (1.8, 8.0), (2.3, 3.4), l_shape=0.3, doors=(1, 3), windows=(0, 2))
+    ctx = start(rng, srng, "misc", (1.8, 9.0), (1.8, 8.0), (2.3, 3.4), l_shape=0.3, doors=(1, 3), windows=(0, 2))
     blocks = [
         lambda: desk_station(ctx), lambda: table_set(ctx), lambda: seating(ctx),
         lambda: cabinets_along(ctx, 1), lambda: shelves_along(ctx, 1), lambda: counter_runs(ctx, 1),

@@ -21,9 +21,10 @@ PROFILE = "smoke"
 def complete_marker() -> str:
     """The text benchmark.dataset.ensure_data writes once the profile's synthetic set is complete."""
     from benchmark.config import profile_settings
+    from benchmark.dataset import complete_marker as marker
+    from datamodules.synthetic import GENERATOR_VERSION
 
-    s = profile_settings(PROFILE).get("synth") or {}
-    return f"{s.get('scans')} {s.get('seed', 0)} {s.get('scale', 1.0)}"
+    return marker(profile_settings(PROFILE).get("synth") or {}, GENERATOR_VERSION)
 
 
 @pytest.fixture(scope="session")
