@@ -404,7 +404,11 @@ def log_result(client, run_id: str, result: BaselineResult) -> None:
     from mlflow.entities import Metric, Param
 
     now = int(time.time() * 1000)
+    from benchmark.callbacks import headline
+
     metrics = [Metric("best/epoch", 0.0, now, 0)]
+    metrics += [Metric(k, v, now, 0) for k, v in headline(result.main.metrics.get("acc"),
+                                                          result.main.metrics.get("miou"), None, None).items()]
     for k, v in result.main.metrics.items():
         metrics += [Metric(f"{p}/{k}", v, now, 0) for p in ("val", "best", "last")]
     for name, ev in result.others.items():

@@ -14,6 +14,12 @@ from lightning.pytorch.utilities import rank_zero_only
 from benchmark.provenance import ScenebenchLogger, write_predictions
 
 
+def headline(acc: float | None, miou: float | None, best_epoch: int | None, params_m: float | None) -> dict:
+    """The run's headline metrics (acc, miou, best_epoch, params_m), those that are known."""
+    values = {"acc": acc, "miou": miou, "best_epoch": best_epoch, "params_m": params_m}
+    return {k: float(v) for k, v in values.items() if v is not None}
+
+
 class BestLastTracker(Callback):
     """Paper protocol (best validation accuracy over epochs) and held-out protocol (last epoch).
 
@@ -48,7 +54,7 @@ class BestLastTracker(Callback):
                          "confusion": cm.tolist() if cm is not None else None}
         if trainer.logger is not None:
             best = {"best/" + k[4:]: v for k, v in self.best["metrics"].items()}
-            trainer.logger.log_metrics({**best, "best/epoch": float(self.best["epoch"])}, step=trainer.global_step)
+            trainer.logger.log_metrics({**best, "best/epoch": float(self.best["epoch"])}, step=trainer.current_epoch)
 
     @rank_zero_only
     def on_fit_end(self, trainer, pl_module) -> None:
@@ -57,7 +63,11 @@ class BestLastTracker(Callback):
             return
         last = {k: float(v) for k, v in trainer.callback_metrics.items()
                 if k.startswith("val/") and torch.is_tensor(v) and v.ndim == 0}
-        logger.log_metrics({"last/" + k[4:]: v for k, v in last.items()}, step=trainer.global_step)
+        logger.log_metrics({"last/" + k[4:]: v for k, v in last.items()}, step=trainer.current_epoch)
+        # the headline numbers, top level: the columns MLflow's runs table and compare view sort by
+        logger.log_metrics(headline(self.best["metrics"].get("val/acc"), self.best["metrics"].get("val/miou"),
+                                    self.best["epoch"] + 1, pl_module.reported_parameters() / 1e6),
+                           step=trainer.current_epoch)
         write_predictions(logger, self.best["rows"], self.best["confusion"], "predictions.csv", "confusion.png")
         cm = getattr(pl_module, "last_confusion", None)
         write_predictions(logger, pl_module.last_predictions.get("val", []),
@@ -77,3 +87,67 @@ class StepSeeder(Callback):
 
     def on_train_batch_start(self, trainer, pl_module, batch, batch_idx: int) -> None:
         torch.manual_seed(hash((self.seed, trainer.current_epoch, batch_idx, trainer.global_rank)) & 0x7FFFFFFF)
+
+
+class ProgressLines(Callback):
+    """Plain progress lines for logs and shared terminals (where no progress bar is shown): one
+    line per epoch with the training loss and the validation accuracy, a line at least every
+    ``every`` seconds inside a long epoch, and the run's accuracy when it ends. Every line starts
+    with ``prefix`` (experiment, row, seed), so runners side by side can be told apart."""
+
+    def __init__(self, prefix: str, every: float = 30.0):
+        self.prefix, self.every = prefix, every
+        self._epoch_t0 = self._last = 0.0
+        self._validated = -1  # the epoch of the latest validation
+
+    def _say(self, text: str) -> None:
+        print(f"{self.prefix} {text}", flush=True)
+
+    @staticmethod
+    def _value(trainer, key: str) -> float | None:
+        v = trainer.callback_metrics.get(key)
+        return float(v) if v is not None and torch.is_tensor(v) and v.ndim == 0 else None
+
+    def on_train_epoch_start(self, trainer, pl_module) -> None:
+        import time
+
+        self._epoch_t0 = self._last = time.time()
+
+    def on_validation_end(self, trainer, pl_module) -> None:
+        if not trainer.sanity_checking:
+            self._validated = trainer.current_epoch
+
+    @rank_zero_only
+    def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx: int) -> None:
+        import time
+
+        now = time.time()
+        if now - self._last >= self.every:
+            self._last = now
+            total = trainer.num_training_batches
+            self._say(f"epoch {trainer.current_epoch + 1}/{trainer.max_epochs}: step {batch_idx + 1}/{total} "
+                      f"({now - self._epoch_t0:.0f} s)")
+
+    @rank_zero_only
+    def on_train_epoch_end(self, trainer, pl_module) -> None:
+        import time
+
+        parts = [f"epoch {trainer.current_epoch + 1}/{trainer.max_epochs}"]
+        loss = self._value(trainer, "train/loss")
+        if loss is not None:
+            parts.append(f"train/loss {loss:.3f}")
+        acc = self._value(trainer, "val/acc")
+        if acc is not None and self._validated == trainer.current_epoch:
+            parts.append(f"val/acc {100 * acc:.1f} %")
+        self._say("  ".join(parts) + f"  ({time.time() - self._epoch_t0:.0f} s)")
+
+    @rank_zero_only
+    def on_fit_end(self, trainer, pl_module) -> None:
+        best = next((c for c in trainer.callbacks if isinstance(c, BestLastTracker)), None)
+        acc = self._value(trainer, "val/acc")
+        text = "done"
+        if best is not None and best.best["epoch"] >= 0:
+            text += f": best val/acc {100 * best.best['value']:.1f} % (epoch {best.best['epoch'] + 1})"
+        if acc is not None:
+            text += f", last {100 * acc:.1f} %"
+        self._say(text)

@@ -12,6 +12,7 @@ Expected faults (bad input, missing data) end with one line on stderr and exit s
 """
 from __future__ import annotations
 
+import argparse
 import errno
 import sys
 from pathlib import Path
@@ -80,6 +81,37 @@ def resolve_config_paths(argv: list[str]) -> list[str]:
     return out
 
 
+def quiet() -> None:
+    """Lightning's and MLflow's per-run chatter off (``SCENEBENCH_VERBOSE=1`` keeps it): device
+    lines, seed notices, the srun and cloud-logging hints, the step-count estimate. Warnings
+    about what a run computes stay."""
+    import logging
+    import os
+    import warnings
+
+    os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")
+    if os.environ.get("SCENEBENCH_VERBOSE"):
+        return
+    os.environ.setdefault("MLFLOW_LOGGING_LEVEL", "WARNING")
+    for name in ("lightning.pytorch.utilities.rank_zero", "lightning.fabric.utilities.rank_zero",
+                 "lightning.fabric.utilities.seed", "lightning.pytorch.accelerators.cuda", "mlflow"):
+        logging.getLogger(name).setLevel(logging.WARNING)
+    logging.getLogger("lightning.pytorch.loggers.mlflow").setLevel(logging.ERROR)  # "Creating it."
+    for message in (".*srun.*", ".*litlogger.*", ".*LitLogger.*", ".*GPU available.*", ".*TPU available.*",
+                    ".*does not have many workers.*", ".*log_every_n_steps.*", ".*is deprecated.*treespec.*"):
+        warnings.filterwarnings("ignore", message=message)
+
+
+def _run(argv: list[str]) -> None:
+    if argv and argv[0] in TOOL_VERBS:
+        from benchmark import tools
+
+        sys.exit(getattr(tools, argv[0])(argv[1:]) or 0)
+    from benchmark.lightning_cli import run_lightning_cli
+
+    run_lightning_cli(expand_profile(resolve_config_paths(argv)))
+
+
 def main(argv: list[str] | None = None) -> None:
     argv = list(sys.argv[1:] if argv is None else argv)
     from datamodules.datamodule import DataError
@@ -88,14 +120,17 @@ def main(argv: list[str] | None = None) -> None:
     from datamodules.splits import SplitError
 
     expected = (UsageError, DataError, ScanError, SplitError, CacheError, PrepareError, FileNotFoundError)
+    quiet()
     try:
-        if argv and argv[0] in TOOL_VERBS:
-            from benchmark import tools
-
-            sys.exit(getattr(tools, argv[0])(argv[1:]) or 0)
-        from benchmark.lightning_cli import run_lightning_cli
-
-        run_lightning_cli(expand_profile(resolve_config_paths(argv)))
+        _run(argv)
+    except argparse.ArgumentError as e:  # the CLI's parser (jsonargparse, exit_on_error off): one line
+        lines = [ln.strip().lstrip("- ") for ln in str(e).splitlines() if ln.strip()]
+        detail = [ln for ln in lines[1:] if not ln.startswith(("Subtypes:", "Errors:", "Given value",
+                                                                "Does not validate", "Expected a <class 'NoneType'>"))]
+        verb = argv[0] if argv else "fit"
+        print(f"scenebench: error: {' '.join(lines[:1] + detail[:2])} (see `scenebench {verb} --help`)",
+              file=sys.stderr)
+        sys.exit(2)
     except expected as e:
         print(f"scenebench: error: {e}", file=sys.stderr)
         sys.exit(2)

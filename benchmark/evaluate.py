@@ -62,7 +62,10 @@ def log_evaluation_run(spec, variant: dict, metrics: dict, rows: list, source_ru
                     method=spec.method, input=spec.input, **{f"variant.{k}": x for k, x in variant.items()})
     with recorded_run(spec.experiment, spec.row, tags) as (client, run_id):
         now = int(time.time() * 1000)
-        client.log_batch(run_id, metrics=[Metric(k, v, now, 0) for k, v in metrics.items()])
+        from benchmark.callbacks import headline
+
+        top = headline(metrics.get("val/acc"), metrics.get("val/miou"), None, None)
+        client.log_batch(run_id, metrics=[Metric(k, v, now, 0) for k, v in {**metrics, **top}.items()])
         client.log_text(run_id, yaml.safe_dump({"variant": variant, "source_run": source_run.info.run_id}),
                         "config.yaml")
         with tempfile.TemporaryDirectory() as tmp:

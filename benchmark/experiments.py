@@ -202,18 +202,52 @@ def _die_with_parent():
     return preexec
 
 
-def _train(spec: RunSpec, data_root: Path, devices: str | None) -> bool:
+class Progress:
+    """``[3/12, 4 min in, about 20 min left]`` before each run of an experiment: runs finished in
+    the store (by any runner), time since this runner started, and the mean time of this
+    runner's own runs times what is left, shared by the runners side by side (``--jobs``)."""
+
+    def __init__(self, specs: list[RunSpec]):
+        self.specs, self.t0, self.times = specs, time.time(), []
+        self.jobs = max(1, int(os.environ.get("SCENEBENCH_JOBS", "1")))
+
+    def done(self) -> int:
+        return sum(finished_run(s) is not None for s in self.specs)
+
+    def label(self) -> str:
+        done, total = self.done(), len(self.specs)
+        text = f"[{done + 1}/{total}, {(time.time() - self.t0) / 60:.0f} min in"
+        if self.times:
+            left = sum(self.times) / len(self.times) * (total - done) / self.jobs
+            text += f", about {left / 60:.0f} min left"
+        return text + "]"
+
+    def finished(self, seconds: float) -> None:
+        self.times.append(seconds)
+
+
+def _head(spec: RunSpec, label: str) -> str:
+    return f"[{spec.experiment}] {label}" if label else f"[{spec.experiment}]"
+
+
+def _accuracy(spec: RunSpec) -> str:
+    run = finished_run(spec)
+    acc = run.data.metrics.get("best/acc", run.data.metrics.get("val/acc")) if run is not None else None
+    return f", acc {100 * acc:.1f} %" if acc is not None else ""
+
+
+def _train(spec: RunSpec, data_root: Path, devices: str | None, label: str = "") -> bool:
     cmd = fit_command(spec, data_root, devices)
-    print(f"[{spec.experiment}] training {spec.row} seed {spec.seed}", flush=True)
+    print(f"{_head(spec, label)} training {spec.row} seed {spec.seed}", flush=True)
     t0 = time.time()
     proc = subprocess.run(cmd, check=False, preexec_fn=_die_with_parent() if sys.platform == "linux" else None)
     ok = proc.returncode == 0
     print(f"[{spec.experiment}] {spec.row} seed {spec.seed}: {'done' if ok else 'FAILED'} "
-          f"in {time.time() - t0:.0f} s", flush=True)
+          f"in {time.time() - t0:.0f} s" + (_accuracy(spec) if ok else ""), flush=True)
     return ok
 
 
-def _evaluate(spec: RunSpec, data_root: Path) -> bool:
+def _evaluate(spec: RunSpec, data_root: Path, label: str = "") -> bool:
     """Evaluation-only run: the finished source run's best checkpoint on edited evaluation scenes."""
     from benchmark.baselines import data_settings
     from benchmark.evaluate import evaluate_checkpoint, log_evaluation_run
@@ -225,7 +259,7 @@ def _evaluate(spec: RunSpec, data_root: Path) -> bool:
     data = data_settings(spec.profile, data_root)
     data.pop("synth", None)
     variant = {spec.params["key"].split(".", 1)[1]: spec.params["value"]}
-    print(f"[{spec.experiment}] evaluating {spec.params['source_row']} with {variant} seed {spec.seed}", flush=True)
+    print(f"{_head(spec, label)} evaluating {spec.params['source_row']} with {variant} seed {spec.seed}", flush=True)
     try:
         test = bool(load_experiment(spec.experiment).get("submission", False))
         [(metrics, rows, test_rows)] = evaluate_checkpoint(ckpt, data, [variant], test=test)
@@ -236,10 +270,10 @@ def _evaluate(spec: RunSpec, data_root: Path) -> bool:
     return True
 
 
-def _baseline(spec: RunSpec, data_root: Path) -> bool:
+def _baseline(spec: RunSpec, data_root: Path, label: str = "") -> bool:
     from benchmark.baselines import run_baseline
 
-    print(f"[{spec.experiment}] baseline {spec.row} seed {spec.seed}", flush=True)
+    print(f"{_head(spec, label)} baseline {spec.row} seed {spec.seed}", flush=True)
     try:
         run_baseline(spec, data_root)  # marks its MLflow run FAILED itself before re-raising
     except Exception as e:  # noqa: BLE001 - one failed row must not stop the others
@@ -267,6 +301,11 @@ def run_experiment(name: str, profile: str, data: str = "synthetic", scannet_roo
     gating = {r for s in specs for r in s.after}
     pending = sorted(specs, key=lambda s: s.row not in gating)
     failures: dict[str, int] = {}
+    progress = Progress(specs)
+    already = progress.done()
+    if already == len(specs):
+        print(f"[{name}] {already}/{len(specs)} runs already finished: nothing to train", flush=True)
+        return 0
     while pending:
         progressed = False
         for spec in list(pending):
@@ -280,12 +319,14 @@ def run_experiment(name: str, profile: str, data: str = "synthetic", scannet_roo
             with claim(spec) as mine:
                 if not mine or finished_run(spec) is not None:
                     continue  # another runner trains it: look again on the next pass
+                label, t0 = progress.label(), time.time()
                 if spec.is_evaluation:
-                    ok = _evaluate(spec, data_root)
+                    ok = _evaluate(spec, data_root, label)
                 elif spec.baseline:
-                    ok = _baseline(spec, data_root)
+                    ok = _baseline(spec, data_root, label)
                 else:
-                    ok = _train(spec, data_root, devices)
+                    ok = _train(spec, data_root, devices, label)
+                progress.finished(time.time() - t0)
             if ok:
                 pending.remove(spec)
                 progressed = True

@@ -16,10 +16,10 @@ from lightning.pytorch.callbacks import ModelCheckpoint
 from lightning.pytorch.cli import LightningCLI
 from lightning.pytorch.plugins.io import CheckpointIO
 
-from benchmark.callbacks import BestLastTracker, StepSeeder
+from benchmark import tracking
+from benchmark.callbacks import BestLastTracker, ProgressLines, StepSeeder
 from benchmark.checkpoints import AtomicCheckpointIO, check_checkpoint
 from benchmark.provenance import ScenebenchLogger, config_hash, flatten, run_tags
-from benchmark.tracking import tracking_uri
 from datamodules.datamodule import ScanNetDataModule
 from models.lit import SceneModule
 
@@ -44,6 +44,21 @@ class SceneCLI(LightningCLI):
         parser.add_argument("--synth", type=dict, default={},
                             help="embedded dataset of the profile: scans, seed, scale (used by `scenebench data`)")
         parser.link_arguments("seed_everything", "data.seed")
+
+    def before_instantiate_classes(self) -> None:
+        """The trainer's numbers checked before anything is built (the data's in ScanNetDataModule)."""
+        from benchmark.errors import UsageError
+
+        cfg = self.config[self.subcommand] if self.subcommand else self.config
+        trainer = cfg.get("trainer") or {}
+        checks = [("max_epochs", lambda v: v is None or v == -1 or v >= 1, "an integer >= 1 (or -1: no limit)"),
+                  ("check_val_every_n_epoch", lambda v: v is None or v >= 1, "an integer >= 1"),
+                  ("accumulate_grad_batches", lambda v: v is None or v >= 1, "an integer >= 1"),
+                  ("num_sanity_val_steps", lambda v: v is None or v >= -1, "an integer >= -1")]
+        for key, ok, what in checks:
+            value = trainer.get(key)
+            if not ok(value):
+                raise UsageError(f"trainer.{key} must be {what} (got {value!r})")
 
     def _parse_ckpt_path(self) -> None:
         # The config defines the model; a checkpoint only brings weights, checked against that model
@@ -83,9 +98,12 @@ class SceneCLI(LightningCLI):
             tmp.unlink(missing_ok=True)
         run_id_file = run_dir / "mlflow_run_id"
         run_id = run_id_file.read_text().strip() if run_id_file.exists() and self.subcommand == "fit" else None
-        logger = ScenebenchLogger(experiment_name=cfg.get("experiment") or "scenebench",
-                                  run_name=cfg.get("row") or None, tracking_uri=tracking_uri(),
-                                  log_model=True, run_id=run_id)
+        # The checkpoints stay in the run folder only (resume, evaluation, classify read them there;
+        # the run's `run_dir` tag points to it): copying them into MLflow doubled the disk use.
+        experiment = cfg.get("experiment") or "scenebench"
+        tracking.experiment_id(tracking.client(), experiment)  # created as a model-training experiment
+        logger = ScenebenchLogger(experiment_name=experiment, run_name=cfg.get("row") or None,
+                                  tracking_uri=tracking.tracking_uri(), log_model=False, run_id=run_id)
         config["logger"] = logger
         config["default_root_dir"] = str(run_dir)
         config.setdefault("callbacks", [])
@@ -95,6 +113,9 @@ class SceneCLI(LightningCLI):
             ModelCheckpoint(dirpath=run_dir, filename="best", monitor="val/acc", mode="max", save_last=True,
                             auto_insert_metric_name=False, enable_version_counter=False),
             BestLastTracker(), StepSeeder(seed)]
+        if not config.get("enable_progress_bar", True):  # logs and shared terminals: plain lines instead
+            where = cfg.get("experiment") or "fit"
+            config["callbacks"].append(ProgressLines(f"[{where} {cfg.get('row') or 'run'} s{seed}]"))
         if hasattr(self.model, "seg_metrics"):  # the multi-task net: its best segmentation feeds the
             # predicted-label histogram, whatever epoch classified best
             config["callbacks"].append(ModelCheckpoint(
@@ -116,7 +137,7 @@ class SceneCLI(LightningCLI):
         tags = run_tags(cfg.get("experiment"), cfg.get("row"), cfg.get("profile"), seed, cfg.get("run_key") or h,
                         dm.data_root if dm is not None else None, self.subcommand,
                         cache_dir=dm.cache_dir if dm is not None else None, config_hash=h,
-                        run_dir=run_dir, params_m=f"{self.model.reported_parameters() / 1e6:.4f}",
+                        run_dir=run_dir.resolve(), params_m=f"{self.model.reported_parameters() / 1e6:.4f}",
                         params_total_m=f"{self.model.num_parameters() / 1e6:.4f}")
         logger.set_tags(tags)
         data_keys = ("input", "num_points", "voxel_size", "use_color", "voxel_num_points", "seed")
@@ -162,7 +183,6 @@ def run_lightning_cli(args: list[str]) -> SceneCLI:
     import warnings
 
     torch.set_float32_matmul_precision("high")
-    os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")
     warnings.filterwarnings("ignore", message=".*Checkpoint directory.*exists and is not empty.*")
     warnings.filterwarnings("ignore", message=".*isinstance.treespec, LeafSpec.*")
     # Through sys.argv rather than args=: DDP's launcher re-runs sys.argv in its child processes.
@@ -171,4 +191,4 @@ def run_lightning_cli(args: list[str]) -> SceneCLI:
                     save_config_callback=None, seed_everything_default=0,
                     trainer_defaults={"deterministic": "warn", "use_distributed_sampler": False,
                                       "enable_model_summary": False, "log_every_n_steps": 1},
-                    auto_configure_optimizers=False, parser_kwargs={"parser_mode": "yaml"})
+                    auto_configure_optimizers=False, parser_kwargs={"parser_mode": "yaml", "exit_on_error": False})

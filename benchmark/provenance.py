@@ -16,7 +16,7 @@ import torch
 from lightning.pytorch.loggers import MLFlowLogger
 from lightning.pytorch.utilities import rank_zero_only
 
-from datamodules.scannet import NUM_SCENE_TYPES
+from datamodules.scannet import NUM_SCENE_TYPES, SCENE_TYPES
 
 
 def config_hash(config: dict) -> str:
@@ -95,6 +95,14 @@ class ScenebenchLogger(MLFlowLogger):
         return
 
     @rank_zero_only
+    def log_metrics(self, metrics, step=None) -> None:
+        """Per-epoch metrics at step = epoch (Lightning passes the global step, and adds the epoch
+        to every dict it logs), so MLflow's charts and compare view read against the epoch."""
+        if "epoch" in metrics:
+            step = int(metrics["epoch"])
+        super().log_metrics(metrics, step)
+
+    @rank_zero_only
     def log_config(self, flat: dict[str, str], config_yaml: str) -> None:
         run = self.experiment.get_run(self.run_id)
         todo = {k: v[:6000] for k, v in flat.items() if k not in run.data.params}
@@ -127,6 +135,9 @@ def predictions_frame(rows: list):
                        "prediction": probs.argmax(1) + 1 if len(rows) else []})
     for j in range(NUM_SCENE_TYPES):
         df[f"prob_{j + 1}"] = probs[:, j].round(6)
+    # names for a reader, after the contract's columns (ids stay the key)
+    df["target_name"] = [SCENE_TYPES[t - 1] if t > 0 else "" for t in df["target"]]
+    df["prediction_name"] = [SCENE_TYPES[p - 1] for p in df["prediction"]]
     return df
 
 

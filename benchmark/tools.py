@@ -112,7 +112,7 @@ def run_parallel(argv: list[str], jobs: int) -> int:
     from benchmark.experiments import _die_with_parent
 
     threads = str(max(1, (os.cpu_count() or 1) // jobs))
-    env = dict(os.environ, OMP_NUM_THREADS=threads, MKL_NUM_THREADS=threads)
+    env = dict(os.environ, OMP_NUM_THREADS=threads, MKL_NUM_THREADS=threads, SCENEBENCH_JOBS=str(jobs))
     procs = []
     for _ in range(jobs):
         procs.append(subprocess.Popen([sys.executable, "-m", "benchmark.cli", "run", *argv], env=env,

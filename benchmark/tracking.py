@@ -60,15 +60,21 @@ def client():
     return MlflowClient(tracking_uri())
 
 
+# MLflow 3's UI opens an experiment without this tag in its GenAI mode ("Evaluations", traces);
+# ours are model training.
+EXPERIMENT_KIND = {"mlflow.experimentKind": "custom_model_development"}
+
+
 def experiment_id(mlflow_client, name: str) -> str:
-    """The MLflow experiment's id, created when missing (safe against a concurrent creator)."""
+    """The MLflow experiment's id, created when missing (safe against a concurrent creator) as a
+    model-training experiment."""
     from mlflow.exceptions import MlflowException
 
     exp = mlflow_client.get_experiment_by_name(name)
     if exp is not None:
         return exp.experiment_id
     try:
-        return mlflow_client.create_experiment(name)
+        return mlflow_client.create_experiment(name, tags=EXPERIMENT_KIND)
     except MlflowException:
         return mlflow_client.get_experiment_by_name(name).experiment_id
 

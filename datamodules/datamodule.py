@@ -128,6 +128,41 @@ class SceneDataset(Dataset):
         return {**scene, **{k: scene[k][mask] for k in ("xyz", "rgb", "sem")}}
 
 
+def _check_arguments(a: dict) -> None:
+    """Every argument in its range, before anything runs (a bad one is one line, no MLflow run)."""
+    from datamodules.scannet import NUM_SEMANTIC_CLASSES
+    from datamodules.splits import SPLIT_NAMES
+
+    def need(ok: bool, what: str) -> None:
+        if not ok:
+            raise DataError(f"data.{what} (got {a[what.split(' ')[0]]!r})")
+
+    def count(key: str, low: int, optional: bool = False) -> None:
+        v = a[key]
+        need((optional and v is None) or (isinstance(v, int) and not isinstance(v, bool) and v >= low),
+             f"{key} must be an integer >= {low}" + (" or null" if optional else ""))
+
+    need(a["input"] in ("points", "voxels"), "input must be 'points' or 'voxels'")
+    need(a["split"] in SPLIT_NAMES, f"split must be one of {', '.join(SPLIT_NAMES)}")
+    count("batch_size", 1)
+    count("num_workers", 0)
+    count("prepare_workers", 1)
+    count("num_points", 1, optional=True)
+    count("voxel_num_points", 1, optional=True)
+    need(a["voxel_size"] is None or (isinstance(a["voxel_size"], (int, float)) and a["voxel_size"] > 0),
+         "voxel_size must be > 0 metres or null")
+    need(a["input"] != "voxels" or a["voxel_size"] is not None, "voxel_size is needed for input: voxels")
+    need(isinstance(a["val_fraction"], (int, float)) and 0 < a["val_fraction"] < 1, "val_fraction must be in (0, 1)")
+    need(isinstance(a["crop_ratio"], (int, float)) and 0 < a["crop_ratio"] <= 1, "crop_ratio must be in (0, 1]")
+    need(a["remove_class"] is None or a["remove_class"] in range(NUM_SEMANTIC_CLASSES),
+         f"remove_class must be a semantic train id 0..{NUM_SEMANTIC_CLASSES - 1} or null")
+    need(a["eval_split"] in ("train", "val", "test"), "eval_split must be train, val or test")
+    try:
+        build_augmentation(a["augment"])
+    except (ValueError, TypeError) as e:
+        raise DataError(f"data.augment: {e}") from None
+
+
 class ScanNetDataModule(L.LightningDataModule):
     """ScanNet-format data (real or the embedded synthetic set) through the scenebench cache.
 
@@ -154,8 +189,7 @@ class ScanNetDataModule(L.LightningDataModule):
                  crop_ratio: float = 1.0, remove_class: int | None = None, prepare_workers: int = 2,
                  eval_split: str = "val", voxel_num_points: int | None = None):
         super().__init__()
-        if input not in ("points", "voxels"):
-            raise DataError(f"data.input must be 'points' or 'voxels', not {input!r}")
+        _check_arguments(locals())
         self.save_hyperparameters()
         self.data_root = Path(data_root)
         self.cache_dir = Path(cache_dir) if cache_dir else self.data_root / "cache"

@@ -25,10 +25,18 @@ def _keep(scene: dict, mask: np.ndarray) -> dict:
     return out
 
 
+def _check(ok: bool, message: str) -> None:
+    if not ok:
+        raise ValueError(message)
+
+
 @dataclass
 class RandomTranslation:
     """Shift by U(-max_shift, max_shift) metres per axis (z included)."""
     max_shift: float = 0.2
+
+    def __post_init__(self) -> None:
+        _check(self.max_shift >= 0, f"translation.max_shift must be >= 0, got {self.max_shift}")
 
     def __call__(self, scene: dict, rng: np.random.Generator) -> dict:
         shift = rng.uniform(-self.max_shift, self.max_shift, 3).astype(np.float32)
@@ -39,6 +47,9 @@ class RandomTranslation:
 class RandomRotationZ:
     """Rotate about the vertical (z) axis by U(0, 2 pi); z and colour are untouched."""
     max_angle: float = 2 * np.pi
+
+    def __post_init__(self) -> None:
+        _check(self.max_angle >= 0, f"rotation.max_angle must be >= 0, got {self.max_angle}")
 
     def __call__(self, scene: dict, rng: np.random.Generator) -> dict:
         a = rng.uniform(0.0, self.max_angle)
@@ -53,6 +64,9 @@ class RandomScale:
     low: float = 0.8
     high: float = 1.25
 
+    def __post_init__(self) -> None:
+        _check(0 < self.low <= self.high, f"scale needs 0 < low <= high, got low {self.low}, high {self.high}")
+
     def __call__(self, scene: dict, rng: np.random.Generator) -> dict:
         return {**scene, "xyz": scene["xyz"] * np.float32(rng.uniform(self.low, self.high))}
 
@@ -63,6 +77,9 @@ class Jitter:
     sigma: float = 0.01
     clip: float = 0.05
 
+    def __post_init__(self) -> None:
+        _check(self.sigma >= 0 and self.clip >= 0, f"jitter sigma and clip must be >= 0, got {self.sigma}, {self.clip}")
+
     def __call__(self, scene: dict, rng: np.random.Generator) -> dict:
         noise = np.clip(rng.normal(0.0, self.sigma, scene["xyz"].shape), -self.clip, self.clip)
         return {**scene, "xyz": scene["xyz"] + noise.astype(np.float32)}
@@ -72,6 +89,9 @@ class Jitter:
 class RandomDropout:
     """Remove exactly ``round(ratio * N)`` points, chosen uniformly (paper: 12.5%)."""
     ratio: float = 0.125
+
+    def __post_init__(self) -> None:
+        _check(0 <= self.ratio < 1, f"dropout.ratio must be in [0, 1), got {self.ratio}")
 
     def __call__(self, scene: dict, rng: np.random.Generator) -> dict:
         n = len(scene["xyz"])
@@ -91,6 +111,11 @@ class CornerCutout:
     min_frac: float = 0.1
     max_frac: float = 0.3
     p: float = 1.0
+
+    def __post_init__(self) -> None:
+        _check(0 <= self.min_frac <= self.max_frac < 1,
+               f"cutout needs 0 <= min_frac <= max_frac < 1, got {self.min_frac}, {self.max_frac}")
+        _check(0 <= self.p <= 1, f"cutout.p must be in [0, 1], got {self.p}")
 
     def __call__(self, scene: dict, rng: np.random.Generator) -> dict:
         if rng.uniform() >= self.p:
@@ -132,5 +157,15 @@ def build_augmentation(cfg: dict | None) -> Compose:
         v = cfg.get(name)
         if v is None or v is False:
             continue
-        ts.append(cls(**(v if isinstance(v, dict) else {})))
+        args = dict(v) if isinstance(v, dict) else {}
+        for k, x in args.items():  # values given on the command line arrive as text
+            if isinstance(x, str):
+                try:
+                    args[k] = float(x)
+                except ValueError:
+                    raise ValueError(f"augmentation {name}.{k} must be a number, got {x!r}") from None
+        try:
+            ts.append(cls(**args))
+        except TypeError as e:  # an argument the augmentation does not have
+            raise ValueError(f"augmentation {name}: {e}") from None
     return Compose(ts)

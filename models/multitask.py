@@ -197,7 +197,7 @@ class StagedMultiTaskSchedule(Callback):
             trainer.strategy.setup_optimizers(trainer)  # the new stage's optimiser, from configure_optimizers
         pl_module.enter_stage(index)
         if trainer.logger is not None:
-            trainer.logger.log_metrics({"train/stage": float(index + 1)}, step=trainer.global_step)
+            trainer.logger.log_metrics({"train/stage": float(index + 1)}, step=trainer.current_epoch)
 
     def on_train_batch_start(self, trainer, pl_module, batch, batch_idx: int) -> None:
         # Lightning puts the whole module back in train mode after validation: keep frozen parts in eval.

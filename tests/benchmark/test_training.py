@@ -49,12 +49,28 @@ def test_fit_learns_and_records_everything(train_dataset, tmp_path):
     client = mlflow.tracking.MlflowClient()
     arts = {a.path for a in client.list_artifacts(r["run_id"])}
     assert {"predictions.csv", "config.yaml", "confusion.png"} <= arts
-    assert any(a.startswith(("best", "last")) for a in arts), arts
+    from pathlib import Path
+
+    run_dir = Path(r["tags.run_dir"])
+    assert (run_dir / "best.ckpt").is_file() and (run_dir / "last.ckpt").is_file()
+    assert not any(a.endswith(".ckpt") or a.startswith(("best", "last", "model", "checkpoints")) for a in arts), \
+        "checkpoints are stored once, in the run folder"
+    # the headline numbers at top level, for MLflow's runs table; an experiment for model training
+    assert r["metrics.acc"] == r["metrics.best/acc"] and r["metrics.best_epoch"] == r["metrics.best/epoch"] + 1
+    assert abs(r["metrics.params_m"] - 0.68) / 0.68 < 0.01
+    exp = client.get_experiment_by_name("unit")
+    assert exp.tags.get("mlflow.experimentKind") == "custom_model_development"
+    history = client.get_metric_history(r["run_id"], "val/acc")
+    assert sorted(m.step for m in history) == list(range(len(history))), "per-epoch metrics at step = epoch"
     import pandas as pd
+
+    from datamodules.scannet import SCENE_TYPES
 
     pred = pd.read_csv(client.download_artifacts(r["run_id"], "predictions.csv", str(tmp_path)))
     assert list(pred.columns[:3]) == ["scene_id", "target", "prediction"]
-    assert [f"prob_{i}" for i in range(1, 22)] == list(pred.columns[3:])
+    assert [f"prob_{i}" for i in range(1, 22)] == list(pred.columns[3:24])
+    assert list(pred.columns[24:]) == ["target_name", "prediction_name"]
+    assert (pred["prediction_name"] == [SCENE_TYPES[p - 1] for p in pred["prediction"]]).all()
     assert abs(pred[[f"prob_{i}" for i in range(1, 22)]].sum(axis=1) - 1).max() < 1e-4
     assert len(pred) == r["metrics.val/num_scans"]
 
@@ -125,18 +141,26 @@ def test_ddp_on_an_odd_split_finishes_and_evaluates_like_one_process(odd_dataset
 @pytest.mark.parametrize("args, message", [
     (["--model.init_args.nonsense", "1"], "nonsense"),
     (["--trainer.max_epochs", "many"], "max_epochs"),
+    (["--trainer.max_epochs", "-5"], "max_epochs must be"),
     (["--data.data_root", "/nonexistent/place"], "no scans/ folder"),
+    (["--data.batch_size", "-3"], "batch_size must be"),
+    (["--data.batch_size", "abc"], "batch_size"),
+    (["--data.voxel_size", "0"], "voxel_size must be"),
+    (["--data.val_fraction", "1.5"], "val_fraction must be"),
+    (["--data.augment.dropout.ratio", "2"], "dropout.ratio must be"),
+    (["--config", "model/nope.yaml"], "model/pointnet_xyz.yaml"),
 ])
 def test_bad_config_or_data_is_one_clear_error(train_dataset, tmp_path, args, message):
     store = tmp_path / "m.db"
     base = [a for a in FIT] + ["--data.data_root", str(train_dataset), "--trainer.max_epochs", "1"]
     p = run_cli(base + args, tmp_path, store)
-    assert p.returncode != 0
+    assert p.returncode == 2, p.stderr[-2000:]
     assert message in p.stderr
     assert "Traceback" not in p.stderr
+    errors = [ln for ln in p.stderr.splitlines() if ln.strip()]
+    assert len(errors) == 1 and errors[0].startswith("scenebench: error:"), errors
     if store.exists():
-        runs = _runs(store)
-        assert (runs["status"] != "RUNNING").all() if len(runs) else True
+        assert len(_runs(store)) == 0, "checked before anything runs: no MLflow run left behind"
 
 
 def test_checkpoint_of_another_architecture_is_refused(train_dataset, tmp_path):
