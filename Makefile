@@ -7,12 +7,14 @@ PROFILE ?= quick
 DATA ?= synthetic
 SCANNET_ROOT ?=
 SEEDS ?=
+EXTRA_ROWS ?=
 DEVICES ?=
 JOBS ?= 2
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 RUN_ARGS = --profile $(PROFILE) --data $(DATA) $(if $(SCANNET_ROOT),--scannet-root $(SCANNET_ROOT)) \
-           $(if $(SEEDS),--seeds $(SEEDS)) $(if $(DEVICES),--devices $(DEVICES))
+           $(if $(SEEDS),--seeds $(SEEDS)) $(if $(DEVICES),--devices $(DEVICES)) \
+           $(if $(EXTRA_ROWS),--extra-rows $(EXTRA_ROWS))
 JOBS_ARG = $(if $(filter-out 1,$(JOBS)),--jobs $(JOBS))
 
 .PHONY: help install test test-fast data table1 table2 sparsity-curve crop-curve class-removal figures \
@@ -20,9 +22,9 @@ JOBS_ARG = $(if $(filter-out 1,$(JOBS)),--jobs $(JOBS))
 
 help:  ## list every target
 	@grep -E '^[a-zA-Z0-9_-]+:.*## ' $(MAKEFILE_LIST) | sed -E 's/:.*## /\t/' | awk -F'\t' '{printf "  make %-16s %s\n", $$1, $$2}'
-	@echo "  variables: PROFILE=smoke|quick|paper (default quick) DATA=synthetic|scannet SCANNET_ROOT=... SEEDS=0,1,2 DEVICES=1 JOBS=2 (runners side by side) TORCH=torch==2.13.0"
+	@echo "  variables: PROFILE=smoke|quick|paper (default quick) DATA=synthetic|scannet SCANNET_ROOT=... SEEDS=0,1,2 DEVICES=1 JOBS=2 (runners side by side) EXTRA_ROWS=my_rows.yaml TORCH=torch==2.13.0"
 
-install: $(STAMP)  ## create .venv with torch ($(TORCH)), the package and the system library open3d needs
+install: $(STAMP)  ## create .venv with torch (TORCH=..., default the CPU wheel), the package and the system library open3d needs
 
 $(STAMP): pyproject.toml
 	@bash .ci/ensure-libusb.sh

@@ -44,6 +44,7 @@ class RunSpec:
     params: dict = field(default_factory=dict)
     data: dict = field(default_factory=dict)  # the data's identity (benchmark.dataset.DataRef.identity)
     name: str = ""  # the experiment's YAML (as run_specs was given it)
+    python_path: list[str] = field(default_factory=list)  # a user row's module folders (not its identity)
 
     @property
     def is_evaluation(self) -> bool:
@@ -70,13 +71,23 @@ class RunSpec:
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
+EXTRA_ROWS_ENV = "SCENEBENCH_EXTRA_ROWS"  # set by `scenebench run|report --extra-rows FILE`
+
+
 def load_experiment(name: str) -> dict:
-    """A packaged experiment by name, or any experiment YAML by path (``my/exp.yaml``)."""
+    """A packaged experiment by name, or any experiment YAML by path (``my/exp.yaml``); an
+    experiment with ``extra_rows: true`` (Table 1) also gets the user's rows of ``--extra-rows``."""
     path = Path(name) if name.endswith((".yaml", ".yml")) else configs_dir() / "experiment" / f"{name}.yaml"
     if not path.is_file():
         known = sorted(p.stem for p in (configs_dir() / "experiment").glob("*.yaml"))
         raise UsageError(f"unknown experiment {name!r}; choose one of {', '.join(known)}")
-    return yaml.safe_load(path.read_text())
+    exp = yaml.safe_load(path.read_text())
+    extra = os.environ.get(EXTRA_ROWS_ENV)
+    if extra and exp.get("extra_rows"):
+        from benchmark.user_rows import load_user_rows
+
+        exp = {**exp, "rows": list(exp["rows"]) + load_user_rows(Path(extra), exp.get("row_overrides", []))}
+    return exp
 
 
 def _label(value) -> str:
@@ -106,7 +117,7 @@ def run_specs(name: str, profile: str, seeds: str | None = None, data: dict | No
                 "configs": [_packaged(c, r["row"]) for c in r.get("configs", [])],
                 "overrides": [str(o) for o in r.get("overrides", [])],
                 "baseline": r.get("baseline"), "after": r.get("after", []), "params": dict(r.get("params", {})),
-                "data": dict(data or {}), "name": name_given}
+                "data": dict(data or {}), "name": name_given, "python_path": list(r.get("python_path", []))}
         for s in seed_list:
             if "vary" in exp:
                 for v in exp["vary"][profile]:
@@ -240,7 +251,11 @@ def _train(spec: RunSpec, data_root: Path, devices: str | None, label: str = "")
     cmd = fit_command(spec, data_root, devices)
     print(f"{_head(spec, label)} training {spec.row} seed {spec.seed}", flush=True)
     t0 = time.time()
-    proc = subprocess.run(cmd, check=False, preexec_fn=_die_with_parent() if sys.platform == "linux" else None)
+    env = None
+    if spec.python_path:  # a user's own backbone: its folder on the training process's path
+        env = dict(os.environ, PYTHONPATH=os.pathsep.join([*spec.python_path, os.environ.get("PYTHONPATH", "")]))
+    proc = subprocess.run(cmd, check=False, env=env,
+                          preexec_fn=_die_with_parent() if sys.platform == "linux" else None)
     ok = proc.returncode == 0
     print(f"[{spec.experiment}] {spec.row} seed {spec.seed}: {'done' if ok else 'FAILED'} "
           f"in {time.time() - t0:.0f} s" + (_accuracy(spec) if ok else ""), flush=True)

@@ -60,6 +60,8 @@ def data(argv: list[str]) -> int:
 
 
 def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--extra-rows", default=None, type=Path,
+                   help="your own backbones as extra Table 1 rows (a rows file: docs/own_model.md)")
     p.add_argument("--profile", default="quick")
     p.add_argument("--data", default="synthetic", choices=SOURCES)
     p.add_argument("--scannet-root", default=None)
@@ -76,6 +78,7 @@ def run(argv: list[str]) -> int:
     p.add_argument("--jobs", type=int, default=1,
                    help="runners side by side, each with cores/jobs threads (they share the runs through locks)")
     a = p.parse_args(argv)
+    _use_extra_rows(a)
     if a.jobs < 1:
         raise UsageError(f"--jobs must be at least 1, got {a.jobs}")
     if a.jobs > 1:
@@ -83,6 +86,18 @@ def run(argv: list[str]) -> int:
         return run_parallel(_without_jobs(argv), a.jobs)
     return run_experiment(a.experiment, a.profile, data=a.data, scannet_root=a.scannet_root,
                           seeds=a.seeds, devices=a.devices)
+
+
+def _use_extra_rows(a: argparse.Namespace) -> None:
+    """The experiments of this process and of its runners load the rows file (experiments.load_experiment)."""
+    import os
+
+    from benchmark.experiments import EXTRA_ROWS_ENV
+
+    if a.extra_rows is not None:
+        if not a.extra_rows.is_file():
+            raise UsageError(f"{a.extra_rows}: no such rows file")
+        os.environ[EXTRA_ROWS_ENV] = str(a.extra_rows.resolve())
 
 
 def _without_jobs(argv: list[str]) -> list[str]:
@@ -129,6 +144,7 @@ def report(argv: list[str]) -> int:
     _common(p)
     p.add_argument("--out", default="results")
     a = p.parse_args(argv)
+    _use_extra_rows(a)
     return build_report(a.experiment, a.profile, out=Path(a.out), data=a.data, scannet_root=a.scannet_root,
                         seeds=a.seeds)
 

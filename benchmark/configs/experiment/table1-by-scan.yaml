@@ -6,6 +6,8 @@
 # (the baselines, PointNet, ResNet14), not DGCNN, PointNet++ and the multi-task net (with the
 # predicted-label histogram that needs it), which would double the 2-core budget of `make table1`.
 name: table1-by-scan
+extra_rows: true  # the user's rows of --extra-rows too, on this split
+row_overrides: [--data.split, scans]
 rows:
   - {row: colour_hist, method: Colour histogram, input: "colour", baseline: colour_histogram, overrides: [--data.split, scans]}
   - {row: class_hist_pred, method: Point class histogram (pred), input: "labels", baseline: class_histogram_predicted, after: [multitask_color], overrides: [--data.split, scans], profiles: [paper]}

@@ -5,6 +5,9 @@
 # `after` rows run once the named rows have finished (the predicted-label histogram needs
 # the multi-task network's segmentation).
 name: table1
+# `scenebench run table1 --extra-rows my_rows.yaml` adds the user's own backbones as rows
+# (benchmark/user_rows.py, docs/own_model.md).
+extra_rows: true
 rows:
   - {row: colour_hist, method: Colour histogram, input: "colour", baseline: colour_histogram}
   - {row: class_hist_pred, method: Point class histogram (pred), input: "labels", baseline: class_histogram_predicted, after: [multitask_color]}
