@@ -115,7 +115,8 @@ class SceneModule(LightningModule):
         return self._adam([p for p in self.parameters() if p.requires_grad])
 
     def _adam(self, params):
-        opt = make_optimizer("adam", params, lr=self.hparams.lr, weight_decay=self.hparams.weight_decay)
+        opt = make_optimizer(self.hparams.get("optimizer", "adam"), params, lr=self.hparams.lr,
+                             weight_decay=self.hparams.weight_decay)
         if self.hparams.scheduler == "none":
             return opt
         if self.hparams.scheduler != "cosine":
@@ -131,13 +132,14 @@ class SceneClassifier(SceneModule):
     """Args:
         backbone: an nn.Module with ``out_dim`` mapping a batch to (B, out_dim) features.
         head: keyword arguments of :class:`MLPHead` (hidden sizes, dropout, activation).
-        lr, weight_decay: Adam (the paper: Adam, lr 1e-3).
+        lr, weight_decay, optimizer: ``adam`` (the paper: Adam, lr 1e-3) or ``adamw`` (PointNeXt's recipe).
         scheduler: ``cosine`` (annealed over the run, the paper for PointNet and DGCNN) or ``none``.
         label_smoothing: cross-entropy label smoothing (0 in the paper).
     """
 
     def __init__(self, backbone: nn.Module, head: dict | None = None, lr: float = 1e-3,
-                 weight_decay: float = 0.0, scheduler: str = "cosine", label_smoothing: float = 0.0):
+                 weight_decay: float = 0.0, scheduler: str = "cosine", label_smoothing: float = 0.0,
+                 optimizer: str = "adam"):
         super().__init__()
         self.save_hyperparameters(ignore=["backbone"])
         self.backbone = backbone

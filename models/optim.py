@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import torch
 
-OPTIMIZERS = {"adam": torch.optim.Adam, "sgd": torch.optim.SGD}
+OPTIMIZERS = {"adam": torch.optim.Adam, "adamw": torch.optim.AdamW, "sgd": torch.optim.SGD}
 
 
 def make_optimizer(name: str, params, **kwargs) -> torch.optim.Optimizer:

@@ -73,13 +73,15 @@ MODELS = {
     "PointNet": "model/pointnet_color.yaml",
     "DGCNN": "model/dgcnn_color.yaml",
     "PointNet++": "model/pointnet2_color.yaml",
+    "PointNeXt-S": "model/pointnext_color.yaml",
     "ResNet14": "model/resnet14_color.yaml",
     "multi-task": "model/multitask_color.yaml",
 }
 # The point networks at the paper's inputs (4096 FPS points, batch 16, the paper profile's
 # sampling): the "point networks" issue's throughput and utilisation figures.
 PAPER_INPUT_MODELS = ("PointNet++", "DGCNN")
-MIN_MFU = {"PointNet": 0.20, "DGCNN": 0.20, "PointNet++": 0.20, "ResNet14": 0.10, "multi-task": 0.10}
+MIN_MFU = {"PointNet": 0.20, "DGCNN": 0.20, "PointNet++": 0.20, "PointNeXt-S": 0.20, "ResNet14": 0.10,
+           "multi-task": 0.10}
 LATENCY_TARGET_MS = {("PointNet++", 1024): 30.0}
 MAX_RSS_GIB = 4.0
 MIN_LOADING_RATIO = 3.0

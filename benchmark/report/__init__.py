@@ -95,6 +95,8 @@ def report_table1(name: str, profile: str, out: Path, seeds: str | None = None, 
                                                        f"Learning curves, {stem.replace('_', ' ')} ({profile})"))
     files += update_findings(profile, out_dir, seeds, data)
     log_report_run(name, profile, files)
+    print((out_dir / "table1.md").read_text())
+    print((out_dir / "findings.md").read_text().splitlines()[0].lstrip("# "))
     print(f"wrote {out_dir}/table1.csv, .md, .tex, findings.md, learning curves"
           + (f" (rows without runs: {', '.join(missing)})" if missing else ""))
     return 0

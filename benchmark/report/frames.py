@@ -50,6 +50,8 @@ def table1_frame(name: str, profile: str, seeds: str | None = None, data: DataRe
     runs = finished_runs_by_spec(run_specs(name, profile, seeds, identity(profile, data)))
     rows = []
     for r in exp["rows"]:
+        if profile not in r.get("profiles", [profile]):  # a row this profile does not run
+            continue
         rs = runs.get(r["row"], [])
         acc = np.array([_metric(x, "best/acc") for x in rs]) * 100
         miou = np.array([_metric(x, "best/miou") for x in rs]) * 100

@@ -83,7 +83,8 @@ def test_overlays_apply_to_the_models_they_name():
         yaml.safe_load((configs_dir() / "profile" / "quick.yaml").read_text())["trainer"]["max_epochs"]
 
 
-PAPER_PARAMS_M = {"pointnet": 0.68, "dgcnn": 1.80, "pointnet2": 1.74, "resnet14": 21.4, "multitask": 35.3}
+PAPER_PARAMS_M = {"pointnet": 0.68, "dgcnn": 1.80, "pointnet2": 1.74, "resnet14": 21.4, "multitask": 35.3,
+                  "pointnext": 1.37}  # PointNeXt-S: our count (the authors: 1.4 M), tests/models/test_pointnext.py
 
 
 @pytest.mark.parametrize("profile", PROFILES)

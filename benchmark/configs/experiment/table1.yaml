@@ -21,4 +21,7 @@ rows:
   - {row: resnet14_xyz, method: ResNet14, input: XYZ only, configs: [model/resnet14_xyz.yaml]}
   - {row: resnet14_color, method: ResNet14, input: XYZ+colour, configs: [model/resnet14_color.yaml]}
   - {row: multitask_color, method: Multi-task, input: XYZ+colour, configs: [model/multitask_color.yaml]}
+# Not in the paper: a modern point backbone beside its rows (models/pointnext.py).
+  - {row: pointnext_xyz, method: PointNeXt-S (not in the paper), input: XYZ only, configs: [model/pointnext_xyz.yaml], profiles: [quick, paper]}
+  - {row: pointnext_color, method: PointNeXt-S (not in the paper), input: XYZ+colour, configs: [model/pointnext_color.yaml], profiles: [quick, paper]}
 seeds: {smoke: [0], quick: [0], paper: [0, 1, 2]}

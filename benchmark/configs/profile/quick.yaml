@@ -1,9 +1,10 @@
-# quick (default): every target on the embedded dataset in under 45 minutes on 2 CPU cores,
-# every deep row trained well above chance. 600 scans at 0.1 of ScanNet's density (about 7k
-# points each), 1024 points per scene (the paper's sparsity study shows accuracy saturates at
-# 512-1024 points), 10 cm voxels instead of 2 cm (about the same number of sites as 1024
-# points at this density), 20 epochs instead of 300. Cheaper PointNet++ sampling and shorter
-# multi-task stages are in profile/quick/.
+# quick (default): Table 1 on the embedded dataset on 2 CPU cores (results/README.md has the
+# measured times), every deep row trained well above chance. 600 scans at 0.1 of ScanNet's
+# density (about 7k points each), 1024 points per scene (the paper's sparsity study shows
+# accuracy saturates at 512-1024 points), 10 cm voxels instead of 2 cm (about the same number of
+# sites as 1024 points at this density), 16 epochs instead of 300, validation every second.
+# Cheaper PointNet++ sampling, DGCNN on 512 points and the multi-task stages are in
+# profile/quick/ (mapped to the models by configs/overlays.yaml).
 # Layer widths and depths are the paper's: parameter counts never change with the profile.
 profile: quick
 synth: {scans: 600, seed: 0, scale: 0.1}
