@@ -4,17 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from datamodules.datamodule import ScanNetDataModule
-
-AUG = {"rotation": True, "scale": True, "translation": True, "jitter": True, "dropout": True, "cutout": True}
-
-
-def _dm(root, **kw):
-    args = {"data_root": str(root), "split": "rooms", "num_points": 256, "batch_size": 4, "augment": AUG, "seed": 0}
-    args.update(kw)
-    dm = ScanNetDataModule(**args)
-    dm.setup()
-    return dm
+from tests.datamodules.test_datamodule import _dm
 
 
 def _assert_same_batch(a, b):

@@ -34,11 +34,11 @@ def _setup(root, seed=0):
     return model, dm
 
 
-def _trainer(tmp, *callbacks, max_epochs=4):
+def _trainer(tmp, *callbacks, max_epochs=4, stages=None, batches=3):
     return L.Trainer(max_epochs=max_epochs, accelerator="cpu", devices=1, logger=False, enable_progress_bar=False,
                      enable_model_summary=False, num_sanity_val_steps=0, deterministic="warn",
-                     limit_train_batches=3, use_distributed_sampler=False, default_root_dir=str(tmp),
-                     callbacks=[StagedMultiTaskSchedule(copy.deepcopy(STAGES)), StepSeeder(0), *callbacks])
+                     limit_train_batches=batches, use_distributed_sampler=False, default_root_dir=str(tmp),
+                     callbacks=[StagedMultiTaskSchedule(copy.deepcopy(stages or STAGES)), StepSeeder(0), *callbacks])
 
 
 def _state(module):

@@ -6,17 +6,15 @@ import copy
 import math
 from pathlib import Path
 
-import lightning as L
 import pytest
 import torch
 import yaml
 from lightning.pytorch import Callback
 from lightning.pytorch.callbacks import ModelCheckpoint
 
-from benchmark.callbacks import StepSeeder
-from datamodules.datamodule import ScanNetDataModule
-from models.multitask import PARTS, MultiTaskSceneNet, StagedMultiTaskSchedule
-from models.unet import Res16UNet34C
+from models.multitask import PARTS, StagedMultiTaskSchedule
+from tests.models.test_multitask import _setup
+from tests.models.test_multitask import _trainer as multitask_trainer
 
 CONFIGS = Path(__file__).resolve().parents[2] / "benchmark" / "configs"
 BATCHES = 2  # training batches per epoch (limit_train_batches)
@@ -32,12 +30,18 @@ def test_packaged_stages_are_the_papers_three_stages_in_every_profile():
     model = _config_stages(CONFIGS / "model" / "multitask_color.yaml")
     profiles = {p.parent.name: _config_stages(p) for p in sorted(CONFIGS.glob("profile/*/multitask.yaml"))}
     assert set(profiles) == {"smoke", "quick"}
-    epochs = {"paper": [100, 100, 100], "smoke": [1, 1, 1], "quick": [5, 3, 2]}
+    epochs = {"paper": [100, 100, 100], "smoke": [1, 1, 1], "quick": [6, 3, 3]}
+    # quick fine-tunes at Adam 1e-4: 1e-5 (the authors') barely moves the net in its few steps
+    stage3_lr = {"paper": 0.00001, "smoke": 0.00001, "quick": 0.0001}
     for name, stages in {"paper": model, **profiles}.items():
         assert [s["epochs"] for s in stages] == epochs[name], name
-        # only the epochs differ between profiles: optimisers, loss weights and freezing are the paper's
-        assert [{k: v for k, v in s.items() if k != "epochs"} for s in stages] == \
-               [{k: v for k, v in s.items() if k != "epochs"} for s in model], name
+        assert stages[2]["optimizer"]["lr"] == stage3_lr[name], name
+        # otherwise only the epochs differ between profiles: optimisers, loss weights and freezing are the paper's
+        def same(stage):
+            return {k: (v if k != "optimizer" else {**v, "lr": None}) for k, v in stage.items() if k != "epochs"}
+
+        assert [same(s) for s in stages] == [same(s) for s in model], name
+        assert [s["optimizer"]["lr"] for s in stages[:2]] == [s["optimizer"]["lr"] for s in model[:2]], name
         schedule = StagedMultiTaskSchedule(copy.deepcopy(stages))
         assert schedule.total_epochs == sum(epochs[name])
         a, b = epochs[name][0], epochs[name][0] + epochs[name][1]
@@ -57,20 +61,8 @@ STAGE_OF_EPOCH = [0, 0, 1, 2]
 POLY_STEPS = 2 * BATCHES  # stage 1: two epochs of two steps
 
 
-def _setup(root, seed=0):
-    torch.manual_seed(seed)
-    model = MultiTaskSceneNet(Res16UNet34C(in_channels=3))
-    dm = ScanNetDataModule(data_root=str(root), input="voxels", voxel_size=0.25, use_color=True, batch_size=4,
-                           augment={"rotation": True}, seed=seed)
-    dm.prepared = True
-    return model, dm
-
-
 def _trainer(tmp, *callbacks):
-    return L.Trainer(max_epochs=1, accelerator="cpu", devices=1, logger=False, enable_progress_bar=False,
-                     enable_model_summary=False, num_sanity_val_steps=0, deterministic="warn",
-                     limit_train_batches=BATCHES, use_distributed_sampler=False, default_root_dir=str(tmp),
-                     callbacks=[StagedMultiTaskSchedule(copy.deepcopy(STAGES)), StepSeeder(0), *callbacks])
+    return multitask_trainer(tmp, *callbacks, max_epochs=1, stages=STAGES, batches=BATCHES)
 
 
 class Record(Callback):
