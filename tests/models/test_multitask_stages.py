@@ -13,7 +13,7 @@ from lightning.pytorch import Callback
 from lightning.pytorch.callbacks import ModelCheckpoint
 
 from models.multitask import PARTS, StagedMultiTaskSchedule
-from tests.models.test_multitask import _setup
+from tests.models.test_multitask import StopAfter, _setup
 from tests.models.test_multitask import _trainer as multitask_trainer
 
 CONFIGS = Path(__file__).resolve().parents[2] / "benchmark" / "configs"
@@ -87,15 +87,6 @@ class Record(Callback):
     def on_before_optimizer_step(self, trainer, pl_module, optimizer):
         self.steps[-1]["has_grad"] = {part: [p.grad is not None for p in getattr(pl_module.network, part).parameters()]
                                       for part in PARTS}
-
-
-class StopAfter(Callback):
-    def __init__(self, epoch):
-        self.epoch = epoch
-
-    def on_train_epoch_end(self, trainer, pl_module):
-        if trainer.current_epoch == self.epoch:
-            trainer.should_stop = True
 
 
 def _state(module):
