@@ -2,7 +2,6 @@
 (Okabe-Ito for lines and bars, cividis for matrices). Every function writes one PNG atomically."""
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import matplotlib
@@ -15,12 +14,12 @@ OKABE_ITO = ["#0072B2", "#E69F00", "#009E73", "#D55E00", "#CC79A7", "#56B4E9", "
 
 
 def save(fig, path: Path) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp.png")
-    fig.savefig(tmp, dpi=130, bbox_inches="tight")
-    plt.close(fig)
-    os.replace(tmp, path)
-    return path
+    from benchmark.report.tables import atomic_write
+
+    try:
+        return atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=130, bbox_inches="tight"))
+    finally:
+        plt.close(fig)
 
 
 def line_plot(series: dict[str, tuple[list, list]], path: Path, xlabel: str, ylabel: str, title: str,

@@ -4,6 +4,7 @@ from __future__ import annotations
 import os
 import shutil
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 
 import pandas as pd
@@ -20,14 +21,25 @@ def _umask() -> int:
 _FILE_MODE = 0o666 & ~_umask()  # what open() would give: results are for everyone to read
 
 
-def atomic_write_text(path: Path, text: str) -> None:
-    """Write then rename: a killed report never leaves half a table behind."""
+def atomic_write(path: Path, write: Callable[[Path], object]) -> Path:
+    """``write(tmp)`` to a temporary file beside ``path``, then rename it over ``path``: a killed
+    report never leaves half a table or figure behind. The result is readable by all (0644 under
+    the usual umask; mkstemp alone makes 0600)."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.chmod(tmp, _FILE_MODE)  # mkstemp makes 0600
-    os.replace(tmp, path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
+    os.close(fd)
+    try:
+        write(Path(tmp))
+        os.chmod(tmp, _FILE_MODE)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    atomic_write(path, lambda tmp: tmp.write_text(text))
 
 
 def _shown(df: pd.DataFrame) -> pd.DataFrame:
@@ -63,10 +75,7 @@ def copy_predictions(runs: dict[str, list], out_dir: Path) -> None:
             except Exception as e:  # noqa: BLE001 - a run without predictions is reported, not fatal
                 print(f"scenebench: {row}: no predictions.csv ({type(e).__name__})")
                 continue
-            tmp_dest = dest / f".{row}.csv.tmp"
-            shutil.copyfile(path, tmp_dest)
-            os.chmod(tmp_dest, _FILE_MODE)
-            os.replace(tmp_dest, dest / f"{row}.csv")
+            atomic_write(dest / f"{row}.csv", lambda tmp, src=path: shutil.copyfile(src, tmp))
 
 
 def copy_text_artifact(run_id: str, name: str, dest: Path) -> str | None:

@@ -244,7 +244,8 @@ def test_class_removal_deltas_against_the_run_without_removal(store, tmp_path, c
     report = store.get_experiment_by_name(f"{exp}-report")
     [run] = store.search_runs([report.experiment_id])
     assert run.info.status == "FINISHED"
-    assert {a.path for a in store.list_artifacts(run.info.run_id)} == {"class_removal.csv", "class_removal.png"}
+    assert {a.path for a in store.list_artifacts(run.info.run_id)} == {"class_removal.csv", "class_removal.png",
+                                                                         "findings.csv", "findings.md"}
 
 
 # --- sparsity ------------------------------------------------------------------------------------
@@ -294,7 +295,8 @@ def test_sparsity_table_by_model_then_points_with_full_for_all_points(store, tmp
     report = store.get_experiment_by_name(f"{exp}-report")
     [run] = store.search_runs([report.experiment_id])
     assert {a.path for a in store.list_artifacts(run.info.run_id)} == {
-        "sparsity.csv", "sparsity_curve.png", "sparsity_per_class.png", "point_density.png"}
+        "sparsity.csv", "sparsity_curve.png", "sparsity_per_class.png", "point_density.png", "findings.csv",
+        "findings.md"}
 
 
 def test_study_frame_keeps_the_experiments_order_of_values_with_all_points_first(store, tmp_path):
