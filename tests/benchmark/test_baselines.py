@@ -252,7 +252,8 @@ def test_run_baseline_records_metrics_tags_and_predictions(dataset, store, tmp_p
     assert m["rf/acc"] == pytest.approx(expected.others["rf"].metrics["acc"])
 
     df = _predictions(client, run_id, tmp_path)
-    assert list(df.columns) == ["scene_id", "target", "prediction"] + [f"prob_{i}" for i in range(1, 22)]
+    assert list(df.columns) == ["scene_id", "target", "prediction"] + [f"prob_{i}" for i in range(1, 22)] + \
+        ["target_name", "prediction_name"]
     assert len(df) == expected.settings["n_eval"]
     assert all(types[s] == t for s, t in zip(df.scene_id, df.target))
     assert (df.prediction == df[[f"prob_{i}" for i in range(1, 22)]].to_numpy().argmax(1) + 1).all()
