@@ -121,7 +121,10 @@ def _seed_text(name: str, runs: list, key: str = "best/acc") -> str:
 
 # --- the claims ------------------------------------------------------------------------------------
 def _table1(claims: dict[str, Claim], runs: dict[str, list]) -> None:
-    have = {r: correctness(rs) for r, rs in runs.items() if rs}
+    from benchmark.report.paper import TABLE1
+
+    # the paper's rows only: PointNeXt-S and the user's own rows are not part of its claims
+    have = {r: correctness(rs) for r, rs in runs.items() if rs and r in TABLE1}
     table = pd.DataFrame(have)
     others = [r for r in have if r != "multitask_color"]
 
