@@ -61,22 +61,27 @@ def profile_note(profile: str) -> str:
     return ""
 
 
-def update_findings(profile: str, out_dir: Path, seeds: str | None, data: DataRef | None) -> list[Path]:
+def update_findings(profile: str, out_dir: Path, seeds: str | None, data: DataRef | None,
+                    frames: dict | None = None) -> list[Path]:
     """findings.{md,csv} from every study with finished runs (each report rewrites them), with the
-    by-scan protocol's inflation of each Table 1 row where both protocols ran."""
-    rooms = table1_frame("table1", profile, seeds, data)
-    scans = table1_frame(BY_SCAN, profile, seeds, data)
+    by-scan protocol's inflation of each Table 1 row where both protocols ran. ``frames``: the two
+    Table 1 frames (experiment -> table1_frame) when the caller has read them already."""
+    frames = frames or {}
+    rooms = frames.get("table1")
+    rooms = table1_frame("table1", profile, seeds, data) if rooms is None else rooms
+    scans = frames.get(BY_SCAN)
+    scans = table1_frame(BY_SCAN, profile, seeds, data) if scans is None else scans
     inflation = protocol_inflation(rooms, scans) if (scans["seeds"] > 0).any() else None
     return write_findings(findings(profile, seeds, data), out_dir, profile, inflation)
 
 
 def report_table1(name: str, profile: str, out: Path, seeds: str | None = None, data: DataRef | None = None) -> int:
     out_dir = out / profile
-    files, missing = [], []
+    files, missing, frames = [], [], {}
     for exp, stem, what in ((name, "table1", "the room-disjoint validation split"),
                             (BY_SCAN, "table1_by_scan", ("the by-scan split (re-scans of training rooms in "
                                                          "validation: the paper's protocol)"))):
-        df = table1_frame(exp, profile, seeds, data)
+        df = frames[exp] = table1_frame(exp, profile, seeds, data)
         if exp == BY_SCAN and not (df["seeds"] > 0).any():
             continue
         df = convergence(df)
@@ -93,7 +98,7 @@ def report_table1(name: str, profile: str, out: Path, seeds: str | None = None, 
         if data_curves:
             files.append(curves.learning_curves_figure(data_curves, out_dir / f"learning_curves{stem[6:]}.png",
                                                        f"Learning curves, {stem.replace('_', ' ')} ({profile})"))
-    files += update_findings(profile, out_dir, seeds, data)
+    files += update_findings(profile, out_dir, seeds, data, frames)
     log_report_run(name, profile, files)
     print((out_dir / "table1.md").read_text())
     print((out_dir / "findings.md").read_text().splitlines()[0].lstrip("# "))

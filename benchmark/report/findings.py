@@ -17,6 +17,7 @@ reads "not run" until one does.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -167,6 +168,12 @@ def _by_value(name: str, profile: str, seeds, data) -> dict[tuple[str, object], 
     return out
 
 
+def _study_text(table: pd.DataFrame, models: list[str], values) -> str:
+    """``model: value: acc, ...`` from the per-scan correctness columns ``model@value``."""
+    return "; ".join(f"{m}: " + ", ".join(f"{v}: {100 * table[f'{m}@{v}'].mean():.1f}" for v in values
+                                          if f"{m}@{v}" in table) for m in models)
+
+
 def _sparsity(c: Claim, profile: str, seeds, data) -> None:
     runs = _by_value("sparsity-curve", profile, seeds, data)
     if not runs:
@@ -190,8 +197,7 @@ def _sparsity(c: Claim, profile: str, seeds, data) -> None:
 
     c.estimate, c.low, c.high = bootstrap(table, stat)
     c.verdict = verdict(c.low, c.high, 3, False)
-    c.ours = "; ".join(f"{m}: " + ", ".join(f"{v}: {100 * correctness(runs[(m, v)]).mean():.1f}"
-                                            for v in counts if (m, v) in runs) for m in models)
+    c.ours = _study_text(table, models, counts)
 
 
 def _crop(c: Claim, profile: str, seeds, data) -> None:
@@ -203,8 +209,7 @@ def _crop(c: Claim, profile: str, seeds, data) -> None:
     c.estimate, c.low, c.high = bootstrap(table, lambda a: np.mean(
         [(a[f"{m}@1.0"] - a[f"{m}@0.5"]) - (a[f"{m}@1.0"] - a[f"{m}@0.8"]) for m in models]))
     c.verdict = verdict(c.low, c.high, 10, True)
-    c.ours = "; ".join(f"{m}: " + ", ".join(f"{v}: {100 * correctness(runs[(m, v)]).mean():.1f}"
-                                            for v in (1.0, 0.8, 0.5)) for m in models)
+    c.ours = _study_text(table, models, (1.0, 0.8, 0.5))
 
 
 def _class_removal(c: Claim, profile: str, seeds, data) -> None:
@@ -233,8 +238,7 @@ def findings(profile: str, seeds: str | None = None, data: DataRef | None = None
     """One line per claim (module docstring), from every study that has finished runs."""
     from benchmark.experiments import run_specs
 
-    claims = {c.id: Claim(**{k: getattr(c, k) for k in ("id", "statement", "evidence", "threshold", "needs")})
-              for c in CLAIMS}
+    claims = {c.id: dataclasses.replace(c) for c in CLAIMS}  # fresh copies: the results are set on them
     runs = finished_runs_by_spec(run_specs("table1", profile, seeds, identity(profile, data)))
     if runs:
         _table1(claims, runs)
