@@ -37,6 +37,7 @@ $(STAMP): pyproject.toml
 TEST_WORKERS ?= 2
 
 test: install  ## run the test suite (fast tests and the slow smoke-profile end-to-end tests)
+	@bash .ci/ensure-browser.sh
 	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 test-fast: install  ## the suite without the slow end-to-end tests (minutes)
@@ -75,7 +76,8 @@ all-results: table1 table2 sparsity-curve crop-curve class-removal figures  ## e
 bench: install  ## performance benchmarks -> results/bench/ (the first run makes ocnn's scratch venv)
 	$(PY) -m perf.bench
 
-ui: install  ## MLflow UI for the store (127.0.0.1 only)
+ui: install  ## MLflow UI for the store (127.0.0.1 only); prints each experiment's runs-table link first
+	@MLFLOW_TRACKING_URI=$${MLFLOW_TRACKING_URI:-sqlite:///mlflow.db} $(VENV)/bin/scenebench links --url http://127.0.0.1:$${PORT:-5000}
 	$(VENV)/bin/mlflow ui --host 127.0.0.1 --port $${PORT:-5000} \
 	  --backend-store-uri $${MLFLOW_TRACKING_URI:-sqlite:///mlflow.db}
 

@@ -27,7 +27,7 @@ classifiers can be tuned through a row's ``params`` (``n_estimators``, ``max_dep
 The split is the deep models' one: ``ScanNetDataModule`` built from the profile's ``data:``
 settings, fit on ``train``, evaluated on ``data.eval_split`` (``val``). Metrics come from
 :class:`models.metrics.SceneTypeMetrics`, so the numbers mean what they mean for every
-other row; a baseline has no epochs, so ``best/*`` = ``last/*`` = ``val/*``.
+other row; a baseline has no epochs, so ``val_best/*`` = ``val_last/*`` = ``val/*``.
 """
 from __future__ import annotations
 
@@ -406,11 +406,11 @@ def log_result(client, run_id: str, result: BaselineResult) -> None:
     now = int(time.time() * 1000)
     from benchmark.callbacks import headline
 
-    metrics = [Metric("best/epoch", 0.0, now, 0)]
+    metrics = [Metric("val_best/epoch", 0.0, now, 0)]
     metrics += [Metric(k, v, now, 0) for k, v in headline(result.main.metrics.get("acc"),
                                                           result.main.metrics.get("miou"), None, None).items()]
     for k, v in result.main.metrics.items():
-        metrics += [Metric(f"{p}/{k}", v, now, 0) for p in ("val", "best", "last")]
+        metrics += [Metric(f"{p}/{k}", v, now, 0) for p in ("val", "val_best", "val_last")]
     for name, ev in result.others.items():
         metrics += [Metric(f"{name}/{k}", v, now, 0) for k, v in ev.metrics.items()]
     params = [Param(f"baseline.{k}", str(v)) for k, v in result.settings.items() if k != "predict_seconds"]

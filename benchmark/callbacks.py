@@ -23,7 +23,7 @@ def headline(acc: float | None, miou: float | None, best_epoch: int | None, para
 class BestLastTracker(Callback):
     """Paper protocol (best validation accuracy over epochs) and held-out protocol (last epoch).
 
-    Logs ``best/*`` each epoch and ``last/*`` at the end; keeps the predictions of the best and
+    Logs ``val_best/*`` each epoch and ``val_last/*`` at the end; keeps the predictions of the best and
     the last epoch and writes them as ``predictions.csv`` / ``predictions_last.csv`` with the
     confusion matrices. Its state survives a resume through the checkpoint.
     """
@@ -53,8 +53,8 @@ class BestLastTracker(Callback):
                          "rows": pl_module.last_predictions.get("val", []),
                          "confusion": cm.tolist() if cm is not None else None}
         if trainer.logger is not None:
-            best = {"best/" + k[4:]: v for k, v in self.best["metrics"].items()}
-            trainer.logger.log_metrics({**best, "best/epoch": float(self.best["epoch"])}, step=trainer.current_epoch)
+            best = {"val_best/" + k[4:]: v for k, v in self.best["metrics"].items()}
+            trainer.logger.log_metrics({**best, "val_best/epoch": float(self.best["epoch"])}, step=trainer.current_epoch)
 
     @rank_zero_only
     def on_fit_end(self, trainer, pl_module) -> None:
@@ -63,7 +63,7 @@ class BestLastTracker(Callback):
             return
         last = {k: float(v) for k, v in trainer.callback_metrics.items()
                 if k.startswith("val/") and torch.is_tensor(v) and v.ndim == 0}
-        logger.log_metrics({"last/" + k[4:]: v for k, v in last.items()}, step=trainer.current_epoch)
+        logger.log_metrics({"val_last/" + k[4:]: v for k, v in last.items()}, step=trainer.current_epoch)
         # the headline numbers, top level: the columns MLflow's runs table and compare view sort by
         logger.log_metrics(headline(self.best["metrics"].get("val/acc"), self.best["metrics"].get("val/miou"),
                                     self.best["epoch"] + 1, pl_module.reported_parameters() / 1e6),

@@ -243,7 +243,7 @@ def _head(spec: RunSpec, label: str) -> str:
 
 def _accuracy(spec: RunSpec) -> str:
     run = finished_run(spec)
-    acc = run.data.metrics.get("best/acc", run.data.metrics.get("val/acc")) if run is not None else None
+    acc = run.data.metrics.get("val_best/acc", run.data.metrics.get("val/acc")) if run is not None else None
     return f", acc {100 * acc:.1f} %" if acc is not None else ""
 
 

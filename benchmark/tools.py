@@ -1,4 +1,4 @@
-"""The suite's own verbs beside Lightning's: synth, prepare, data, run, report, classify.
+"""The suite's own verbs beside Lightning's: synth, prepare, data, run, report, classify, links.
 
 Each takes its argv list and returns an exit status; expected faults raise the error types
 that ``benchmark.cli.main`` turns into one line.
@@ -158,4 +158,18 @@ def classify(argv: list[str]) -> int:
     a = p.parse_args(argv)
     for line in classify_scan(a.scan, a.checkpoint):
         print(line)
+    return 0
+
+
+def links(argv: list[str]) -> int:
+    from benchmark import tracking
+
+    p = _parser("links", "the MLflow UI's runs table of every experiment in the store (model-training view)")
+    p.add_argument("--url", default="http://127.0.0.1:5000", help="where `make ui` serves the store")
+    a = p.parse_args(argv)
+    c = tracking.client()
+    for exp in c.search_experiments():
+        if exp.name != "Default":
+            tracking.experiment_id(c, exp.name)  # an older store gets the view tag too
+            print(f"  {exp.name:<18} {tracking.runs_page(a.url, exp.experiment_id)}")
     return 0

@@ -64,19 +64,54 @@ def client():
 # ours are model training.
 EXPERIMENT_KIND = {"mlflow.experimentKind": "custom_model_development"}
 
+# MLflow 3.18's UI shows Source, Models and Dataset in a new runs table and keeps the 400-odd
+# metric columns behind "Columns". A view saved as an experiment tag (MLflow's own "share view":
+# ``mlflow.sharedViewState.<key>``, opened by ``?viewStateShareKey=<key>``) puts the headline
+# metrics in the table, best first. The UI ignores the experiment kind and follows its own
+# GenAI / model-training switch, which ``workflowType=machine_learning`` in the link sets.
+VIEW_KEY = "scenebench"
+VIEW_TAG = f"mlflow.sharedViewState.{VIEW_KEY}"
+HEADLINE_COLUMNS = ("acc", "miou", "best_epoch", "params_m")
+RUNS_VIEW = {
+    "orderByKey": "metrics.`acc`", "orderByAsc": False,
+    "selectedColumns": [f"tags.`{ROW}`", f"tags.`{SEED}`", *(f"metrics.`{m}`" for m in HEADLINE_COLUMNS),
+                        "attributes.`Duration`"],
+}
+
+
+def _experiment_tags() -> dict[str, str]:
+    import json
+
+    return {**EXPERIMENT_KIND, VIEW_TAG: json.dumps(RUNS_VIEW)}
+
 
 def experiment_id(mlflow_client, name: str) -> str:
     """The MLflow experiment's id, created when missing (safe against a concurrent creator) as a
-    model-training experiment."""
+    model-training experiment with the suite's runs-table view."""
     from mlflow.exceptions import MlflowException
 
     exp = mlflow_client.get_experiment_by_name(name)
     if exp is not None:
+        if VIEW_TAG not in exp.tags:  # a store made before the view existed
+            for k, v in _experiment_tags().items():
+                mlflow_client.set_experiment_tag(exp.experiment_id, k, v)
         return exp.experiment_id
     try:
-        return mlflow_client.create_experiment(name, tags=EXPERIMENT_KIND)
+        return mlflow_client.create_experiment(name, tags=_experiment_tags())
     except MlflowException:
         return mlflow_client.get_experiment_by_name(name).experiment_id
+
+
+def runs_page(base_url: str, exp_id: str) -> str:
+    """The UI's runs table of an experiment, in model-training mode with the suite's view."""
+    return (f"{base_url.rstrip('/')}/#/experiments/{exp_id}/runs"
+            f"?workflowType=machine_learning&viewStateShareKey={VIEW_KEY}")
+
+
+def run_page(base_url: str, exp_id: str, run_id: str) -> str:
+    """A run's metric charts in the UI (model-training mode)."""
+    return (f"{base_url.rstrip('/')}/#/experiments/{exp_id}/runs/{run_id}/model-metrics"
+            "?workflowType=machine_learning")
 
 
 def find_runs(experiment: str, **tags) -> list:

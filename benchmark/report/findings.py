@@ -113,7 +113,7 @@ def verdict(low: float, high: float, threshold: float, above: bool) -> str:
     return "holds" if high < threshold else "does not hold" if low > threshold else "inconclusive"
 
 
-def _seed_text(name: str, runs: list, key: str = "best/acc") -> str:
+def _seed_text(name: str, runs: list, key: str = "val_best/acc") -> str:
     acc = np.array([100 * r.data.metrics.get(key, np.nan) for r in runs])
     if len(acc) > 1:
         return f"{name} {np.nanmean(acc):.1f} ± {np.nanstd(acc, ddof=1):.1f} ({len(acc)} seeds)"

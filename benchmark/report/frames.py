@@ -53,9 +53,9 @@ def table1_frame(name: str, profile: str, seeds: str | None = None, data: DataRe
         if profile not in r.get("profiles", [profile]):  # a row this profile does not run
             continue
         rs = runs.get(r["row"], [])
-        acc = np.array([_metric(x, "best/acc") for x in rs]) * 100
-        miou = np.array([_metric(x, "best/miou") for x in rs]) * 100
-        acc_last = np.array([_metric(x, "last/acc") for x in rs]) * 100
+        acc = np.array([_metric(x, "val_best/acc") for x in rs]) * 100
+        miou = np.array([_metric(x, "val_best/miou") for x in rs]) * 100
+        acc_last = np.array([_metric(x, "val_last/acc") for x in rs]) * 100
         params = rs[0].data.tags.get(tracking.PARAMS_M) if rs else None
         paper = TABLE1.get(r["row"], (np.nan,) * 3)
         rows.append({
@@ -92,7 +92,7 @@ def is_missing(v) -> bool:
     return v is None or (isinstance(v, float) and np.isnan(v))
 
 
-def study_frame(name: str, profile: str, seeds: str | None = None, prefix: str = "best",
+def study_frame(name: str, profile: str, seeds: str | None = None, prefix: str = "val_best",
                 require: bool = False, data: DataRef | None = None) -> pd.DataFrame:
     """One line per (row, value) with the mean over seeds of acc, miou and every per-class recall.
 

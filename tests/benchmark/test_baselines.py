@@ -245,10 +245,10 @@ def test_run_baseline_records_metrics_tags_and_predictions(dataset, store, tmp_p
     assert tags["data_fingerprint"] != "none"
     m = run.data.metrics
     for k in ("acc", "miou", "mrecall", "miou_authors"):
-        assert m[f"best/{k}"] == m[f"last/{k}"] == m[f"val/{k}"]
-    assert m["best/acc"] >= 2 * CHANCE and "rf/acc" in m
+        assert m[f"val_best/{k}"] == m[f"val_last/{k}"] == m[f"val/{k}"]
+    assert m["val_best/acc"] >= 2 * CHANCE and "rf/acc" in m
     expected = B.evaluate_baseline("colour_histogram", _data(root), seed=0)
-    assert m["best/acc"] == pytest.approx(expected.main.metrics["acc"])
+    assert m["val_best/acc"] == pytest.approx(expected.main.metrics["acc"])
     assert m["rf/acc"] == pytest.approx(expected.others["rf"].metrics["acc"])
 
     df = _predictions(client, run_id, tmp_path)
@@ -257,7 +257,7 @@ def test_run_baseline_records_metrics_tags_and_predictions(dataset, store, tmp_p
     assert len(df) == expected.settings["n_eval"]
     assert all(types[s] == t for s, t in zip(df.scene_id, df.target))
     assert (df.prediction == df[[f"prob_{i}" for i in range(1, 22)]].to_numpy().argmax(1) + 1).all()
-    assert np.mean(df.prediction == df.target) == pytest.approx(m["best/acc"])
+    assert np.mean(df.prediction == df.target) == pytest.approx(m["val_best/acc"])
     names = {a.path for a in client.list_artifacts(run_id)}
     assert {"predictions.csv", "predictions_last.csv", "predictions_rf.csv", "config.yaml"} <= names
     assert "confusion.png" in names
@@ -296,8 +296,8 @@ def test_predicted_baseline_uses_the_finished_multitask_run(dataset, store, chec
     assert run.data.params["baseline.segmentation_input"] == "voxels"
     # labels from a (near) perfect segmentation: as good as the oracle
     oracle = B.evaluate_baseline("class_histogram_oracle", _data(root), seed=0)
-    assert run.data.metrics["best/acc"] >= 2 * CHANCE
-    assert run.data.metrics["best/acc"] >= oracle.main.metrics["acc"] - 0.15
+    assert run.data.metrics["val_best/acc"] >= 2 * CHANCE
+    assert run.data.metrics["val_best/acc"] >= oracle.main.metrics["acc"] - 0.15
     assert len(_predictions(client, run.info.run_id, tmp_path)) == oracle.settings["n_eval"]
 
     # the 128-point variant: same code path, a source row named in params, 128 FPS points
@@ -306,4 +306,4 @@ def test_predicted_baseline_uses_the_finished_multitask_run(dataset, store, chec
     run128 = client.get_run(B.run_baseline(spec128, root))
     assert run128.info.status == "FINISHED"
     assert run128.data.params["baseline.num_points"] == "128"
-    assert run128.data.metrics["best/acc"] >= 2 * CHANCE
+    assert run128.data.metrics["val_best/acc"] >= 2 * CHANCE

@@ -92,20 +92,20 @@ def table1_store(store, tmp_path):
     for seed in (0, 1, 2):
         spec = specs[("pointnet_xyz", seed)]
         if seed == 2:  # trained twice: the older run is superseded by the newer one
-            log_run(store, spec, {"best/acc": 0.99, "best/miou": 0.99, "last/acc": 0.99}, start_time=t0 - 60_000,
+            log_run(store, spec, {"val_best/acc": 0.99, "val_best/miou": 0.99, "val_last/acc": 0.99}, start_time=t0 - 60_000,
                     params_m="0.68")
-        ids[seed] = log_run(store, spec, {"best/acc": ACC[seed], "best/miou": MIOU[seed], "last/acc": LAST[seed]},
+        ids[seed] = log_run(store, spec, {"val_best/acc": ACC[seed], "val_best/miou": MIOU[seed], "val_last/acc": LAST[seed]},
                             start_time=t0 + seed, params_m="0.68",
                             predictions=predictions([f"scene000{seed}_00", "scene0100_00"], [2, 18]) if seed == 0
                             else None, tmp=tmp_path / "art")
-    log_run(store, specs[("pointnet_xyz", 0)], {"best/acc": 0.01, "best/miou": 0.01, "last/acc": 0.01},
+    log_run(store, specs[("pointnet_xyz", 0)], {"val_best/acc": 0.01, "val_best/miou": 0.01, "val_last/acc": 0.01},
             status="FAILED", start_time=t0 + 60_000, params_m="0.68")  # newest of its key, but failed
-    ids["hist"] = log_run(store, specs[("my_hist", 1)], {"best/acc": 0.40, "best/miou": 0.25, "last/acc": 0.40},
+    ids["hist"] = log_run(store, specs[("my_hist", 1)], {"val_best/acc": 0.40, "val_best/miou": 0.25, "val_last/acc": 0.40},
                           start_time=t0)
     other = DataRef("scannet", tmp_path / "scannet").identity()  # the same rows on other data
     for s in run_specs(str(exp), "smoke", data=other):
         assert s.run_key != specs[(s.row, s.seed)].run_key, "the data's identity is part of the run key"
-        log_run(store, s, {"best/acc": 0.05, "best/miou": 0.05, "last/acc": 0.05}, start_time=t0 + 1000,
+        log_run(store, s, {"val_best/acc": 0.05, "val_best/miou": 0.05, "val_last/acc": 0.05}, start_time=t0 + 1000,
                 params_m="9.99")
     return exp, ref, ids
 
@@ -256,7 +256,7 @@ rows:
 vary: {{smoke: {values}}}
 seeds: {{smoke: [0]}}
 """
-# (row, points) -> best/acc, best/miou; None = all points
+# (row, points) -> val_best/acc, val_best/miou; None = all points
 SPARSITY = {("pointnet2_xyz", 32): (0.40, 0.20), ("pointnet2_xyz", 128): (0.60, 0.45),
             ("pointnet2_xyz", None): (0.90, 0.70), ("resnet14_xyz", 32): (0.30, 0.10),
             ("resnet14_xyz", 128): (0.55, 0.40), ("resnet14_xyz", None): (0.80, 0.65)}
@@ -270,8 +270,8 @@ def _sparsity_store(client, tmp_path, data_root, values: str):
     for s in run_specs(str(exp), "smoke", data=ref.identity()):
         acc, miou = SPARSITY[(s.params["base_row"], s.params["value"])]
         ids[(s.params["base_row"], s.params["value"])] = log_run(
-            client, s, {"best/acc": acc, "best/miou": miou, "last/acc": acc / 2,
-                        **{f"best/recall/{c}": acc for c in CLASSES}})
+            client, s, {"val_best/acc": acc, "val_best/miou": miou, "val_last/acc": acc / 2,
+                        **{f"val_best/recall/{c}": acc for c in CLASSES}})
     return exp, ref, ids
 
 
@@ -327,8 +327,8 @@ def test_crop_ratio_one_reproduces_the_source_runs_metrics_and_predictions(point
     source = pd.read_csv(client.download_artifacts(fit.info.run_id, "predictions.csv", str(tmp_path)))
     [(full, rows, _), (half, half_rows, _)] = evaluate_checkpoint(
         ckpt, {"data_root": str(train_dataset)}, [{"crop_ratio": 1.0}, {"crop_ratio": 0.5}])
-    assert full["val/acc"] == pytest.approx(fit.data.metrics["best/acc"], abs=1e-6)
-    assert full["val/miou"] == pytest.approx(fit.data.metrics["best/miou"], abs=1e-6)
+    assert full["val/acc"] == pytest.approx(fit.data.metrics["val_best/acc"], abs=1e-6)
+    assert full["val/miou"] == pytest.approx(fit.data.metrics["val_best/miou"], abs=1e-6)
     assert [r[0] for r in rows] == list(source["scene_id"])
     assert [int(r[1]) for r in rows] == list(source["target"])
     probs = np.array([r[2] for r in rows], dtype=np.float64)

@@ -25,7 +25,7 @@ def _runs(store, experiment="unit"):
 def _val_metrics(run):
     """Evaluation metrics with NaN (a class absent from val) made comparable."""
     return {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in run.items()
-            if k.startswith(("metrics.val/", "metrics.best/", "metrics.last/"))}
+            if k.startswith(("metrics.val/", "metrics.val_best/", "metrics.val_last/"))}
 
 
 def test_fit_learns_and_records_everything(train_dataset, tmp_path):
@@ -36,8 +36,8 @@ def test_fit_learns_and_records_everything(train_dataset, tmp_path):
     assert len(runs) == 1
     r = runs.iloc[0]
     assert r["status"] == "FINISHED"
-    assert r["metrics.best/acc"] >= 0.6, "4 classes: chance is 0.25"  # trained, not just run
-    for key in ("val/acc", "val/miou", "val/mrecall", "val/miou_authors", "last/acc", "best/epoch", "train/loss"):
+    assert r["metrics.val_best/acc"] >= 0.6, "4 classes: chance is 0.25"  # trained, not just run
+    for key in ("val/acc", "val/miou", "val/mrecall", "val/miou_authors", "val_last/acc", "val_best/epoch", "train/loss"):
         assert f"metrics.{key}" in r
     assert r["metrics.val/num_scans"] > 0
     for tag in ("experiment", "row", "profile", "seed", "config_hash", "git_commit", "git_dirty", "data_fingerprint",
@@ -56,7 +56,7 @@ def test_fit_learns_and_records_everything(train_dataset, tmp_path):
     assert not any(a.endswith(".ckpt") or a.startswith(("best", "last", "model", "checkpoints")) for a in arts), \
         "checkpoints are stored once, in the run folder"
     # the headline numbers at top level, for MLflow's runs table; an experiment for model training
-    assert r["metrics.acc"] == r["metrics.best/acc"] and r["metrics.best_epoch"] == r["metrics.best/epoch"] + 1
+    assert r["metrics.acc"] == r["metrics.val_best/acc"] and r["metrics.best_epoch"] == r["metrics.val_best/epoch"] + 1
     assert abs(r["metrics.params_m"] - 0.68) / 0.68 < 0.01
     exp = client.get_experiment_by_name("unit")
     assert exp.tags.get("mlflow.experimentKind") == "custom_model_development"
@@ -135,7 +135,7 @@ def test_ddp_on_an_odd_split_finishes_and_evaluates_like_one_process(odd_dataset
     one = _runs(store).iloc[-1]
     assert one["tags.stage"] == "validate"
     for k in ("acc", "miou", "mrecall", "num_scans"):
-        assert one[f"metrics.val/{k}"] == r[f"metrics.last/{k}"], k
+        assert one[f"metrics.val/{k}"] == r[f"metrics.val_last/{k}"], k
 
 
 @pytest.mark.parametrize("args, message", [
@@ -189,4 +189,4 @@ def test_every_backbone_learns_on_small_data(train_dataset, tmp_path, config, ex
     assert p.returncode == 0, p.stderr[-3000:]
     r = _runs(store).iloc[0]
     assert r["status"] == "FINISHED"
-    assert r["metrics.best/acc"] >= 0.5, r["metrics.best/acc"]
+    assert r["metrics.val_best/acc"] >= 0.5, r["metrics.val_best/acc"]

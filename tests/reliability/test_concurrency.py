@@ -7,16 +7,14 @@ from __future__ import annotations
 import json
 import os
 import re
-import signal
-import socket
 import subprocess
 import sys
-import time
 import urllib.request
 from pathlib import Path
 
 import pytest
 
+from tests.helpers.ui import serve_ui
 from tests.reliability.conftest import REPO, runs_in_store, start_runner, write_experiment
 
 pytestmark = pytest.mark.slow
@@ -29,7 +27,7 @@ BASELINES = [
 ]
 DEEP = {"row": "pn", "method": "pn", "configs": ["model/pointnet_xyz.yaml"],
         "overrides": ["--data.num_points", "128", "--trainer.max_epochs", "1"]}
-BASELINE_METRICS = {f"{p}/{m}" for p in ("val", "best", "last") for m in ("acc", "miou", "mrecall")}
+BASELINE_METRICS = {f"{p}/{m}" for p in ("val", "val_best", "val_last") for m in ("acc", "miou", "mrecall")}
 
 
 def _run_two(exp: Path, cwd: Path, uri: str) -> list[tuple[str, str]]:
@@ -45,7 +43,7 @@ def _check_once(runs: list[dict], rows: list[dict]) -> None:
     assert sorted(r["row"] for r in runs) == sorted(r["row"] for r in rows), "every run recorded exactly once"
     assert all(r["status"] == "FINISHED" for r in runs), runs
     for r in runs:
-        want = BASELINE_METRICS if r["row"] != "pn" else {"val/acc", "best/acc", "last/acc", "train/loss"}
+        want = BASELINE_METRICS if r["row"] != "pn" else {"val/acc", "val_best/acc", "val_last/acc", "train/loss"}
         assert want <= r["metrics"], (r["row"], want - r["metrics"])
 
 
@@ -60,25 +58,6 @@ def test_two_runners_on_one_new_sqlite_store(smoke_cwd):
 
 
 # --- the MLflow server of `make ui` ---------------------------------------------------------------
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def make_ui_command() -> str:
-    """The recipe of the Makefile's ``ui`` target, as make would hand it to the shell."""
-    lines = (REPO / "Makefile").read_text().splitlines()
-    start = next(i for i, ln in enumerate(lines) if ln.startswith("ui:"))
-    recipe = []
-    for ln in lines[start + 1:]:
-        if not ln.startswith("\t"):
-            break
-        recipe.append(ln[1:])
-    cmd = "\n".join(recipe)  # backslash-newline continuations go to the shell as make passes them
-    return cmd.replace("$(VENV)", str(Path(sys.executable).parents[1])).replace("$$", "$")
-
-
 def _listening(port: int) -> set[str]:
     """Local addresses (hex, as in /proc/net/tcp*) on which something listens on ``port``."""
     out = set()
@@ -108,32 +87,8 @@ def ui_server(smoke_cwd):
     before = client.create_run(client.create_experiment("earlier"), run_name="earlier-run")
     client.log_metric(before.info.run_id, "acc", 0.5)
     client.set_terminated(before.info.run_id)
-    port = _free_port()
-    env = dict(os.environ, PORT=str(port), MLFLOW_TRACKING_URI=store, MLFLOW_SERVER_ENABLE_JOB_EXECUTION="false")
-    log = open(smoke_cwd / "ui.log", "w")  # noqa: SIM115 - open for the server's lifetime
-    server = subprocess.Popen(["bash", "-c", make_ui_command()], cwd=smoke_cwd, env=env, stdout=log,
-                              stderr=subprocess.STDOUT, start_new_session=True)
-    base = f"http://127.0.0.1:{port}"
-    try:
-        deadline = time.monotonic() + 120
-        while True:
-            assert server.poll() is None, (smoke_cwd / "ui.log").read_text()[-3000:]
-            assert time.monotonic() < deadline, "the MLflow UI did not come up"
-            try:
-                with urllib.request.urlopen(base + "/health", timeout=2) as r:
-                    if r.status == 200:
-                        break
-            except OSError:
-                time.sleep(0.25)
+    with serve_ui(smoke_cwd, store) as (base, port, _):
         yield base, port, before.info.run_id
-    finally:
-        os.killpg(server.pid, signal.SIGTERM)
-        try:
-            server.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            os.killpg(server.pid, signal.SIGKILL)
-            server.wait()
-        log.close()
 
 
 def test_make_ui_serves_the_store_on_loopback_and_two_runners_share_it(smoke_cwd, ui_server):

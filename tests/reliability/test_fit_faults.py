@@ -61,7 +61,7 @@ def _predictions(store: Path, dst: Path) -> bytes:
 
 def _final(run) -> dict:
     return {k: (None if pd.isna(v) else v) for k, v in run.items()
-            if k.startswith(("metrics.val/", "metrics.best/", "metrics.last/"))}
+            if k.startswith(("metrics.val/", "metrics.val_best/", "metrics.val_last/"))}
 
 
 def _checkpoints_whole(run_dir: Path) -> dict[str, int]:

@@ -108,4 +108,4 @@ def test_killed_runner_resumes_and_leaves_no_orphan(smoke_cwd):
                                                               ("pn", "FINISHED")], runs
     assert oracle_id in {r["run_id"] for r in runs}
     pn = next(r for r in runs if r["row"] == "pn")
-    assert {"val/acc", "best/acc", "last/acc", "train/loss"} <= pn["metrics"]
+    assert {"val/acc", "val_best/acc", "val_last/acc", "train/loss"} <= pn["metrics"]

@@ -1,0 +1,104 @@
+"""The MLflow UI of `make ui` in a real browser (Debian's Chromium through its chromedriver):
+the runs table of a Table 1 experiment lists its runs with the headline accuracy column, and a
+deep run's page shows its training and validation curves before the summary and per-class
+charts. Screenshots go to test-artifacts/ui/ for a person to look at."""
+from __future__ import annotations
+
+import os
+import shutil
+import time
+from pathlib import Path
+
+import pytest
+
+from tests.helpers.ui import REPO, serve_ui
+from tests.reliability.conftest import runs_in_store, start_runner, write_experiment
+
+pytestmark = pytest.mark.slow
+
+ARTIFACTS = Path(os.environ.get("SCENEBENCH_TEST_ARTIFACTS", REPO / "test-artifacts")) / "ui"
+ROWS = [
+    {"row": "colour_hist", "method": "Colour histogram", "baseline": "colour_histogram"},
+    {"row": "pointnet_xyz", "method": "PointNet", "configs": ["model/pointnet_xyz.yaml"],
+     "overrides": ["--data.num_points", "128", "--trainer.max_epochs", "3", "--trainer.check_val_every_n_epoch", "1"]},
+]
+
+
+def _browser():
+    from selenium import webdriver
+    from selenium.webdriver.chrome.options import Options
+    from selenium.webdriver.chrome.service import Service
+
+    chromium, driver = shutil.which("chromium"), shutil.which("chromedriver")
+    assert chromium and driver, "Debian's chromium and chromium-driver (make test installs them)"
+    opts = Options()
+    opts.binary_location = chromium
+    for arg in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
+                "--window-size=1600,1000"):
+        opts.add_argument(arg)
+    return webdriver.Chrome(service=Service(driver), options=opts)
+
+
+def _wait_text(browser, present: list[str], timeout: float = 60.0) -> str:
+    """The page's visible text once every string of ``present`` is on it."""
+    deadline = time.monotonic() + timeout
+    while True:
+        text = browser.find_element("tag name", "body").text
+        if all(p in text.splitlines() for p in present):
+            return text
+        assert time.monotonic() < deadline, f"missing {[p for p in present if p not in text.splitlines()]}:\n{text[:3000]}"
+        time.sleep(0.5)
+
+
+@pytest.fixture
+def table1_store(smoke_cwd):
+    exp = write_experiment(smoke_cwd / "table1.yaml", "table1", ROWS)
+    db = smoke_cwd / "mlflow.db"
+    runner = start_runner(exp, smoke_cwd, f"sqlite:///{db}")
+    out, err = runner.communicate(timeout=400)
+    assert runner.returncode == 0, out[-2000:] + err[-3000:]
+    runs = runs_in_store(db)
+    assert sorted(r["row"] for r in runs) == ["colour_hist", "pointnet_xyz"] and all(
+        r["status"] == "FINISHED" for r in runs), runs
+    return db
+
+
+def test_make_ui_shows_the_runs_with_accuracy_and_a_run_with_its_curves(smoke_cwd, table1_store):
+    from mlflow.tracking import MlflowClient
+
+    store = f"sqlite:///{table1_store}"
+    client = MlflowClient(store)
+    exp = client.get_experiment_by_name("table1")
+    deep = client.search_runs([exp.experiment_id], "tags.row = 'pointnet_xyz'")[0]
+    ARTIFACTS.mkdir(parents=True, exist_ok=True)
+    with serve_ui(smoke_cwd, store) as (base, _, log):
+        links = log.read_text()
+        from benchmark.tracking import run_page, runs_page
+
+        assert runs_page(base, exp.experiment_id) in links, links  # `make ui` says where to look
+        browser = _browser()
+        try:
+            browser.get(runs_page(base, exp.experiment_id))
+            text = _wait_text(browser, ["colour_hist", "pointnet_xyz", "acc", "miou", "best_epoch", "params_m"])
+            browser.save_screenshot(str(ARTIFACTS / "table1_runs.png"))
+            assert "Model training" in text and "Traces" in text  # the model-training side of the UI
+            acc = f"{deep.data.metrics['acc']}"
+            assert any(ln.startswith(acc[:6]) for ln in text.splitlines()), (acc, text[:3000])
+            # best first: the table is sorted by acc, descending
+            order = [r for r in ("colour_hist", "pointnet_xyz") if r in text.splitlines()]
+            want = sorted(("colour_hist", "pointnet_xyz"), key=lambda r: -client.search_runs(
+                [exp.experiment_id], f"tags.row = '{r}'")[0].data.metrics["acc"])
+            seen = list(dict.fromkeys(ln for ln in text.splitlines() if ln in order))  # name column first
+            assert seen == want, text[:2000]
+
+            browser.get(run_page(base, exp.experiment_id, deep.info.run_id))
+            text = _wait_text(browser, ["pointnet_xyz", "train", "val", "val_best"])
+            _wait_text(browser, ["pointnet_xyz (train/loss)"])  # the charts draw after the section headers
+            browser.save_screenshot(str(ARTIFACTS / "pointnet_xyz_run.png"))
+            lines = text.splitlines()
+            assert lines.index("train") < lines.index("val") < lines.index("val_best"), \
+                "the curves come before the summaries and per-class charts"
+            assert len(browser.find_elements("css selector", "svg.main-svg")) >= 2, "the loss and accuracy charts"
+        finally:
+            browser.quit()
+    assert (ARTIFACTS / "table1_runs.png").stat().st_size > 10_000
