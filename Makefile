@@ -8,13 +8,14 @@ DATA ?= synthetic
 SCANNET_ROOT ?=
 SEEDS ?=
 EXTRA_ROWS ?=
+DRYRUN ?=
 DEVICES ?=
 JOBS ?= 2
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 RUN_ARGS = --profile $(PROFILE) --data $(DATA) $(if $(SCANNET_ROOT),--scannet-root $(SCANNET_ROOT)) \
            $(if $(SEEDS),--seeds $(SEEDS)) $(if $(DEVICES),--devices $(DEVICES)) \
-           $(if $(EXTRA_ROWS),--extra-rows $(EXTRA_ROWS))
+           $(if $(EXTRA_ROWS),--extra-rows $(EXTRA_ROWS)) $(if $(DRYRUN),--dry-run)
 JOBS_ARG = $(if $(filter-out 1,$(JOBS)),--jobs $(JOBS))
 
 .PHONY: help install test test-fast data table1 table2 sparsity-curve crop-curve class-removal figures \
@@ -22,7 +23,7 @@ JOBS_ARG = $(if $(filter-out 1,$(JOBS)),--jobs $(JOBS))
 
 help:  ## list every target
 	@grep -E '^[a-zA-Z0-9_-]+:.*## ' $(MAKEFILE_LIST) | sed -E 's/:.*## /\t/' | awk -F'\t' '{printf "  make %-16s %s\n", $$1, $$2}'
-	@echo "  variables: PROFILE=smoke|quick|paper (default quick) DATA=synthetic|scannet SCANNET_ROOT=... SEEDS=0,1,2 DEVICES=1 JOBS=2 (runners side by side) EXTRA_ROWS=my_rows.yaml TORCH=torch==2.13.0"
+	@echo "  variables: PROFILE=smoke|quick|paper (default quick) DATA=synthetic|scannet SCANNET_ROOT=... SEEDS=0,1,2 DEVICES=1 JOBS=2 (runners side by side) EXTRA_ROWS=my_rows.yaml DRYRUN=1 TORCH=torch==2.13.0"
 
 install: $(STAMP)  ## create .venv with torch (TORCH=..., default the CPU wheel), the package and the system library open3d needs
 
@@ -46,9 +47,9 @@ test-fast: install  ## the suite without the slow end-to-end tests (minutes)
 data: install  ## write the embedded synthetic ScanNet-format dataset and its cache for PROFILE
 	$(VENV)/bin/scenebench data $(RUN_ARGS)
 
-table1: install  ## Table 1 on the room-disjoint split and the by-scan protocol, findings, learning curves
+table1: install  ## Table 1 on the room-disjoint split and the by-scan protocol, findings, learning curves (DRYRUN=1: a few batches per row and the projected cost)
 	$(VENV)/bin/scenebench run table1 $(RUN_ARGS) $(JOBS_ARG)
-	$(VENV)/bin/scenebench run table1-by-scan $(RUN_ARGS) $(JOBS_ARG)
+	$(if $(DRYRUN),,$(VENV)/bin/scenebench run table1-by-scan $(RUN_ARGS) $(JOBS_ARG))
 	$(VENV)/bin/scenebench report table1 $(RUN_ARGS)
 
 table2: install  ## Table 2: per-class recall and IoU of the best model

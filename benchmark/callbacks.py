@@ -4,8 +4,13 @@ model, in models/multitask.py).
 - BestLastTracker: the paper protocol (best validation accuracy over epochs) beside the held-out
   protocol (last epoch), with the predictions of both.
 - StepSeeder: model-side randomness of a step fixed by (seed, epoch, step, rank).
+- CostMeter: what the run costs on its machine (seconds per batch, inputs per scene, peak memory),
+  the numbers the dry run projects a full run from.
 """
 from __future__ import annotations
+
+import time
+from pathlib import Path
 
 import torch
 from lightning.pytorch import Callback
@@ -151,3 +156,71 @@ class ProgressLines(Callback):
         if acc is not None:
             text += f", last {100 * acc:.1f} %"
         self._say(text)
+
+
+def peak_memory_gib() -> dict[str, float]:
+    """This process's peak resident memory (VmHWM; Linux carries ru_maxrss over from the parent
+    across fork + exec, VmHWM is the process's own) and, on a GPU, torch's peak allocation."""
+    out = {}
+    status = Path("/proc/self/status")
+    if status.is_file():
+        for line in status.read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                out["peak_rss_gib"] = int(line.split()[1]) / 2**20
+    if torch.cuda.is_available() and torch.cuda.is_initialized():
+        out["peak_gpu_gib"] = torch.cuda.max_memory_allocated() / 2**30
+    return out
+
+
+class CostMeter(Callback):
+    """Seconds per training batch (a micro-batch when gradients accumulate), network inputs (points
+    or voxels) per scene, seconds of validation per scene and peak memory, logged once at the end
+    of the fit as ``workload/*`` (a name that sorts after the curves in the UI). The first batch
+    (allocator, lazy initialisation) is logged apart from the steady ones."""
+
+    def __init__(self):
+        self.batch_s: list[float] = []
+        self.inputs = self.scenes = self.val_scenes = 0
+        self.val_s = 0.0
+        self._t = 0.0
+
+    @staticmethod
+    def _sync(pl_module) -> None:
+        if pl_module.device.type == "cuda":
+            torch.cuda.synchronize(pl_module.device)
+
+    def on_train_batch_start(self, trainer, pl_module, batch, batch_idx: int) -> None:
+        self._sync(pl_module)
+        self._t = time.perf_counter()
+
+    def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx: int) -> None:
+        self._sync(pl_module)
+        self.batch_s.append(time.perf_counter() - self._t)
+        self.inputs += len(batch.xyz)
+        self.scenes += batch.batch_size
+
+    def on_validation_batch_start(self, trainer, pl_module, batch, batch_idx: int, dataloader_idx: int = 0) -> None:
+        self._sync(pl_module)
+        self._t = time.perf_counter()
+
+    def on_validation_batch_end(self, trainer, pl_module, outputs, batch, batch_idx: int,
+                                dataloader_idx: int = 0) -> None:
+        self._sync(pl_module)
+        self.val_s += time.perf_counter() - self._t
+        self.val_scenes += batch.batch_size
+
+    @rank_zero_only
+    def on_fit_end(self, trainer, pl_module) -> None:
+        if trainer.logger is None or not self.batch_s:
+            return
+        steady = self.batch_s[1:] or self.batch_s
+        metrics = {"workload/first_batch_s": self.batch_s[0],
+                   "workload/batch_s": float(sorted(steady)[len(steady) // 2]),
+                   "workload/batches": float(len(self.batch_s)),
+                   "workload/scenes_per_batch": self.scenes / len(self.batch_s),
+                   "workload/inputs_per_scene": self.inputs / self.scenes,
+                   "workload/accumulate": float(trainer.accumulate_grad_batches)}
+        if self.val_scenes:
+            metrics["workload/val_s_per_scene"] = self.val_s / self.val_scenes
+        metrics.update({f"workload/{k}": v for k, v in peak_memory_gib().items()})
+        trainer.logger.log_metrics(metrics, step=trainer.current_epoch)

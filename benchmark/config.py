@@ -123,3 +123,30 @@ def resolve(profile: str, model_configs: list[str], overrides: list[str] | None 
     for layer in config_layers(profile, model_configs):
         cfg = merge(cfg, load_yaml(layer))
     return merge(cfg, parse_overrides(list(overrides or [])))
+
+
+# --- the dry run -----------------------------------------------------------------------------------
+# `scenebench run|report --dry-run` (`make table1 PROFILE=paper DRYRUN=1`): every deep row of the
+# profile at its own settings, with the dry run's layers last (a few batches, one validation, on a
+# small synthetic set at the profile's density), in MLflow experiments of their own. The switch
+# travels as an environment variable so that runners side by side and their fits see it too.
+DRY_RUN_ENV = "SCENEBENCH_DRY_RUN"
+DRY_RUN_LAYER = "dryrun/base.yaml"
+
+
+def dry_run() -> bool:
+    import os
+
+    return os.environ.get(DRY_RUN_ENV, "") not in ("", "0")
+
+
+def dry_run_layers(model_configs: list[str]) -> list[str]:
+    """The dry run's layers for a row's model configs: the base layer, then each model's own
+    (``dryrun:`` in configs/overlays.yaml: the multi-task stages shortened to one epoch each)."""
+    extra = overlays("dryrun")
+    return [DRY_RUN_LAYER] + [o for c in model_configs for o in extra.get(relative_name(c), [])]
+
+
+def dry_run_settings() -> dict:
+    """The dry run's base layer, parsed (its ``synth`` replaces the profile's number of scans)."""
+    return load_yaml(configs_dir() / DRY_RUN_LAYER)

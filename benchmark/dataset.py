@@ -12,7 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from benchmark.config import profile_settings
+from benchmark.config import dry_run, dry_run_settings, profile_settings
 from benchmark.errors import UsageError
 
 SOURCES = ("synthetic", "scannet")
@@ -40,7 +40,16 @@ def data_root(profile: str, data: str = "synthetic", scannet_root: str | None = 
         if not scannet_root:
             raise UsageError("DATA=scannet needs SCANNET_ROOT=<folder holding scans/>")
         return Path(scannet_root)
-    return Path(profile_settings(profile)["data"]["data_root"])
+    root = Path(profile_settings(profile)["data"]["data_root"])
+    return root.with_name(f"{root.name}-dryrun") if dry_run() else root
+
+
+def synth_settings(profile: str) -> dict:
+    """The embedded set a profile reads: its ``synth`` (the dry run: fewer scans, same density)."""
+    synth = dict(profile_settings(profile).get("synth") or {})
+    if dry_run():
+        synth.update(dry_run_settings().get("synth") or {})
+    return synth
 
 
 def data_ref(profile: str, data: str = "synthetic", scannet_root: str | None = None) -> DataRef:
@@ -54,7 +63,7 @@ def ensure_data(profile: str, data: str = "synthetic", scannet_root: str | None 
 
     root = data_root(profile, data, scannet_root)
     if data == "synthetic":
-        _ensure_synthetic(root, profile_settings(profile).get("synth") or {}, workers)
+        _ensure_synthetic(root, synth_settings(profile), workers)
     run_prepare(root / "scans", root / "cache", workers=workers)
     return DataRef(data, root)
 

@@ -25,7 +25,7 @@ from pathlib import Path
 import yaml
 
 from benchmark import tracking
-from benchmark.config import config_layers, configs_dir, packaged, resolve
+from benchmark.config import config_layers, configs_dir, dry_run, dry_run_layers, packaged, resolve
 from benchmark.errors import UsageError
 
 
@@ -109,12 +109,14 @@ def run_specs(name: str, profile: str, seeds: str | None = None, data: dict | No
     if "source" in exp and not seeds:
         seed_list = load_experiment(exp["source"]).get("seeds", {}).get(profile, [0])
     mlflow_name = exp.get("mlflow_experiment", name)
+    if dry_run():  # its own MLflow experiment, one seed (config.py: the dry run)
+        mlflow_name, seed_list = f"{mlflow_name}-dryrun", seed_list[:1]
     specs = []
     for r in exp["rows"]:
         if profile not in r.get("profiles", [profile]):  # a row limited to some profiles
             continue
         base = {"row": r["row"], "method": r["method"], "input": r.get("input", ""), "profile": profile,
-                "configs": [_packaged(c, r["row"]) for c in r.get("configs", [])],
+                "configs": _row_configs(r),
                 "overrides": [str(o) for o in r.get("overrides", [])],
                 "baseline": r.get("baseline"), "after": r.get("after", []), "params": dict(r.get("params", {})),
                 "data": dict(data or {}), "name": name_given, "python_path": list(r.get("python_path", []))}
@@ -135,6 +137,11 @@ def run_specs(name: str, profile: str, seeds: str | None = None, data: dict | No
             else:
                 specs.append(RunSpec(experiment=mlflow_name, seed=s, **base))
     return specs
+
+
+def _row_configs(r: dict) -> list[str]:
+    configs = [_packaged(c, r["row"]) for c in r.get("configs", [])]
+    return configs + dry_run_layers(configs) if configs and dry_run() else configs
 
 
 def _packaged(config: str, row: str) -> str:

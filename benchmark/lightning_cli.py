@@ -17,7 +17,7 @@ from lightning.pytorch.cli import LightningCLI
 from lightning.pytorch.plugins.io import CheckpointIO
 
 from benchmark import tracking
-from benchmark.callbacks import BestLastTracker, ProgressLines, StepSeeder
+from benchmark.callbacks import BestLastTracker, CostMeter, ProgressLines, StepSeeder
 from benchmark.checkpoints import AtomicCheckpointIO, check_checkpoint
 from benchmark.provenance import ScenebenchLogger, config_hash, flatten, run_tags
 from datamodules.datamodule import ScanNetDataModule
@@ -32,6 +32,19 @@ _TRAINER_RUN_KEYS = ("logger", "callbacks", "default_root_dir", "enable_progress
 _DATA_RUN_KEYS = ("num_workers", "prepare_workers", "cache_dir")
 
 
+def accumulation(effective: int, batch_size: int, devices=None, num_nodes=None) -> int:
+    """Batches whose gradients make one optimiser step of ``effective`` scenes: the paper's batch of
+    16 on a device that holds only a smaller batch (the paper profile's ``effective_batch_size``)."""
+    from benchmark.errors import UsageError
+
+    replicas = (devices if isinstance(devices, int) and devices > 0 else 1) * (num_nodes or 1)
+    per_step = batch_size * replicas
+    if effective < 1 or effective % per_step:
+        raise UsageError(f"effective_batch_size {effective} is not a multiple of data.batch_size {batch_size}"
+                         + (f" x {replicas} devices" if replicas > 1 else ""))
+    return effective // per_step
+
+
 class SceneCLI(LightningCLI):
     def add_arguments_to_parser(self, parser) -> None:
         parser.add_argument("--experiment", type=str, default="scenebench", help="MLflow experiment name")
@@ -43,6 +56,9 @@ class SceneCLI(LightningCLI):
                             help="folder of the run folders (checkpoints, MLflow run id)")
         parser.add_argument("--synth", type=dict, default={},
                             help="embedded dataset of the profile: scans, seed, scale (used by `scenebench data`)")
+        parser.add_argument("--effective_batch_size", type=int | None, default=None,
+                            help="scenes per optimiser step; with a smaller data.batch_size the gradients of "
+                                 "effective / (batch_size x devices) batches are accumulated")
         parser.link_arguments("seed_everything", "data.seed")
 
     def before_instantiate_classes(self) -> None:
@@ -59,6 +75,11 @@ class SceneCLI(LightningCLI):
             value = trainer.get(key)
             if not ok(value):
                 raise UsageError(f"trainer.{key} must be {what} (got {value!r})")
+        effective = cfg.get("effective_batch_size")
+        batch = cfg.get("data.batch_size")
+        if effective is not None and isinstance(batch, int) and batch >= 1:  # a bad batch: the data module says so
+            cfg["trainer.accumulate_grad_batches"] = accumulation(effective, batch,
+                                                                  trainer.get("devices"), trainer.get("num_nodes"))
 
     def _parse_ckpt_path(self) -> None:
         # The config defines the model; a checkpoint only brings weights, checked against that model
@@ -112,7 +133,7 @@ class SceneCLI(LightningCLI):
         config["callbacks"] += [
             ModelCheckpoint(dirpath=run_dir, filename="best", monitor="val/acc", mode="max", save_last=True,
                             auto_insert_metric_name=False, enable_version_counter=False),
-            BestLastTracker(), StepSeeder(seed)]
+            BestLastTracker(), StepSeeder(seed), CostMeter()]
         if not config.get("enable_progress_bar", True):  # logs and shared terminals: plain lines instead
             where = cfg.get("experiment") or "fit"
             config["callbacks"].append(ProgressLines(f"[{where} {cfg.get('row') or 'run'} s{seed}]"))

@@ -67,6 +67,9 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scannet-root", default=None)
     p.add_argument("--seeds", default=None, help="comma-separated seeds (default: the profile's)")
     p.add_argument("--devices", default=None)
+    p.add_argument("--dry-run", action="store_true",
+                   help="a few batches of every row at the profile's settings, with the projected cost of the "
+                        "full run (benchmark/configs/dryrun/)")
 
 
 def run(argv: list[str]) -> int:
@@ -89,10 +92,15 @@ def run(argv: list[str]) -> int:
 
 
 def _use_extra_rows(a: argparse.Namespace) -> None:
-    """The experiments of this process and of its runners load the rows file (experiments.load_experiment)."""
+    """The experiments of this process and of its runners load the rows file (experiments.load_experiment);
+    a dry run is switched on for them the same way (benchmark.config.DRY_RUN_ENV)."""
     import os
 
+    from benchmark.config import DRY_RUN_ENV
     from benchmark.experiments import EXTRA_ROWS_ENV
+
+    if a.dry_run:
+        os.environ[DRY_RUN_ENV] = "1"
 
     if a.extra_rows is not None:
         if not a.extra_rows.is_file():

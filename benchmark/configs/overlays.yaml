@@ -13,3 +13,6 @@ quick:
   model/dgcnn_color.yaml: profile/quick/dgcnn.yaml
   model/multitask_color.yaml: profile/quick/multitask.yaml
 paper: {}
+# The dry run's own layer per model (after benchmark/configs/dryrun/base.yaml), whatever the profile.
+dryrun:
+  model/multitask_color.yaml: dryrun/multitask.yaml

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from benchmark import tracking
+from benchmark.config import dry_run
 from benchmark.dataset import DataRef, data_ref
 from benchmark.errors import UsageError
 from benchmark.experiments import load_experiment, run_specs
@@ -180,6 +181,18 @@ def report_figures(name: str, profile: str, out: Path, seeds: str | None = None,
     return 0
 
 
+def report_dryrun(profile: str, out: Path, data: DataRef | None) -> int:
+    from benchmark.report.dryrun import write_dryrun
+
+    out_dir = out / profile
+    df, files = write_dryrun(profile, data, out_dir)
+    log_report_run("table1-dryrun", profile, files)
+    print((out_dir / "table1_dryrun.md").read_text())
+    bad = df[df["status"] != "finished"]["row"].tolist()
+    print(f"wrote {out_dir}/table1_dryrun.csv, .md, .tex" + (f" (not finished: {', '.join(bad)})" if bad else ""))
+    return 1 if bad else 0
+
+
 REPORTS = {"table1": report_table1, "table2": report_table2, "sparsity-curve": report_sparsity,
            "crop-curve": report_crop, "class-removal": report_class_removal, "figures": report_figures}
 
@@ -188,6 +201,10 @@ def build_report(name: str, profile: str, out: Path = Path("results"), data: str
                  seeds: str | None = None, scannet_root: str | None = None) -> int:
     """An experiment's tables and figures from the finished runs of this profile on this data."""
     load_experiment(name)
+    if dry_run():
+        if name != "table1":
+            raise UsageError("the dry run covers table1 (its rows are every model of the suite)")
+        return report_dryrun(profile, out, data_ref(profile, data, scannet_root))
     if name not in REPORTS:
         raise UsageError(f"no report for experiment {name!r} yet; available: {', '.join(REPORTS)}")
     return REPORTS[name](name, profile, out, seeds, data_ref(profile, data, scannet_root))

@@ -4,6 +4,9 @@
 profile: paper
 synth: {scans: 1513, seed: 0, scale: 1.0}
 seed_everything: 0
+# Scenes per optimiser step. A device that holds fewer: --data.batch_size 4 (or 8) and the CLI
+# accumulates the gradients of 16 / batch_size batches (benchmark/lightning_cli.py: accumulation).
+effective_batch_size: 16
 trainer:
   max_epochs: 300
   accelerator: auto

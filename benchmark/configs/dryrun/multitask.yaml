@@ -1,0 +1,20 @@
+# The dry run of the multi-task net: its three stages one epoch each, so that the stage switches,
+# the frozen classifier stage and the segmentation checkpoint are exercised. At the paper's 2 cm
+# voxels on full-density scans one batch of 16 takes about 280 s and 16.5 GiB on this 2-core
+# machine (python -m perf.bench --worker multi-task --worker-profile paper): the dry run takes
+# micro-batches of 4, two per stage, which with the paper profile's effective_batch_size of 16
+# also runs the gradient accumulation a smaller GPU would use.
+data:
+  batch_size: 4
+trainer:
+  limit_train_batches: 2
+  callbacks:
+    - class_path: models.multitask.StagedMultiTaskSchedule
+      init_args:
+        stages:
+          - {name: segmentation, epochs: 1, alpha: 0.0, freeze: [],
+             optimizer: {name: sgd, lr: 0.1, momentum: 0.9, weight_decay: 0.0001}, scheduler: poly}
+          - {name: classifier, epochs: 1, alpha: 1.0, freeze: [encoder, decoder, seg_head],
+             optimizer: {name: adam, lr: 0.001}, scheduler: none}
+          - {name: finetune, epochs: 1, alpha: 0.5, freeze: [],
+             optimizer: {name: adam, lr: 0.00001}, scheduler: none}
