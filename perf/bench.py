@@ -25,7 +25,8 @@ above 1 means ours is better either way. What is measured, all in one run:
   (``FlopCounterMode`` FLOPs of one step over the step time and the fp32 rate of a large
   ``torch.mm`` measured in that process before and after).
 - PointNet++ and DGCNN training steps at the paper profile's inputs (4096 FPS points, batch 16,
-  the paper's sampling radii and counts): scenes/s, FLOP utilisation, peak RSS.
+  the paper's sampling radii and counts), ResNet14 and the multi-task U-Net at 2 cm voxels of
+  full-density scans (batch 16): scenes/s, FLOP utilisation, peak RSS, kernel-map build time.
 - Inference latency of every model at batch 1, one thread, 1024 and 4096 points (median).
 - Wall time of ``make table1 PROFILE=quick``: not run here (up to 45 min); read from
   ``results/bench/table1_quick_wall.txt`` when someone wrote it.
@@ -80,6 +81,8 @@ MODELS = {
 # The point networks at the paper's inputs (4096 FPS points, batch 16, the paper profile's
 # sampling): the "point networks" issue's throughput and utilisation figures.
 PAPER_INPUT_MODELS = ("PointNet++", "DGCNN")
+# The sparse nets at the paper's 2 cm voxels on full-density scans (batch 16).
+PAPER_VOXEL_MODELS = ("ResNet14", "multi-task")
 MIN_MFU = {"PointNet": 0.20, "DGCNN": 0.20, "PointNet++": 0.20, "PointNeXt-S": 0.20, "ResNet14": 0.10,
            "multi-task": 0.10}
 LATENCY_TARGET_MS = {("PointNet++", 1024): 30.0}
@@ -113,6 +116,8 @@ class Sizes:
     paper_scans: int = 28  # the train part holds one batch of 16
     paper_scale: float = 0.25  # ~17k points per scan: 4096 FPS points in every one
     paper_overrides: tuple[tuple[str, object], ...] = (("num_workers", 0),)  # one process: its RSS is the model's
+    paper_voxel_scale: float = 1.0  # the voxel nets at 2 cm see ScanNet's full density (~60k voxels a scene)
+    paper_voxel_timeout_s: float = 2400.0  # the multi-task U-Net: ~5 min a batch of 16 here, twice (FLOPs, time)
 
 
 FULL = Sizes()
@@ -120,7 +125,8 @@ QUICK = Sizes(fps_points=20_000, fps_k=2048, fps_repeats=1, knn_clouds=2, knn_po
               op_repeats=1, conv_points=8000, conv_voxel=0.2, conv_repeats=1, data_scans=12, data_scale=0.05,
               loader_epochs=1, train_batch=2, train_steps=1, latency_points=(256,), latency_runs=2, mm_n=512,
               data_overrides=(("num_points", 256), ("voxel_size", 0.2)), paper_scans=4, paper_scale=0.05,
-              paper_overrides=(("num_workers", 0), ("num_points", 1024), ("batch_size", 2)))
+              paper_overrides=(("num_workers", 0), ("num_points", 1024), ("batch_size", 2)),
+              paper_voxel_scale=0.05, paper_voxel_timeout_s=900.0)
 
 
 # --- rows ----------------------------------------------------------------------------------------
@@ -367,6 +373,38 @@ def _count_flops(model, batch, sparse: bool) -> int:
     return counter.get_total_flops()
 
 
+def kernel_map_seconds(model, batch) -> float:
+    """Seconds a forward spends building its sites and kernel maps (``CoordinateManager``'s kernel
+    maps, down-sampling, parent, child and neighbour tables; nested calls counted once)."""
+    from models.sparse.coords import CoordinateManager
+
+    names = ("kernel_map", "downsample", "parents", "children", "neighbours", "slots")
+    originals = {n: getattr(CoordinateManager, n) for n in names}
+    spent, depth = [0.0], [0]
+
+    def timed(fn):
+        def wrapper(self, *args, **kwargs):
+            depth[0] += 1
+            t = time.perf_counter()
+            try:
+                return fn(self, *args, **kwargs)
+            finally:
+                depth[0] -= 1
+                if depth[0] == 0:
+                    spent[0] += time.perf_counter() - t
+        return wrapper
+
+    for n, fn in originals.items():
+        setattr(CoordinateManager, n, timed(fn))
+    try:
+        with torch.no_grad():
+            model.scene_logits(batch)  # a new CoordinateManager: every map is built once
+    finally:
+        for n, fn in originals.items():
+            setattr(CoordinateManager, n, fn)
+    return spent[0]
+
+
 def _first_scenes(batch, k: int):
     """The first ``k`` scenes of a batch as a batch of their own."""
     from datamodules.batch import SceneBatch
@@ -442,6 +480,7 @@ def model_worker(name: str, data_root: Path, s: Sizes, threads: int, profile: st
         del literal
     # VmHWM, not ru_maxrss: Linux carries ru_maxrss over from the parent across fork + exec.
     rss_gib = _status_kib("VmHWM") / 2**20
+    kmap_s = kernel_map_seconds(model, batch) if sparse else None
 
     torch.set_num_threads(1)
     model.eval()
@@ -463,7 +502,7 @@ def model_worker(name: str, data_root: Path, s: Sizes, threads: int, profile: st
             "mfu": nominal / step_s / peak, "executed_utilisation": executed / step_s / peak,
             "rss_gib": rss_gib, "latency": latency, "params_m": sum(p.numel() for p in model.parameters()) / 1e6,
             "input": cfg["data"].get("input", "points"), "voxel_size": cfg["data"].get("voxel_size"),
-            "num_points": cfg["data"].get("num_points")}
+            "num_points": cfg["data"].get("num_points"), "kernel_map_s": kmap_s}
 
 
 def run_model(name: str, data_root: Path, quick: bool, threads: int, timeout: float = 900,
@@ -528,6 +567,8 @@ def bench_models(s: Sizes, quick: bool, threads: int, log: Callable[[str], None]
         rows.append(single(f"peak RSS training {name}", name, r["rss_gib"], "GiB", below=MAX_RSS_GIB,
                            note="VmHWM of a process with the data module, model, Adam and its steps "
                                 "(no Trainer, no MLflow)"))
+        if r.get("kernel_map_s") is not None:
+            rows.append(_kernel_map_row(name, r, where))
         lrate, linputs = loading[inp]
         rows.append(compare(f"data loading vs training consumption, {name}",
                             f"ScanNetDataModule {inp} (augmented, {linputs:.0f} {per}/scene)", lrate,
@@ -543,15 +584,25 @@ def bench_models(s: Sizes, quick: bool, threads: int, log: Callable[[str], None]
     return rows, ok
 
 
+def _kernel_map_row(name: str, r: dict, where: str) -> Row:
+    return single(f"kernel map build {name} ({where})", name, r["kernel_map_s"], "s",
+                  note=f"sites, kernel maps and down-sampling tables of one batch in a forward; the training step "
+                       f"builds them once: {100 * r['kernel_map_s'] / r['step_s']:.0f}% of its {r['step_s']:.3g} s")
+
+
 def bench_paper_inputs(s: Sizes, quick: bool, threads: int, log: Callable[[str], None]) -> tuple[list[Row], bool]:
-    """PointNet++ and DGCNN training steps at the paper profile's inputs (4096 points, batch 16)."""
+    """Training steps at the paper profile's inputs, batch 16: PointNet++ and DGCNN on 4096 FPS
+    points, ResNet14 and the multi-task U-Net on 2 cm voxels of full-density scans."""
     rows: list[Row] = []
     ok = True
     with tempfile.TemporaryDirectory(prefix="bench_paper_") as tmp:
-        data_root = make_dataset(Path(tmp), s, s.paper_scans, s.paper_scale)
-        for name in PAPER_INPUT_MODELS:
+        points_root = make_dataset(Path(tmp) / "points", s, s.paper_scans, s.paper_scale)
+        voxels_root = make_dataset(Path(tmp) / "voxels", s, s.paper_scans, s.paper_voxel_scale)
+        for name in PAPER_INPUT_MODELS + PAPER_VOXEL_MODELS:
+            voxels = name in PAPER_VOXEL_MODELS
             try:
-                r = run_model(name, data_root, quick, threads, profile="paper")
+                r = run_model(name, voxels_root if voxels else points_root, quick, threads, profile="paper",
+                              timeout=s.paper_voxel_timeout_s if voxels else 900)
             except (RuntimeError, subprocess.TimeoutExpired) as e:
                 ok = False
                 log(f"{name} (paper inputs): FAILED {e}")
@@ -560,15 +611,22 @@ def bench_paper_inputs(s: Sizes, quick: bool, threads: int, log: Callable[[str],
                 continue
             log(f"{name} (paper inputs): {r['scenes_per_s']:.2f} scenes/s, MFU {r['mfu']:.1%}, "
                 f"RSS {r['rss_gib']:.2f} GiB ({r['worker_s']:.0f} s)")
-            where = f"paper inputs: batch {r['batch']}, {r['inputs_per_scene']:.0f} points/scene"
+            if voxels:
+                where = (f"paper inputs: batch {r['batch']}, {r['inputs_per_scene']:.0f} voxels/scene of "
+                         f"{100 * r['voxel_size']:g} cm")
+                how = f"full-density scans (scale {s.paper_voxel_scale:g}), every point voxelised"
+            else:
+                where = f"paper inputs: batch {r['batch']}, {r['inputs_per_scene']:.0f} points/scene"
+                how = f"{r['num_points']} FPS points before the augmentation's dropout, the paper profile's sampling"
             rows.append(single(f"training step {name}, {where}", name, r["scenes_per_s"], "scenes/s",
-                               note=f"{_step_note(r, threads)}; "
-                                    f"{r['num_points']} FPS points before the augmentation's dropout, the paper profile's sampling"))
+                               note=f"{_step_note(r, threads)}; {how}"))
             rows.append(single(f"training FLOP utilisation {name}, paper inputs", name, 100 * r["mfu"], "%",
                                at_least=100 * MIN_MFU[name],
                                note=_mfu_note(r)))
             rows.append(single(f"peak RSS training {name}, paper inputs", name, r["rss_gib"], "GiB",
                                note="VmHWM of the worker process (no Trainer, no MLflow)"))
+            if voxels:
+                rows.append(_kernel_map_row(name, r, where))
     return rows, ok
 
 
