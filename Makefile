@@ -11,19 +11,23 @@ EXTRA_ROWS ?=
 DRYRUN ?=
 DEVICES ?=
 JOBS ?= 2
+LAUNCHER ?= local
+SLURM_ARGS ?=
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 RUN_ARGS = --profile $(PROFILE) --data $(DATA) $(if $(SCANNET_ROOT),--scannet-root $(SCANNET_ROOT)) \
            $(if $(SEEDS),--seeds $(SEEDS)) $(if $(DEVICES),--devices $(DEVICES)) \
            $(if $(EXTRA_ROWS),--extra-rows $(EXTRA_ROWS)) $(if $(DRYRUN),--dry-run)
-JOBS_ARG = $(if $(filter-out 1,$(JOBS)),--jobs $(JOBS))
+LAUNCH_ARGS = $(if $(filter slurm,$(LAUNCHER)),--launcher slurm $(SLURM_ARGS))
+# A dry run measures each row's cost: one runner, so no two rows share the cores.
+JOBS_ARG = $(if $(DRYRUN),,$(if $(filter-out 1,$(JOBS)),--jobs $(JOBS)))
 
-.PHONY: help install test test-fast data table1 table2 sparsity-curve crop-curve class-removal figures \
+.PHONY: help install test test-fast data server table1 table2 sparsity-curve crop-curve class-removal figures \
         all-results bench ui lint clean
 
 help:  ## list every target
 	@grep -E '^[a-zA-Z0-9_-]+:.*## ' $(MAKEFILE_LIST) | sed -E 's/:.*## /\t/' | awk -F'\t' '{printf "  make %-16s %s\n", $$1, $$2}'
-	@echo "  variables: PROFILE=smoke|quick|paper (default quick) DATA=synthetic|scannet SCANNET_ROOT=... SEEDS=0,1,2 DEVICES=1 JOBS=2 (runners side by side) EXTRA_ROWS=my_rows.yaml DRYRUN=1 TORCH=torch==2.13.0"
+	@echo "  variables: PROFILE=smoke|quick|paper (default quick) DATA=synthetic|scannet SCANNET_ROOT=... SEEDS=0,1,2 DEVICES=1 JOBS=2 (runners side by side) EXTRA_ROWS=my_rows.yaml DRYRUN=1 LAUNCHER=local|slurm SLURM_ARGS=\"--partition gpu --gpus 1\" TORCH=torch==2.13.0"
 
 install: $(STAMP)  ## create .venv with torch (TORCH=..., default the CPU wheel), the package and the system library open3d needs
 
@@ -48,34 +52,37 @@ data: install  ## write the embedded synthetic ScanNet-format dataset and its ca
 	$(VENV)/bin/scenebench data $(RUN_ARGS)
 
 table1: install  ## Table 1 on the room-disjoint split and the by-scan protocol, findings, learning curves (DRYRUN=1: a few batches per row and the projected cost)
-	$(VENV)/bin/scenebench run table1 $(RUN_ARGS) $(JOBS_ARG)
-	$(if $(DRYRUN),,$(VENV)/bin/scenebench run table1-by-scan $(RUN_ARGS) $(JOBS_ARG))
+	$(VENV)/bin/scenebench run table1 $(RUN_ARGS) $(LAUNCH_ARGS) $(JOBS_ARG)
+	$(if $(DRYRUN),,$(VENV)/bin/scenebench run table1-by-scan $(RUN_ARGS) $(LAUNCH_ARGS) $(JOBS_ARG))
 	$(VENV)/bin/scenebench report table1 $(RUN_ARGS)
 
 table2: install  ## Table 2: per-class recall and IoU of the best model
-	$(VENV)/bin/scenebench run table2 $(RUN_ARGS) $(JOBS_ARG)
+	$(VENV)/bin/scenebench run table2 $(RUN_ARGS) $(LAUNCH_ARGS) $(JOBS_ARG)
 	$(VENV)/bin/scenebench report table2 $(RUN_ARGS)
 
 sparsity-curve: install  ## accuracy vs number of input points (PointNet++, ResNet14)
-	$(VENV)/bin/scenebench run sparsity-curve $(RUN_ARGS) $(JOBS_ARG)
+	$(VENV)/bin/scenebench run sparsity-curve $(RUN_ARGS) $(LAUNCH_ARGS) $(JOBS_ARG)
 	$(VENV)/bin/scenebench report sparsity-curve $(RUN_ARGS)
 
 crop-curve: install  ## accuracy vs crop ratio of the evaluation scenes
-	$(VENV)/bin/scenebench run crop-curve $(RUN_ARGS) $(JOBS_ARG)
+	$(VENV)/bin/scenebench run crop-curve $(RUN_ARGS) $(LAUNCH_ARGS) $(JOBS_ARG)
 	$(VENV)/bin/scenebench report crop-curve $(RUN_ARGS)
 
 class-removal: install  ## change of recall when one object class is removed
-	$(VENV)/bin/scenebench run class-removal $(RUN_ARGS) $(JOBS_ARG)
+	$(VENV)/bin/scenebench run class-removal $(RUN_ARGS) $(LAUNCH_ARGS) $(JOBS_ARG)
 	$(VENV)/bin/scenebench report class-removal $(RUN_ARGS)
 
 figures: install  ## the paper's figures (confusion matrix, hard samples, distributions, examples)
-	$(VENV)/bin/scenebench run figures $(RUN_ARGS) $(JOBS_ARG)
+	$(VENV)/bin/scenebench run figures $(RUN_ARGS) $(LAUNCH_ARGS) $(JOBS_ARG)
 	$(VENV)/bin/scenebench report figures $(RUN_ARGS)
 
 all-results: table1 table2 sparsity-curve crop-curve class-removal figures  ## every table and figure
 
 bench: install  ## performance benchmarks -> results/bench/ (the first run makes ocnn's scratch venv)
 	$(PY) -m perf.bench
+
+server: install  ## a team's MLflow server on PostgreSQL (SERVER_DIR=server, PORT=5000, 127.0.0.1; runners: MLFLOW_TRACKING_URI=http://127.0.0.1:5000)
+	$(VENV)/bin/scenebench server --dir $${SERVER_DIR:-server} --port $${PORT:-5000} --pg-port $${PG_PORT:-5433}
 
 ui: install  ## MLflow UI for the store (127.0.0.1 only); prints each experiment's runs-table link first
 	@MLFLOW_TRACKING_URI=$${MLFLOW_TRACKING_URI:-sqlite:///mlflow.db} $(VENV)/bin/scenebench links --url http://127.0.0.1:$${PORT:-5000}

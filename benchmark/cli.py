@@ -20,7 +20,7 @@ from pathlib import Path
 from benchmark.config import overlays, packaged, profile_config, relative_name
 from benchmark.errors import UsageError
 
-TOOL_VERBS = ("synth", "prepare", "data", "run", "report", "classify", "links")
+TOOL_VERBS = ("synth", "prepare", "data", "run", "report", "classify", "links", "status", "server")
 
 
 def _config_args(argv: list[str]) -> list[tuple[int, str]]:

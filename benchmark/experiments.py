@@ -63,8 +63,9 @@ class RunSpec:
     def run_key(self) -> str:
         """What the run's numbers depend on, hashed: the resolved config (not the files' text, so a
         comment or the order of keys changes nothing), the data's identity, row, seed and params."""
+        config = {k: v for k, v in self.config.items() if k != "slurm"}  # where it runs, not what it computes
         ident = {"experiment": self.experiment, "row": self.row, "profile": self.profile, "seed": self.seed,
-                 "baseline": self.baseline, "params": self.params, "config": self.config, "data": self.data}
+                 "baseline": self.baseline, "params": self.params, "config": config, "data": self.data}
         if self.is_evaluation:  # a retrained source model makes its evaluations new runs too
             ident["source"] = source_spec(self).run_key
         blob = json.dumps(ident, sort_keys=True, default=str)
@@ -165,9 +166,21 @@ def finished_run(spec: RunSpec):
 
 
 # --- claiming a run ----------------------------------------------------------------------------
+def run_dir(spec: RunSpec, root: Path = Path("runs")) -> Path:
+    """The run's folder as ``scenebench fit`` names it (benchmark/lightning_cli.py: run_dir)."""
+    return root / spec.experiment / f"{spec.run_key}-s{spec.seed}"
+
+
 @contextmanager
 def claim(spec: RunSpec, root: Path = Path("runs")):
-    """Yield True when this process holds the run's lock, False when another process does."""
+    """Yield the run's claim when this runner holds it, None when another runner does.
+
+    A file lock under ``root`` is the fast path between runners of one checkout; the claim in the
+    tracking store (benchmark/claims.py) is the guard between runners anywhere. The caller sets
+    ``ok`` and ``error`` on the claim before leaving the block.
+    """
+    from benchmark.claims import store_claim
+
     lock_dir = root / spec.experiment / "locks"
     lock_dir.mkdir(parents=True, exist_ok=True)
     fd = os.open(lock_dir / f"{spec.run_key}.lock", os.O_CREAT | os.O_RDWR, 0o644)
@@ -175,10 +188,12 @@ def claim(spec: RunSpec, root: Path = Path("runs")):
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            yield False
+            yield None
             return
         try:
-            yield True
+            tags = {"claim.experiment": spec.experiment, "claim.row": spec.row, "claim.seed": spec.seed}
+            with store_claim(spec.run_key, tags, run_dir(spec, root)) as held:
+                yield held
         finally:
             fcntl.flock(fd, fcntl.LOCK_UN)
     finally:
@@ -261,12 +276,21 @@ def _train(spec: RunSpec, data_root: Path, devices: str | None, label: str = "")
     env = None
     if spec.python_path:  # a user's own backbone: its folder on the training process's path
         env = dict(os.environ, PYTHONPATH=os.pathsep.join([*spec.python_path, os.environ.get("PYTHONPATH", "")]))
-    proc = subprocess.run(cmd, check=False, env=env,
-                          preexec_fn=_die_with_parent() if sys.platform == "linux" else None)
-    ok = proc.returncode == 0
+    proc = subprocess.Popen(cmd, env=env, stderr=subprocess.PIPE, text=True, errors="replace",
+                            preexec_fn=_die_with_parent() if sys.platform == "linux" else None)  # noqa: PLW1509 - the child only calls prctl
+    last = ""
+    for line in proc.stderr:  # the fit's own stderr, passed on; its last line says why it failed
+        sys.stderr.write(line)
+        last = line.strip() or last
+    ok = proc.wait() == 0
     print(f"[{spec.experiment}] {spec.row} seed {spec.seed}: {'done' if ok else 'FAILED'} "
           f"in {time.time() - t0:.0f} s" + (_accuracy(spec) if ok else ""), flush=True)
+    if not ok:
+        _LAST_ERROR[spec.run_key] = last
     return ok
+
+
+_LAST_ERROR: dict[str, str] = {}  # run key -> the last stderr line of its failed fit
 
 
 def _evaluate(spec: RunSpec, data_root: Path, label: str = "") -> bool:
@@ -288,6 +312,7 @@ def _evaluate(spec: RunSpec, data_root: Path, label: str = "") -> bool:
         log_evaluation_run(spec, variant, metrics, rows, src, data_root, test_rows)
     except Exception as e:  # noqa: BLE001 - one failed run must not stop the others
         print(f"[{spec.experiment}] {spec.row} seed {spec.seed}: FAILED: {type(e).__name__}: {e}", file=sys.stderr)
+        _LAST_ERROR[spec.run_key] = f"{type(e).__name__}: {e}"
         return False
     return True
 
@@ -300,6 +325,7 @@ def _baseline(spec: RunSpec, data_root: Path, label: str = "") -> bool:
         run_baseline(spec, data_root)  # marks its MLflow run FAILED itself before re-raising
     except Exception as e:  # noqa: BLE001 - one failed row must not stop the others
         print(f"[{spec.experiment}] {spec.row} seed {spec.seed}: FAILED: {type(e).__name__}: {e}", file=sys.stderr)
+        _LAST_ERROR[spec.run_key] = f"{type(e).__name__}: {e}"
         return False
     return True
 
@@ -349,6 +375,7 @@ def run_experiment(name: str, profile: str, data: str = "synthetic", scannet_roo
                 else:
                     ok = _train(spec, data_root, devices, label)
                 progress.finished(time.time() - t0)
+                mine.ok, mine.error = ok, "" if ok else _LAST_ERROR.get(spec.run_key, "failed")
             if ok:
                 pending.remove(spec)
                 progressed = True

@@ -26,7 +26,8 @@ from models.lit import SceneModule
 SEGMENTATION_CHECKPOINT = "best_seg"  # <run_dir>/best_seg.ckpt: the epoch of the best val/seg_miou
 
 # Keys that say how or where a run executes, not what it computes: left out of the config hash.
-_RUN_KEYS = ("experiment", "row", "profile", "run_root", "ckpt_path", "config", "seed_everything", "synth", "run_key")
+_RUN_KEYS = ("experiment", "row", "profile", "run_root", "ckpt_path", "config", "seed_everything", "synth", "run_key",
+             "slurm")
 _TRAINER_RUN_KEYS = ("logger", "callbacks", "default_root_dir", "enable_progress_bar", "devices",
                      "num_nodes", "accelerator", "strategy", "enable_model_summary")
 _DATA_RUN_KEYS = ("num_workers", "prepare_workers", "cache_dir")
@@ -56,6 +57,8 @@ class SceneCLI(LightningCLI):
                             help="folder of the run folders (checkpoints, MLflow run id)")
         parser.add_argument("--synth", type=dict, default={},
                             help="embedded dataset of the profile: scans, seed, scale (used by `scenebench data`)")
+        parser.add_argument("--slurm", type=dict, default={},
+                            help="SLURM resources of the profile (used by `scenebench run --launcher slurm`)")
         parser.add_argument("--effective_batch_size", type=int | None, default=None,
                             help="scenes per optimiser step; with a smaller data.batch_size the gradients of "
                                  "effective / (batch_size x devices) batches are accumulated")

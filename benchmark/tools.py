@@ -1,4 +1,5 @@
-"""The suite's own verbs beside Lightning's: synth, prepare, data, run, report, classify, links.
+"""The suite's own verbs beside Lightning's: synth, prepare, data, run, report, classify, links,
+status, server.
 
 Each takes its argv list and returns an exit status; expected faults raise the error types
 that ``benchmark.cli.main`` turns into one line.
@@ -80,15 +81,68 @@ def run(argv: list[str]) -> int:
     _common(p)
     p.add_argument("--jobs", type=int, default=1,
                    help="runners side by side, each with cores/jobs threads (they share the runs through locks)")
+    p.add_argument("--launcher", choices=("local", "slurm"), default="local",
+                   help="local: train here; slurm: one SLURM job per missing run (submitit), then the report")
+    g = p.add_argument_group("SLURM resources (--launcher slurm; default: the profile's slurm: section)")
+    g.add_argument("--partition")
+    g.add_argument("--gpus", type=int, help="GPUs per job")
+    g.add_argument("--cpus", type=int, help="CPUs per job")
+    g.add_argument("--mem", type=int, help="GB of memory per job")
+    g.add_argument("--time", type=int, help="minutes per job (a run that needs longer is requeued and resumes)")
+    g.add_argument("--account")
+    g.add_argument("--no-wait", action="store_true", help="submit and return (the report job runs after the others)")
     a = p.parse_args(argv)
     _use_extra_rows(a)
     if a.jobs < 1:
         raise UsageError(f"--jobs must be at least 1, got {a.jobs}")
+    if a.launcher == "slurm":
+        return _run_slurm(a)
     if a.jobs > 1:
         ensure_data(a.profile, a.data, a.scannet_root)  # once, before the runners look for it
         return run_parallel(_without_jobs(argv), a.jobs)
     return run_experiment(a.experiment, a.profile, data=a.data, scannet_root=a.scannet_root,
                           seeds=a.seeds, devices=a.devices)
+
+
+def _run_slurm(a: argparse.Namespace) -> int:
+    import os
+
+    from benchmark import slurm, tracking
+    from benchmark.config import DRY_RUN_ENV
+    from benchmark.experiments import EXTRA_ROWS_ENV, run_specs
+
+    params = slurm.resources(a.profile, {k: getattr(a, k) for k in slurm.RESOURCE_KEYS})
+    ref = ensure_data(a.profile, a.data, a.scannet_root)  # once, here: the jobs find it prepared
+    env = {k: os.environ[k] for k in (EXTRA_ROWS_ENV, DRY_RUN_ENV) if k in os.environ}
+    env["MLFLOW_TRACKING_URI"] = tracking.tracking_uri()
+    specs = run_specs(a.experiment, a.profile, a.seeds, ref.identity())
+    launch = slurm.Launch(a.experiment, a.profile, a.data, a.scannet_root, a.devices, env,
+                          name=specs[0].experiment if specs else a.experiment)
+    return slurm.submit(launch, specs, params, wait=not a.no_wait)
+
+
+def status(argv: list[str]) -> int:
+    from benchmark.status import status_table
+
+    p = _parser("status", "every run of an experiment with its state, read from the tracking store")
+    p.add_argument("experiment")
+    _common(p)
+    a = p.parse_args(argv)
+    _use_extra_rows(a)
+    print(status_table(a.experiment, a.profile, a.data, a.scannet_root, a.seeds))
+    return 0
+
+
+def server(argv: list[str]) -> int:
+    from benchmark.server import serve
+
+    p = _parser("server", "a team's MLflow tracking server on PostgreSQL, artifacts served by the server")
+    p.add_argument("--dir", type=Path, default=Path("server"), help="the database cluster, artifacts and logs")
+    p.add_argument("--host", default="127.0.0.1", help="bind address (default loopback only)")
+    p.add_argument("--port", type=int, default=5000, help="the MLflow server's port")
+    p.add_argument("--pg-port", type=int, default=5433, help="PostgreSQL's port (on the same host)")
+    a = p.parse_args(argv)
+    return serve(a.dir, a.host, a.port, a.pg_port)
 
 
 def _use_extra_rows(a: argparse.Namespace) -> None:

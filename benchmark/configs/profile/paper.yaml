@@ -4,6 +4,9 @@
 profile: paper
 synth: {scans: 1513, seed: 0, scale: 1.0}
 seed_everything: 0
+# SLURM resources per job (`scenebench run --launcher slurm`, overridable there; they do not change
+# the numbers, so run keys leave them out). A run longer than `time` minutes is requeued and resumes.
+slurm: {gpus: 1, cpus: 8, mem: 64, time: 1440}
 # Scenes per optimiser step. A device that holds fewer: --data.batch_size 4 (or 8) and the CLI
 # accumulates the gradients of 16 / batch_size batches (benchmark/lightning_cli.py: accumulation).
 effective_batch_size: 16

@@ -9,6 +9,9 @@
 profile: quick
 synth: {scans: 600, seed: 0, scale: 0.1}
 seed_everything: 0
+# SLURM resources per job (`scenebench run --launcher slurm`, overridable there; they do not change
+# the numbers, so run keys leave them out). A run longer than `time` minutes is requeued and resumes.
+slurm: {cpus: 2, mem: 8, time: 180}
 trainer:
   max_epochs: 16
   check_val_every_n_epoch: 2

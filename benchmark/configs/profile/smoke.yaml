@@ -5,6 +5,9 @@
 profile: smoke
 synth: {scans: 120, seed: 0, scale: 0.05}
 seed_everything: 0
+# SLURM resources per job (`scenebench run --launcher slurm`, overridable there; they do not change
+# the numbers, so run keys leave them out). A run longer than `time` minutes is requeued and resumes.
+slurm: {cpus: 1, mem: 4, time: 30}
 trainer:
   max_epochs: 3
   accelerator: cpu

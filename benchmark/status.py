@@ -1,0 +1,53 @@
+"""``scenebench status EXPERIMENT``: every run of an experiment and its state, from the tracking
+store alone (so it answers the same on any machine that reaches the store).
+
+States: ``finished`` (a FINISHED run with the run's key), ``running`` (a live claim: its claimer and
+the age of its last heartbeat), ``queued`` (a SLURM job submitted for it that has not started),
+``failed`` (the last claim ended FAILED: the last line of its error), ``expired`` (its claimer
+stopped beating: the next runner takes it over), ``not started``.
+"""
+from __future__ import annotations
+
+import pandas as pd
+
+from benchmark import tracking
+from benchmark.claims import CLAIMER, ERROR, JOB, all_claims
+from benchmark.dataset import data_ref
+from benchmark.experiments import finished_run, run_specs
+
+
+def status_frame(experiment: str, profile: str, data: str = "synthetic", scannet_root: str | None = None,
+                 seeds: str | None = None) -> pd.DataFrame:
+    specs = run_specs(experiment, profile, seeds, data_ref(profile, data, scannet_root).identity())
+    claims: dict[str, list] = {}
+    for c in all_claims(tracking.client()):  # newest first
+        claims.setdefault(c.run_key, []).append(c)
+    rows = []
+    name = specs[0].experiment if specs else experiment
+    for spec in specs:
+        row = {"row": spec.row, "seed": spec.seed, "state": "not started", "detail": "", "run_key": spec.run_key}
+        done = finished_run(spec)
+        mine = claims.get(spec.run_key, [])
+        if done is not None:
+            acc = done.data.metrics.get("val_best/acc")
+            row.update(state="finished", detail=f"acc {100 * acc:.1f} %" if acc is not None else "")
+        elif any(c.live for c in mine):
+            c = next(c for c in mine if c.live)
+            row.update(state="running", detail=f"by {c.claimer}, last heartbeat {c.age:.0f} s ago")
+        elif mine and mine[0].state == "queued" and mine[0].status == "RUNNING":
+            row.update(state="queued", detail=f"SLURM job {mine[0].tags.get(JOB, '?')}")
+        elif mine and mine[0].state == "held" and mine[0].status == "RUNNING":
+            row.update(state="expired", detail=f"{mine[0].tags.get(CLAIMER)} stopped {mine[0].age:.0f} s ago")
+        elif mine and mine[0].status == "FAILED":
+            row.update(state="failed", detail=mine[0].tags.get(ERROR, "")[-200:])
+        rows.append(row)
+    df = pd.DataFrame(rows)
+    df.attrs["name"] = name
+    return df
+
+
+def status_table(experiment: str, profile: str, data: str = "synthetic", scannet_root: str | None = None,
+                 seeds: str | None = None) -> str:
+    df = status_frame(experiment, profile, data, scannet_root, seeds)
+    counts = ", ".join(f"{n} {s}" for s, n in df["state"].value_counts().items())
+    return df.drop(columns=["run_key"]).to_markdown(index=False) + f"\n\n{df.attrs['name']} ({profile}): {counts}"
