@@ -42,7 +42,7 @@ $(STAMP): pyproject.toml
 TEST_WORKERS ?= 2
 
 test: install  ## run the test suite (fast tests and the slow smoke-profile end-to-end tests)
-	@bash .ci/ensure-browser.sh
+	@bash .ci/ensure-test-system.sh
 	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 test-fast: install  ## the suite without the slow end-to-end tests (minutes)

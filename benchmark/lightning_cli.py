@@ -42,7 +42,8 @@ def accumulation(effective: int, batch_size: int, devices=None, num_nodes=None) 
     per_step = batch_size * replicas
     if effective < 1 or effective % per_step:
         raise UsageError(f"effective_batch_size {effective} is not a multiple of data.batch_size {batch_size}"
-                         + (f" x {replicas} devices" if replicas > 1 else ""))
+                         + (f" x {replicas} devices (try --data.batch_size {max(1, effective // replicas)})"
+                            if replicas > 1 else ""))
     return effective // per_step
 
 

@@ -1,6 +1,7 @@
 """The training system end to end: real Lightning Trainers, real MLflow stores, real kills."""
 import json
 import math
+from pathlib import Path
 
 import mlflow
 import pytest
@@ -149,6 +150,7 @@ def test_ddp_on_an_odd_split_finishes_and_evaluates_like_one_process(odd_dataset
     (["--data.val_fraction", "1.5"], "val_fraction must be"),
     (["--data.augment.dropout.ratio", "2"], "dropout.ratio must be"),
     (["--config", "model/nope.yaml"], "model/pointnet_xyz.yaml"),
+    (["--effective_batch_size", "20"], "not a multiple of data.batch_size 16"),
 ])
 def test_bad_config_or_data_is_one_clear_error(train_dataset, tmp_path, args, message):
     store = tmp_path / "m.db"
@@ -161,6 +163,19 @@ def test_bad_config_or_data_is_one_clear_error(train_dataset, tmp_path, args, me
     assert len(errors) == 1 and errors[0].startswith("scenebench: error:"), errors
     if store.exists():
         assert len(_runs(store)) == 0, "checked before anything runs: no MLflow run left behind"
+
+
+def test_effective_batch_size_accumulates_gradients(train_dataset, tmp_path):
+    """The paper's batch of 16 on a device that holds 4: four batches per optimiser step."""
+    store = tmp_path / "mlflow.db"
+    p = _fit(train_dataset, tmp_path, store, 2, "--data.batch_size", "4", "--effective_batch_size", "16")
+    assert p.returncode == 0, p.stderr[-3000:]
+    r = _runs(store).iloc[0]
+    assert r["params.trainer.accumulate_grad_batches"] == "4"
+    assert r["metrics.workload/accumulate"] == 4 and r["metrics.workload/scenes_per_batch"] <= 4
+    batches = r["metrics.workload/batches"]  # two epochs of batches of 4
+    ckpt = __import__("torch").load(Path(r["tags.run_dir"]) / "last.ckpt", weights_only=False)
+    assert ckpt["global_step"] == 2 * math.ceil(batches / 2 / 4), (ckpt["global_step"], batches)
 
 
 def test_checkpoint_of_another_architecture_is_refused(train_dataset, tmp_path):

@@ -1,0 +1,103 @@
+"""Run claims in the tracking store (benchmark/claims.py): one winner among claimers racing in
+separate processes, a held claim refuses others, a dead claimer's claim expires and is taken over
+(its training run marked FAILED), a requeued SLURM job takes its own claim back at once."""
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+
+import pytest
+
+from tests.reliability.conftest import REPO
+
+RACE = """
+import sys, time
+from pathlib import Path
+from benchmark.claims import try_claim
+while not Path(sys.argv[1]).exists():
+    time.sleep(0.005)
+held = try_claim("key-race")
+print("won" if held else "lost", flush=True)
+if held:
+    time.sleep(3)  # keep beating while the others look
+    held.release(True)
+"""
+
+
+@pytest.fixture
+def store(tmp_path, monkeypatch):
+    uri = f"sqlite:///{tmp_path / 'claims.db'}"
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
+    return uri
+
+
+def test_one_winner_among_racing_processes(store, tmp_path):
+    from benchmark import tracking
+
+    tracking.tracking_uri()  # create the store before the race
+    go = tmp_path / "go"
+    env = {"MLFLOW_TRACKING_URI": store, "PYTHONPATH": str(REPO), "PATH": "/usr/bin:/bin"}
+    procs = [subprocess.Popen([sys.executable, "-c", RACE, str(go)], env=env, stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True) for _ in range(4)]
+    time.sleep(3)  # all four imported and waiting
+    go.touch()
+    outs = [p.communicate(timeout=120) for p in procs]
+    for p, (_, err) in zip(procs, outs, strict=True):
+        assert p.returncode == 0, err[-2000:]
+    results = sorted(out.strip() for out, _ in outs)
+    assert results.count("won") == 1, results
+
+
+def test_a_held_claim_refuses_others_and_its_release_records_the_outcome(store, monkeypatch):
+    from benchmark import claims, tracking
+
+    held = claims.try_claim("k1", {"claim.row": "r"})
+    assert held is not None
+    monkeypatch.setattr(claims, "claimer_id", lambda: "elsewhere:1")
+    assert claims.try_claim("k1") is None
+    held.error = ""
+    held.release(False, "RuntimeError: out of memory")
+    [c] = [c for c in claims.claims_of(tracking.client(), "k1")]
+    assert c.status == "FAILED" and c.state == "failed" and c.tags[claims.ERROR] == "RuntimeError: out of memory"
+    again = claims.try_claim("k1")  # a failed claim does not block a retry
+    assert again is not None
+    again.release(True)
+
+
+def test_an_expired_claim_is_taken_over_and_its_training_run_failed(store, monkeypatch):
+    from benchmark import claims, tracking
+
+    client = tracking.client()
+    training = client.create_run(tracking.experiment_id(client, "t"))
+    dead = client.create_run(tracking.experiment_id(client, claims.CLAIMS_EXPERIMENT), tags={
+        claims.KEY: "k2", claims.CLAIMER: "gone:42", claims.BEAT: f"{time.time() - 10 * claims.EXPIRY_S:.3f}",
+        claims.STATE: "held", claims.TRAINING_RUN: training.info.run_id})
+    held = claims.try_claim("k2")
+    assert held is not None
+    held.release(True)
+    assert client.get_run(dead.info.run_id).info.status == "FAILED"
+    assert client.get_run(dead.info.run_id).data.tags[claims.STATE] == "expired"
+    assert client.get_run(training.info.run_id).info.status == "FAILED"
+
+
+def test_a_requeued_slurm_job_takes_its_own_claim_back(store, monkeypatch):
+    from benchmark import claims
+
+    monkeypatch.setenv("SLURM_JOB_ID", "77")
+    first = claims.try_claim("k3")
+    first._stop.set()  # the job was killed: its claim is still live, nobody released it
+    assert claims.try_claim("k3") is not None  # the same job again (Restarts=1) does not wait for expiry
+    monkeypatch.setenv("SLURM_JOB_ID", "78")
+    assert claims.try_claim("k3") is None  # another job does
+
+
+def test_a_queued_record_never_blocks_the_job_that_claims(store):
+    from benchmark import claims, tracking
+
+    claims.queued("k4", "91")
+    held = claims.try_claim("k4")
+    assert held is not None
+    states = sorted(c.state for c in claims.claims_of(tracking.client(), "k4"))
+    assert states == ["held", "started"]
+    held.release(True)

@@ -1,0 +1,115 @@
+"""The team server of `make server` (PostgreSQL + MLflow, started and stopped here) with runners
+that share nothing but the server: two runners from two separate working directories finish
+every run exactly once (the claims in the store are the only guard between them: their file
+locks and run folders are apart), and a runner SIGKILLed in the middle of training leaves its run
+to the next runner once its claim expires, which resumes it into the same MLflow run."""
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from tests.helpers.cluster import team_server
+from tests.reliability.conftest import runner_env, start_runner, write_experiment
+
+pytestmark = pytest.mark.slow
+
+BASELINES = [
+    {"row": "oracle_10", "method": "oracle", "baseline": "class_histogram_oracle", "params": {"n_estimators": 10}},
+    {"row": "oracle_20", "method": "oracle", "baseline": "class_histogram_oracle", "params": {"n_estimators": 20}},
+    {"row": "colour_1nn", "method": "colour", "baseline": "colour_histogram"},
+    {"row": "colour_3nn", "method": "colour", "baseline": "colour_histogram", "params": {"k": 3}},
+]
+DEEP = [{"row": f"pn{i}", "method": "pn", "configs": ["model/pointnet_xyz.yaml"],
+         "overrides": ["--data.num_points", "128", "--trainer.max_epochs", "2", "--model.init_args.lr", str(1e-3 * (i + 1))]}
+        for i in range(2)]
+LONG = {"row": "pn_long", "method": "pn", "configs": ["model/pointnet_xyz.yaml"],
+        "overrides": ["--data.num_points", "128", "--trainer.max_epochs", "20", "--trainer.check_val_every_n_epoch", "1"]}
+
+
+@pytest.fixture(scope="module")
+def server():
+    if shutil.which("runuser") is None and os.geteuid() == 0:
+        pytest.fail("runuser is missing: PostgreSQL cannot be started as the postgres user")
+    with team_server() as (url, startup):
+        print(f"team server (PostgreSQL + MLflow) up in {startup:.1f} s")
+        yield url
+
+
+def _runs(url: str, experiment: str) -> list:
+    from mlflow.tracking import MlflowClient
+
+    client = MlflowClient(url)
+    exp = client.get_experiment_by_name(experiment)
+    return client.search_runs([exp.experiment_id], max_results=1000) if exp else []
+
+
+def _claims(url: str) -> list:
+    from benchmark.claims import CLAIMS_EXPERIMENT
+
+    return _runs(url, CLAIMS_EXPERIMENT)
+
+
+def test_two_checkouts_on_one_server_train_every_run_exactly_once(server, smoke_cwd, tmp_path):
+    other = tmp_path / "other-checkout"
+    shutil.copytree(smoke_cwd, other)
+    rows = BASELINES + DEEP
+    procs = []
+    for cwd in (smoke_cwd, other):
+        exp = write_experiment(cwd / "team.yaml", "team", rows)
+        procs.append(start_runner(exp, cwd, server))
+    outs = [p.communicate(timeout=600) for p in procs]
+    for p, (out, err) in zip(procs, outs, strict=True):
+        assert p.returncode == 0, out[-2000:] + err[-3000:]
+        assert "Traceback" not in err, err[-3000:]
+    runs = _runs(server, "team")
+    finished = sorted(r.data.tags["row"] for r in runs if r.info.status == "FINISHED")
+    assert finished == sorted(r["row"] for r in rows), finished  # each run once, whoever trained it
+    assert all(r.info.status == "FINISHED" for r in runs), [(r.data.tags["row"], r.info.status) for r in runs]
+    done = [c for c in _claims(server) if c.data.tags.get("claim.state") == "done"
+            and c.data.tags.get("claim.experiment") == "team"]
+    assert sorted(c.data.tags["claim.row"] for c in done) == finished
+
+
+def test_a_killed_claimer_is_taken_over_after_expiry_and_nothing_is_lost(server, smoke_cwd):
+    exp = write_experiment(smoke_cwd / "kill.yaml", "kill", [LONG])
+    fast = {"SCENEBENCH_CLAIM_HEARTBEAT_S": "1", "SCENEBENCH_CLAIM_EXPIRY_S": "8"}
+    first = subprocess.Popen([sys.executable, "-m", "benchmark.cli", "run", str(exp), "--profile", "smoke"],
+                             cwd=smoke_cwd, env=runner_env(server, **fast), stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True, start_new_session=True)
+    run_dir = smoke_cwd / "runs" / "kill"
+    deadline = time.monotonic() + 300
+    while not list(run_dir.glob("*/last.ckpt")):
+        assert first.poll() is None, first.communicate()
+        assert time.monotonic() < deadline, "training never reached its first checkpoint"
+        time.sleep(0.2)
+    time.sleep(2)  # a heartbeat records the training run in the claim
+    os.killpg(first.pid, signal.SIGKILL)  # the runner and its training process, no clean-up at all
+    first.wait()
+    [claim] = [c for c in _claims(server) if c.data.tags.get("claim.experiment") == "kill"]
+    assert claim.info.status == "RUNNING"  # a dead claimer cannot say it died
+    [training] = _runs(server, "kill")
+    assert training.info.status == "RUNNING" and claim.data.tags.get("claim.training_run") == training.info.run_id
+
+    t_kill = time.monotonic()
+    second = subprocess.run([sys.executable, "-m", "benchmark.cli", "run", str(exp), "--profile", "smoke"],
+                            cwd=smoke_cwd, env=runner_env(server, **fast), capture_output=True, text=True,
+                            timeout=600, check=False)
+    assert second.returncode == 0, second.stdout[-2000:] + second.stderr[-3000:]
+    took = time.monotonic() - t_kill
+    print(f"taken over and finished {took:.0f} s after the kill")
+    runs = _runs(server, "kill")
+    assert [r.info.run_id for r in runs] == [training.info.run_id], "resumed into the same MLflow run"
+    assert runs[0].info.status == "FINISHED"
+    from mlflow.tracking import MlflowClient
+
+    history = MlflowClient(server).get_metric_history(training.info.run_id, "val/acc")
+    assert sorted({m.step for m in history}) == list(range(20)), "every epoch, before and after the kill"
+    states = sorted(c.data.tags.get("claim.state") for c in _claims(server)
+                    if c.data.tags.get("claim.experiment") == "kill")
+    assert states == ["done", "expired"], states
