@@ -14,7 +14,8 @@ before (SQLite, PostgreSQL, an MLflow server over either):
 Two claimers can never both win: if A won, A listed after creating and saw no other claim, so
 B created its claim after A's listing, and B's listing sees A's live claim. A claimer that died
 (SIGKILL, a lost node) stops beating; its claim expires and the next runner takes the run over,
-marking the dead claim and the training run it had started FAILED. A claimer that is the same
+marking the dead claim and the training run it had started FAILED. On the claimer's own host a
+dead process is seen at once (its pid is gone), without waiting for the expiry. A claimer that is the same
 SLURM job again (requeued after preemption) takes over its own claim at once.
 
 File locks under ``runs/`` stay as a fast path between runners of one checkout; this is the guard.
@@ -44,10 +45,27 @@ KEY, CLAIMER, BEAT, STATE, JOB, TRAINING_RUN, ERROR = (
 
 
 def claimer_id() -> str:
-    """host:pid, and the SLURM job when there is one (a requeued job is the same claimer)."""
+    """``SCENEBENCH_CLAIMER`` when set, else the SLURM job (a requeued job is the same claimer), else
+    host:pid."""
+    if os.environ.get("SCENEBENCH_CLAIMER"):
+        return os.environ["SCENEBENCH_CLAIMER"]
     job = os.environ.get("SLURM_JOB_ID")
     base = f"{socket.gethostname()}:{os.getpid()}"
     return f"slurm-{job}" if job else base
+
+
+def _gone(claimer: str) -> bool:
+    """A claimer on this host whose process no longer exists (its claim need not wait to expire)."""
+    host, _, pid = claimer.rpartition(":")
+    if host != socket.gethostname() or not pid.isdigit():
+        return False
+    try:
+        os.kill(int(pid), 0)
+    except ProcessLookupError:
+        return True
+    except PermissionError:  # alive, another user's
+        return False
+    return False
 
 
 @dataclass
@@ -147,9 +165,11 @@ def try_claim(run_key: str, tags: dict | None = None, run_dir: Path | None = Non
     for _ in range(attempts):
         running = [c for c in claims_of(client, run_key, exp_id) if c.status == "RUNNING" and c.state == "held"]
         for c in running:
-            if not c.live or c.claimer == me:  # a dead claimer, or this very SLURM job before its requeue
+            # a dead claimer, one on this host whose process is gone, or this very SLURM job before its requeue
+            if not c.live or c.claimer == me or _gone(c.claimer):
                 _expire(client, c)
-        if any(c.live and c.claimer != me for c in running):
+                c.status = "FAILED"
+        if any(c.live and c.claimer != me for c in running if c.status == "RUNNING"):
             return None
         run = client.create_run(exp_id, run_name=f"claim {run_key}", tags={
             KEY: run_key, CLAIMER: me, BEAT: f"{time.time():.3f}", STATE: "held",

@@ -101,3 +101,19 @@ def test_a_queued_record_never_blocks_the_job_that_claims(store):
     states = sorted(c.state for c in claims.claims_of(tracking.client(), "k4"))
     assert states == ["held", "started"]
     held.release(True)
+
+
+def test_a_dead_process_on_this_host_needs_no_expiry(store):
+    import socket
+
+    from benchmark import claims, tracking
+
+    client = tracking.client()
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
+                          text=True, check=True).stdout.strip()
+    client.create_run(tracking.experiment_id(client, claims.CLAIMS_EXPERIMENT), tags={
+        claims.KEY: "k5", claims.CLAIMER: f"{socket.gethostname()}:{dead}", claims.BEAT: f"{time.time():.3f}",
+        claims.STATE: "held"})
+    held = claims.try_claim("k5")  # the heartbeat is fresh, but the process is gone
+    assert held is not None
+    held.release(True)

@@ -68,11 +68,14 @@ def start_runner(experiment: Path, cwd: Path, tracking_uri: str, prelude: str = 
 
 
 def runs_in_store(db: Path) -> list[dict]:
-    """Every run of a SQLite MLflow store with its row tag, status and metric keys (read directly)."""
+    """Every run of a SQLite MLflow store with its row tag, status and metric keys (read directly),
+    claims left out."""
     con = sqlite3.connect(db)
     try:
+        # the runs that record work, not the runners' claims on it (benchmark/claims.py)
         rows = con.execute("select r.run_uuid, r.status, t.value from runs r left join tags t "
-                           "on t.run_uuid = r.run_uuid and t.key = 'row'").fetchall()
+                           "on t.run_uuid = r.run_uuid and t.key = 'row' join experiments e "
+                           "on e.experiment_id = r.experiment_id where e.name != 'scenebench-claims'").fetchall()
         metrics = con.execute("select run_uuid, key from latest_metrics").fetchall()
     finally:
         con.close()

@@ -79,8 +79,10 @@ def test_two_checkouts_on_one_server_train_every_run_exactly_once(server, smoke_
 def test_a_killed_claimer_is_taken_over_after_expiry_and_nothing_is_lost(server, smoke_cwd):
     exp = write_experiment(smoke_cwd / "kill.yaml", "kill", [LONG])
     fast = {"SCENEBENCH_CLAIM_HEARTBEAT_S": "1", "SCENEBENCH_CLAIM_EXPIRY_S": "8"}
+    # the first runner as if on another machine: only its heartbeat can tell that it died
     first = subprocess.Popen([sys.executable, "-m", "benchmark.cli", "run", str(exp), "--profile", "smoke"],
-                             cwd=smoke_cwd, env=runner_env(server, **fast), stdout=subprocess.PIPE,
+                             cwd=smoke_cwd, env=runner_env(server, SCENEBENCH_CLAIMER="node7:4242", **fast),
+                             stdout=subprocess.PIPE,
                              stderr=subprocess.PIPE, text=True, start_new_session=True)
     run_dir = smoke_cwd / "runs" / "kill"
     deadline = time.monotonic() + 300
@@ -103,6 +105,7 @@ def test_a_killed_claimer_is_taken_over_after_expiry_and_nothing_is_lost(server,
     assert second.returncode == 0, second.stdout[-2000:] + second.stderr[-3000:]
     took = time.monotonic() - t_kill
     print(f"taken over and finished {took:.0f} s after the kill")
+    assert took >= 8 - 3, "a remote claimer's run is taken over only once its claim has expired"
     runs = _runs(server, "kill")
     assert [r.info.run_id for r in runs] == [training.info.run_id], "resumed into the same MLflow run"
     assert runs[0].info.status == "FINISHED"
