@@ -16,7 +16,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from tests.helpers.ui import REPO, free_port
+from tests.helpers.ui import REPO, free_port, stop
 
 SLURM_CONF = """ClusterName=scenebench
 SlurmctldHost={host}
@@ -144,12 +144,7 @@ def team_server() -> Iterator[tuple[str, float]]:
                 time.sleep(0.3)
         yield url, time.monotonic() - t0
     finally:
-        proc.send_signal(signal.SIGTERM)  # it stops MLflow and PostgreSQL itself
-        try:
-            proc.wait(timeout=60)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
+        stop(proc, 60)  # SIGTERM to the server process: it stops MLflow and PostgreSQL itself
         log.close()
         leftover = subprocess.run(["pgrep", "-f", str(d)], capture_output=True, text=True, check=False).stdout.split()
         for pid in leftover:

@@ -34,6 +34,19 @@ def make_ui_command() -> str:
     return cmd.replace("$(VENV)", str(Path(sys.executable).parents[1])).replace("$$", "$")
 
 
+def stop(proc: subprocess.Popen, timeout: float, group: bool = False) -> None:
+    """SIGTERM (to its process group when ``group``), then SIGKILL to the group after ``timeout``."""
+    if group:
+        os.killpg(proc.pid, signal.SIGTERM)
+    else:
+        proc.send_signal(signal.SIGTERM)
+    try:
+        proc.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+
+
 @contextmanager
 def serve_ui(cwd: Path, store: str, log_name: str = "ui.log") -> Iterator[tuple[str, int, Path]]:
     """`make ui` for ``store``; yields (base URL, port, log file) once /health answers."""
@@ -58,10 +71,5 @@ def serve_ui(cwd: Path, store: str, log_name: str = "ui.log") -> Iterator[tuple[
                 time.sleep(0.25)
         yield base, port, log_path
     finally:
-        os.killpg(server.pid, signal.SIGTERM)
-        try:
-            server.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            os.killpg(server.pid, signal.SIGKILL)
-            server.wait()
+        stop(server, 20, group=True)
         log.close()

@@ -16,6 +16,14 @@ from tests.conftest import write_tiny_dataset
 
 REPO = Path(__file__).resolve().parents[2]
 PROFILE = "smoke"
+# Four quick baseline rows (two runners share them in the concurrency and team-server tests).
+BASELINES = [
+    {"row": "oracle_10", "method": "oracle", "baseline": "class_histogram_oracle", "params": {"n_estimators": 10}},
+    {"row": "oracle_20", "method": "oracle", "baseline": "class_histogram_oracle", "params": {"n_estimators": 20}},
+    {"row": "colour_1nn", "method": "colour", "baseline": "colour_histogram"},
+    {"row": "colour_3nn", "method": "colour", "baseline": "colour_histogram", "params": {"k": 3}},
+]
+
 
 
 def complete_marker() -> str:

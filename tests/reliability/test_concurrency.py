@@ -15,16 +15,10 @@ from pathlib import Path
 import pytest
 
 from tests.helpers.ui import serve_ui
-from tests.reliability.conftest import REPO, runs_in_store, start_runner, write_experiment
+from tests.reliability.conftest import BASELINES, REPO, runs_in_store, start_runner, write_experiment
 
 pytestmark = pytest.mark.slow
 
-BASELINES = [
-    {"row": "oracle_10", "method": "oracle", "baseline": "class_histogram_oracle", "params": {"n_estimators": 10}},
-    {"row": "oracle_20", "method": "oracle", "baseline": "class_histogram_oracle", "params": {"n_estimators": 20}},
-    {"row": "colour_1nn", "method": "colour", "baseline": "colour_histogram"},
-    {"row": "colour_3nn", "method": "colour", "baseline": "colour_histogram", "params": {"k": 3}},
-]
 DEEP = {"row": "pn", "method": "pn", "configs": ["model/pointnet_xyz.yaml"],
         "overrides": ["--data.num_points", "128", "--trainer.max_epochs", "1"]}
 BASELINE_METRICS = {f"{p}/{m}" for p in ("val", "val_best", "val_last") for m in ("acc", "miou", "mrecall")}

@@ -15,16 +15,10 @@ import time
 import pytest
 
 from tests.helpers.cluster import team_server
-from tests.reliability.conftest import runner_env, start_runner, write_experiment
+from tests.reliability.conftest import BASELINES, runner_env, start_runner, write_experiment
 
 pytestmark = pytest.mark.slow
 
-BASELINES = [
-    {"row": "oracle_10", "method": "oracle", "baseline": "class_histogram_oracle", "params": {"n_estimators": 10}},
-    {"row": "oracle_20", "method": "oracle", "baseline": "class_histogram_oracle", "params": {"n_estimators": 20}},
-    {"row": "colour_1nn", "method": "colour", "baseline": "colour_histogram"},
-    {"row": "colour_3nn", "method": "colour", "baseline": "colour_histogram", "params": {"k": 3}},
-]
 DEEP = [{"row": f"pn{i}", "method": "pn", "configs": ["model/pointnet_xyz.yaml"],
          "overrides": ["--data.num_points", "128", "--trainer.max_epochs", "2", "--model.init_args.lr", str(1e-3 * (i + 1))]}
         for i in range(2)]
