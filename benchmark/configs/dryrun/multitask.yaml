@@ -1,7 +1,7 @@
 # The dry run of the multi-task net: its three stages one epoch each, so that the stage switches,
 # the frozen classifier stage and the segmentation checkpoint are exercised. At the paper's 2 cm
-# voxels on full-density scans one batch of 16 takes about 280 s and 16.5 GiB on this 2-core
-# machine (python -m perf.bench --worker multi-task --worker-profile paper): the dry run takes
+# voxels on full-density scans one batch of 16 takes about 120 s and 16.6 GiB on the 2-core
+# CPU machine (`make bench`, results/bench): the dry run takes
 # micro-batches of 4, two per stage, which with the paper profile's effective_batch_size of 16
 # also runs the gradient accumulation a smaller GPU would use.
 data:
