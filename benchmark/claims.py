@@ -144,14 +144,16 @@ class Held:
             self.client.set_tag(self.claim_id, TRAINING_RUN, f.read_text().strip())
             self._recorded = True
 
-    def release(self, ok: bool, error: str = "") -> None:
+    def release(self, ok: bool, error: str = "", skipped: bool = False) -> None:
+        """End the claim: ``done``, ``failed`` (with the error's last line) or ``skipped`` (the run
+        was found finished once held: another runner had just completed it)."""
         self._stop.set()
         self._thread.join(timeout=5)
         with contextlib.suppress(Exception):  # the claim then expires by itself
             self._record_training_run()
             if error:
                 self.client.set_tag(self.claim_id, ERROR, error[-500:])
-            self.client.set_tag(self.claim_id, STATE, "done" if ok else "failed")
+            self.client.set_tag(self.claim_id, STATE, "skipped" if skipped else "done" if ok else "failed")
             self.client.set_terminated(self.claim_id, "FINISHED" if ok else "FAILED")
 
 
@@ -202,7 +204,7 @@ def store_claim(run_key: str, tags: dict | None = None, run_dir: Path | None = N
         yield held
         ok = getattr(held, "ok", True)
     finally:
-        held.release(ok, getattr(held, "error", ""))
+        held.release(ok, getattr(held, "error", ""), getattr(held, "skipped", False))
 
 
 def queued(run_key: str, job_id: str, tags: dict | None = None) -> None:

@@ -366,6 +366,8 @@ def run_experiment(name: str, profile: str, data: str = "synthetic", scannet_roo
                 continue
             with claim(spec) as mine:
                 if not mine or finished_run(spec) is not None:
+                    if mine:  # held, but another runner finished it just before
+                        mine.skipped = True
                     continue  # another runner trains it: look again on the next pass
                 label, t0 = progress.label(), time.time()
                 if spec.is_evaluation:

@@ -117,3 +117,12 @@ def test_a_dead_process_on_this_host_needs_no_expiry(store):
     held = claims.try_claim("k5")  # the heartbeat is fresh, but the process is gone
     assert held is not None
     held.release(True)
+
+
+def test_a_claim_on_a_run_found_finished_ends_skipped(store):
+    from benchmark import claims, tracking
+
+    with claims.store_claim("k6") as held:
+        held.skipped = True
+    [c] = claims.claims_of(tracking.client(), "k6")
+    assert c.status == "FINISHED" and c.state == "skipped"
