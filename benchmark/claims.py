@@ -125,6 +125,8 @@ class Held:
 
     def __init__(self, client, claim_id: str, run_dir_hint: Path | None):
         self.client, self.claim_id, self.run_dir_hint = client, claim_id, run_dir_hint
+        # the holder's outcome, set before the claim is released (benchmark.experiments.run_experiment)
+        self.ok, self.error, self.skipped = True, "", False
         self._stop = threading.Event()
         self._recorded = False
         self._thread = threading.Thread(target=self._beat, daemon=True, name="claim-heartbeat")
@@ -199,12 +201,12 @@ def store_claim(run_key: str, tags: dict | None = None, run_dir: Path | None = N
     if held is None:
         yield None
         return
-    ok = False
+    raised = True
     try:
         yield held
-        ok = getattr(held, "ok", True)
+        raised = False
     finally:
-        held.release(ok, getattr(held, "error", ""), getattr(held, "skipped", False))
+        held.release(held.ok and not raised, held.error, held.skipped)
 
 
 def queued(run_key: str, job_id: str, tags: dict | None = None) -> None:

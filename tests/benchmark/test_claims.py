@@ -19,8 +19,9 @@ while not Path(sys.argv[1]).exists():
     time.sleep(0.005)
 held = try_claim("key-race")
 print("won" if held else "lost", flush=True)
-if held:
-    time.sleep(3)  # keep beating while the others look
+if held:  # hold (and beat) until every racer has answered
+    while not Path(sys.argv[2]).exists():
+        time.sleep(0.05)
     held.release(True)
 """
 
@@ -36,16 +37,17 @@ def test_one_winner_among_racing_processes(store, tmp_path):
     from benchmark import tracking
 
     tracking.tracking_uri()  # create the store before the race
-    go = tmp_path / "go"
+    go, release = tmp_path / "go", tmp_path / "release"
     env = {"MLFLOW_TRACKING_URI": store, "PYTHONPATH": str(REPO), "PATH": "/usr/bin:/bin"}
-    procs = [subprocess.Popen([sys.executable, "-c", RACE, str(go)], env=env, stdout=subprocess.PIPE,
+    procs = [subprocess.Popen([sys.executable, "-c", RACE, str(go), str(release)], env=env, stdout=subprocess.PIPE,
                               stderr=subprocess.PIPE, text=True) for _ in range(4)]
     time.sleep(3)  # all four imported and waiting
     go.touch()
+    results = sorted(p.stdout.readline().strip() for p in procs)  # the winner still holds its claim
+    release.touch()
     outs = [p.communicate(timeout=120) for p in procs]
     for p, (_, err) in zip(procs, outs, strict=True):
         assert p.returncode == 0, err[-2000:]
-    results = sorted(out.strip() for out, _ in outs)
     assert results.count("won") == 1, results
 
 
