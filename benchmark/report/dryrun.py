@@ -26,10 +26,11 @@ COLUMNS = ["row", "method", "input", "status", "batch", "accumulate", "dry_batch
            "acc", "run_ids"]
 
 
-def _split_size(name: str) -> int:
-    from importlib.resources import files
+def _official_sizes() -> tuple[int, int]:
+    """Scans in ScanNet v2's official train and validation lists (the ones the suite ships)."""
+    from datamodules.splits import shipped_list
 
-    return sum(1 for ln in (files("datamodules") / "splits" / name).read_text().splitlines() if ln.strip())
+    return len(shipped_list("official", "train")), len(shipped_list("official", "val"))
 
 
 def full_run_plan(spec: RunSpec) -> dict:
@@ -54,7 +55,7 @@ def _newest(spec: RunSpec):
 
 
 def dryrun_frame(profile: str, data: DataRef | None) -> pd.DataFrame:
-    n_train, n_val = _split_size("scannetv2_train.txt"), _split_size("scannetv2_val.txt")
+    n_train, n_val = _official_sizes()
     rows = []
     for spec in run_specs("table1", profile, None, identity(profile, data)):
         run = _newest(spec)
@@ -84,7 +85,7 @@ def dryrun_frame(profile: str, data: DataRef | None) -> pd.DataFrame:
 
 
 def caption(profile: str) -> str:
-    n_train, n_val = _split_size("scannetv2_train.txt"), _split_size("scannetv2_val.txt")
+    n_train, n_val = _official_sizes()
     layer = (configs_dir() / DRY_RUN_LAYER).relative_to(configs_dir().parent)
     return (f"DRY RUN of the {profile} profile ({layer}): each deep row trained a few batches and validated one "
             f"batch at the profile's settings on the embedded data at the profile's density; acc is of that "
