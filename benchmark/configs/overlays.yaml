@@ -7,6 +7,10 @@ smoke:
   model/pointnet2_color.yaml: profile/smoke/pointnet2.yaml
   model/multitask_color.yaml: profile/smoke/multitask.yaml
 quick:
+  model/pointnet_xyz.yaml: profile/quick/pointnet.yaml
+  model/pointnet_color.yaml: profile/quick/pointnet.yaml
+  model/resnet14_xyz.yaml: profile/quick/resnet14.yaml
+  model/resnet14_color.yaml: profile/quick/resnet14.yaml
   model/pointnet2_xyz.yaml: profile/quick/pointnet2.yaml
   model/pointnet2_color.yaml: profile/quick/pointnet2.yaml
   model/dgcnn_xyz.yaml: profile/quick/dgcnn.yaml

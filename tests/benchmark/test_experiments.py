@@ -9,16 +9,18 @@ def test_a_row_limited_to_profiles_runs_only_there(tmp_path):
                    "  - {row: dgcnn_xyz, method: DGCNN, profiles: [quick, paper]}\n"
                    "evaluate: {key: data.crop_ratio, values: {smoke: [1.0], quick: [1.0, 0.5]}}\n")
     assert [s.row for s in run_specs(str(exp), "smoke")] == ["pointnet_xyz@1.0"]
-    assert [s.row for s in run_specs(str(exp), "quick")] == ["pointnet_xyz@1.0", "pointnet_xyz@0.5",
-                                                             "dgcnn_xyz@1.0", "dgcnn_xyz@0.5"]
+    quick = run_specs(str(exp), "quick")
+    assert [s.row for s in quick if s.seed == 0] == ["pointnet_xyz@1.0", "pointnet_xyz@0.5",
+                                                     "dgcnn_xyz@1.0", "dgcnn_xyz@0.5"]
+    assert {s.seed for s in quick} == {0, 1}, "an evaluation runs on every seed of its source"
 
 
 def test_smoke_evaluates_fewer_rows_and_quick_every_deep_row():
     for name in ("table2", "figures"):
         assert len(run_specs(name, "smoke")) == 2
-        assert len(run_specs(name, "quick")) == 9
+        assert len(run_specs(name, "quick")) == 9 * 2  # every deep row of the paper, two seeds
     assert len(run_specs("sparsity-curve", "smoke")) == 4  # 2 rows x 2 point counts
-    assert len(run_specs("sparsity-curve", "quick")) == 12
+    assert len(run_specs("sparsity-curve", "quick")) == 8  # 2 rows x 4 point counts
 
 
 # --- run keys ------------------------------------------------------------------------------------
@@ -56,7 +58,7 @@ def test_run_key_changes_with_a_value_of_any_layer(tmp_path, monkeypatch):
     copy = _configs_copy(tmp_path, monkeypatch)
     before = _keys()
     overlay = copy / "profile" / "quick" / "pointnet2.yaml"
-    overlay.write_text(overlay.read_text().replace("max_epochs: 12", "max_epochs: 13"))
+    overlay.write_text(overlay.read_text().replace("npoint: [64, 16]", "npoint: [64, 8]"))
     after = _keys()
     changed = {r for r in before if before[r] != after[r]}
     assert changed == {"pointnet2_xyz", "pointnet2_color"}, changed

@@ -21,4 +21,4 @@ rows:
   - {row: resnet14_xyz, method: ResNet14, input: XYZ only, configs: [model/resnet14_xyz.yaml], overrides: [--data.split, scans], profiles: [quick, paper]}
   - {row: resnet14_color, method: ResNet14, input: XYZ+colour, configs: [model/resnet14_color.yaml], overrides: [--data.split, scans], profiles: [quick, paper]}
   - {row: multitask_color, method: Multi-task, input: XYZ+colour, configs: [model/multitask_color.yaml], overrides: [--data.split, scans], profiles: [paper]}
-seeds: {smoke: [0], quick: [0], paper: [0, 1, 2]}
+seeds: {smoke: [0], quick: [0, 1], paper: [0, 1, 2]}

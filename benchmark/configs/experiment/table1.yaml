@@ -24,4 +24,4 @@ rows:
 # Not in the paper: a modern point backbone beside its rows (models/pointnext.py).
   - {row: pointnext_xyz, method: PointNeXt-S (not in the paper), input: XYZ only, configs: [model/pointnext_xyz.yaml], profiles: [quick, paper]}
   - {row: pointnext_color, method: PointNeXt-S (not in the paper), input: XYZ+colour, configs: [model/pointnext_color.yaml], profiles: [quick, paper]}
-seeds: {smoke: [0], quick: [0], paper: [0, 1, 2]}
+seeds: {smoke: [0], quick: [0, 1], paper: [0, 1, 2]}

@@ -1,10 +1,11 @@
 # quick (default): Table 1 on the embedded dataset on 2 CPU cores (results/README.md has the
-# measured times), every deep row trained well above chance. 600 scans at 0.1 of ScanNet's
-# density (about 7k points each), 1024 points per scene (the paper's sparsity study shows
-# accuracy saturates at 512-1024 points), 10 cm voxels instead of 2 cm (about the same number of
-# sites as 1024 points at this density), 16 epochs instead of 300, validation every second.
-# Cheaper PointNet++ sampling, DGCNN on 512 points and the multi-task stages are in
-# profile/quick/ (mapped to the models by configs/overlays.yaml).
+# measured times), every deep row trained to its plateau, two seeds. 600 scans at 0.1 of
+# ScanNet's density (about 7k points each), 512 points per scene for every point network (the
+# paper's sparsity study: PointNet++ 84.4 % at 512 points vs 87.0 at 1024 and 87.8 at 4096), 10 cm
+# voxels instead of 2 cm, validation every second epoch. Epochs per model (16 by default, instead of
+# 300) are set by its measured cost and learning curve in profile/quick/ (mapped to the models by
+# configs/overlays.yaml), which also anneals every learning rate to zero (cosine): over a few
+# dozen epochs a constant rate leaves the last epochs swinging by several points.
 # Layer widths and depths are the paper's: parameter counts never change with the profile.
 profile: quick
 synth: {scans: 600, seed: 0, scale: 0.1}
@@ -22,7 +23,7 @@ trainer:
 data:
   data_root: data/quick
   split: rooms
-  num_points: 1024
+  num_points: 512
   voxel_size: 0.1
   batch_size: 16
   num_workers: 0

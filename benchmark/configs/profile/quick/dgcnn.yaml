@@ -1,8 +1,5 @@
-# quick: DGCNN on 512 points instead of the profile's 1024, and 12 epochs. Its EdgeConvs cost
-# k = 20 edges per point in every layer (about 13 GFLOP per 1024-point scene, 16x PointNet's):
-# 50 s per epoch at 512 points on one core. The sparsity study shows accuracy close to
-# saturation at 512 points. Layer widths unchanged (1.80 M parameters).
+# quick: DGCNN's EdgeConvs cost k = 20 edges per point in every layer (about 6.5 GFLOP per
+# 512-point scene, 16x PointNet's): about 1.2 s a step at batch 16 on one core, the costliest
+# point network per epoch. 12 epochs (cosine, as the paper).
 trainer:
   max_epochs: 12
-data:
-  num_points: 512

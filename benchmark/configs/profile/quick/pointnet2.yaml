@@ -1,12 +1,12 @@
-# quick: PointNet++ with a quarter of the paper's centres (128 / 32 for 1024 input points, the
-# paper's ratio 512 / 128 for 4096) and half the samples per ball. Layer widths unchanged: the
-# parameter count stays 1.74 M; the cost per scene drops about 16x. 12 epochs: still about as
-# costly per epoch as DGCNN on 512 points.
-trainer:
-  max_epochs: 12
+# quick: PointNet++ with the paper's ratio of centres to input points (512 / 128 for 4096 points)
+# for the profile's 512 points: 64 / 16 centres, and half the samples per ball. Layer widths
+# unchanged: the parameter count stays 1.74 M. 16 epochs (the previous quick run's 12 constant-
+# rate epochs left +3.8 / +10.9 pp of gain in the last quarter), annealed by cosine instead of the
+# paper's constant rate.
 model:
   init_args:
+    scheduler: cosine
     backbone:
       init_args:
-        npoint: [128, 32]
+        npoint: [64, 16]
         nsample: [[8, 16, 64], [16, 32, 64]]
