@@ -22,7 +22,7 @@ LAUNCH_ARGS = $(if $(filter slurm,$(LAUNCHER)),--launcher slurm $(SLURM_ARGS))
 # A dry run measures each row's cost: one runner, so no two rows share the cores.
 JOBS_ARG = $(if $(DRYRUN),,$(if $(filter-out 1,$(JOBS)),--jobs $(JOBS)))
 
-.PHONY: help install test test-fast data server table1 table2 sparsity-curve crop-curve class-removal figures \
+.PHONY: help install test test-fast data server table1 table2 sparsity-curve crop-curve class-removal class-histograms-128 figures \
         all-results bench ui lint clean
 
 help:  ## list every target
@@ -72,11 +72,15 @@ class-removal: install  ## change of recall when one object class is removed
 	$(VENV)/bin/scenebench run class-removal $(RUN_ARGS) $(LAUNCH_ARGS) $(JOBS_ARG)
 	$(VENV)/bin/scenebench report class-removal $(RUN_ARGS)
 
+class-histograms-128: install  ## geometry or semantics: oracle vs predicted class histograms of 128 points
+	$(VENV)/bin/scenebench run class-histograms-128 $(RUN_ARGS) $(LAUNCH_ARGS) $(JOBS_ARG)
+	$(VENV)/bin/scenebench report class-histograms-128 $(RUN_ARGS)
+
 figures: install  ## the paper's figures (confusion matrix, hard samples, distributions, examples)
 	$(VENV)/bin/scenebench run figures $(RUN_ARGS) $(LAUNCH_ARGS) $(JOBS_ARG)
 	$(VENV)/bin/scenebench report figures $(RUN_ARGS)
 
-all-results: table1 table2 sparsity-curve crop-curve class-removal figures  ## every table and figure
+all-results: table1 table2 sparsity-curve crop-curve class-removal class-histograms-128 figures  ## every table and figure
 
 bench: install  ## performance benchmarks -> results/bench/ (the first run makes ocnn's scratch venv)
 	$(PY) -m perf.bench

@@ -135,13 +135,18 @@ class SceneClassifier(SceneModule):
         lr, weight_decay, optimizer: ``adam`` (the paper: Adam, lr 1e-3) or ``adamw`` (PointNeXt's recipe).
         scheduler: ``cosine`` (annealed over the run, the paper for PointNet and DGCNN) or ``none``.
         label_smoothing: cross-entropy label smoothing (0 in the paper).
+        compile: ``torch.compile`` the backbone (models/compile.py: slower on CPU, so off by default).
     """
 
     def __init__(self, backbone: nn.Module, head: dict | None = None, lr: float = 1e-3,
                  weight_decay: float = 0.0, scheduler: str = "cosine", label_smoothing: float = 0.0,
-                 optimizer: str = "adam"):
+                 optimizer: str = "adam", compile: bool = False):
         super().__init__()
         self.save_hyperparameters(ignore=["backbone"])
+        if compile:
+            from models.compile import compile_in_place
+
+            backbone = compile_in_place(backbone)
         self.backbone = backbone
         self.head = MLPHead(backbone.out_dim, num_classes=NUM_SCENE_TYPES, **(head or {}))
 

@@ -27,6 +27,9 @@ above 1 means ours is better either way. What is measured, all in one run:
 - PointNet++ and DGCNN training steps at the paper profile's inputs (4096 FPS points, batch 16,
   the paper's sampling radii and counts), ResNet14 and the multi-task U-Net at 2 cm voxels of
   full-density scans (batch 16): scenes/s, FLOP utilisation, peak RSS, kernel-map build time.
+- ``torch.compile`` (inductor) vs eager training step of each backbone at the quick profile's
+  settings, one thread, in a subprocess of its own: median step over distinct batches, the
+  first (compiling) call, and the first step's loss in both (same weights, same batch).
 - Inference latency of every model at batch 1, one thread, 1024 and 4096 points (median).
 - Wall time of ``make table1 PROFILE=quick``: not run here (up to 45 min); read from
   ``results/bench/table1_quick_wall.txt`` when someone wrote it.
@@ -65,7 +68,7 @@ from perf.points import brute_ball, brute_knn, kdtree_ball, kdtree_knn
 
 COLUMNS = ["benchmark", "ours", "alternative", "ours_value", "alternative_value", "unit", "speedup",
            "target", "met", "note"]
-SECTIONS = ("fps", "neighbours", "conv", "models", "paper-inputs", "table1")
+SECTIONS = ("fps", "neighbours", "conv", "models", "compile", "paper-inputs", "table1")
 TABLE1_WALL = Path("results/bench/table1_quick_wall.txt")
 PROFILE = "quick"
 
@@ -83,6 +86,9 @@ MODELS = {
 PAPER_INPUT_MODELS = ("PointNet++", "DGCNN")
 # The sparse nets at the paper's 2 cm voxels on full-density scans (batch 16).
 PAPER_VOXEL_MODELS = ("ResNet14", "multi-task")
+# The multi-task U-Net is left out of the compile rows: its sparse convolutions change shape with
+# every batch as ResNet14's do (whose first compiled call takes minutes), at 4x its step.
+COMPILE_MODELS = ("PointNet", "DGCNN", "PointNet++", "PointNeXt-S", "ResNet14")
 MIN_MFU = {"PointNet": 0.20, "DGCNN": 0.20, "PointNet++": 0.20, "PointNeXt-S": 0.20, "ResNet14": 0.10,
            "multi-task": 0.10}
 LATENCY_TARGET_MS = {("PointNet++", 1024): 30.0}
@@ -505,13 +511,79 @@ def model_worker(name: str, data_root: Path, s: Sizes, threads: int, profile: st
             "num_points": cfg["data"].get("num_points"), "kernel_map_s": kmap_s}
 
 
+def compile_worker(name: str, data_root: Path, s: Sizes, threads: int) -> dict:
+    """Eager vs ``torch.compile`` training steps of one model (quick profile), same weights and batches."""
+    from benchmark.checkpoints import instantiate as _instantiate
+    from models.compile import compile_in_place
+    from models.optim import make_optimizer
+
+    torch.set_num_threads(threads)
+    warnings.filterwarnings("ignore")
+    cfg = bench_config(name, s)
+    loader = iter(datamodule(cfg, data_root, s.train_batch).train_dataloader())
+    batches = [next(loader) for _ in range(s.train_steps + 1)]  # distinct batches: voxel counts differ
+    torch.manual_seed(0)
+    eager = _instantiate(cfg["model"]).train()
+    state = {k: v.clone() for k, v in eager.state_dict().items()}
+
+    def steps(model) -> tuple[float, float, float]:
+        opt = make_optimizer("adam", [p for p in model.parameters() if p.requires_grad], lr=1e-3)
+        torch.manual_seed(1)  # the same dropout masks in both
+        times, first_loss = [], None
+        for b in batches:
+            t = time.perf_counter()
+            opt.zero_grad(set_to_none=True)
+            loss = model.training_step(b, 0)
+            loss.backward()
+            opt.step()
+            times.append(time.perf_counter() - t)
+            first_loss = float(loss) if first_loss is None else first_loss
+        return times[0], float(np.median(times[1:])), first_loss
+
+    _, eager_s, eager_loss = steps(eager)
+    compiled = _instantiate(cfg["model"]).train()
+    compiled.load_state_dict(state)
+    compile_in_place(compiled.backbone)
+    first_s, compiled_s, compiled_loss = steps(compiled)
+    return {"model": name, "eager_s": eager_s, "compiled_s": compiled_s, "first_call_s": first_s,
+            "loss_diff": abs(compiled_loss - eager_loss), "steps": len(batches) - 1, "batch": batches[0].batch_size}
+
+
+def bench_compile(s: Sizes, threads: int, log: Callable[[str], None], names: list[str]) -> tuple[list[Row], bool]:
+    rows: list[Row] = []
+    ok = True
+    with tempfile.TemporaryDirectory(prefix="bench_compile_") as tmp:
+        data_root = make_dataset(Path(tmp), s)
+        for name in [n for n in names if n in COMPILE_MODELS]:
+            try:
+                r = run_model(name, data_root, s is QUICK, threads, timeout=1200, compiled=True)
+            except (RuntimeError, subprocess.TimeoutExpired) as e:
+                ok = False
+                log(f"{name} compiled: FAILED {e}")
+                rows.append(Row(f"training step {name}, torch.compile vs eager", "torch.compile", None, "s",
+                                note=f"not measured: {e}"))
+                continue
+            log(f"{name}: eager {r['eager_s']:.3f} s, compiled {r['compiled_s']:.3f} s a step, "
+                f"first compiled call {r['first_call_s']:.0f} s")
+            gain = r["eager_s"] - r["compiled_s"]
+            pays = (f"pays for its compilation after {r['first_call_s'] / gain:.0f} steps" if gain > 0
+                    else "never pays for its compilation")
+            rows.append(compare(f"training step {name}, torch.compile vs eager (batch {r['batch']})",
+                                "torch.compile (inductor)", r["compiled_s"], "eager", r["eager_s"], "s",
+                                note=f"median of {r['steps']} steps, {threads} thread(s); first compiled call "
+                                     f"{r['first_call_s']:.0f} s, {pays}; first-step loss differs by "
+                                     f"{r['loss_diff']:.1e}"))
+    return rows, ok
+
+
 def run_model(name: str, data_root: Path, quick: bool, threads: int, timeout: float = 900,
-              profile: str = PROFILE) -> dict:
-    """:func:`model_worker` in a fresh interpreter, so that its RSS high-water mark is this model's alone."""
+              profile: str = PROFILE, compiled: bool = False) -> dict:
+    """:func:`model_worker` (``compiled``: :func:`compile_worker`) in a fresh interpreter, so that
+    its RSS high-water mark is this model's alone."""
     with tempfile.NamedTemporaryFile(suffix=".json") as f:
         cmd = [sys.executable, "-m", "perf.bench", "--worker", name, "--data-root", str(data_root),
                "--threads", str(threads), "--worker-out", f.name, "--worker-profile", profile] + \
-              (["--quick"] if quick else [])
+              (["--quick"] if quick else []) + (["--worker-compile"] if compiled else [])
         env = dict(os.environ, OMP_NUM_THREADS=str(threads))
         t = time.perf_counter()
         proc = subprocess.run(cmd, check=False, capture_output=True, text=True, timeout=timeout, env=env)
@@ -739,12 +811,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--data-root", type=Path, help=argparse.SUPPRESS)
     p.add_argument("--worker-out", type=Path, help=argparse.SUPPRESS)
     p.add_argument("--worker-profile", default=PROFILE, help=argparse.SUPPRESS)
+    p.add_argument("--worker-compile", action="store_true", help=argparse.SUPPRESS)
     a = p.parse_args(argv)
     s = QUICK if a.quick else FULL
     # --quick runs two model processes side by side: one thread each keeps the cores unshared
     a.threads = a.threads or (1 if a.quick else min(2, os.cpu_count() or 1))
     if a.worker:
-        a.worker_out.write_text(json.dumps(model_worker(a.worker, a.data_root, s, a.threads, a.worker_profile)))
+        out = (compile_worker(a.worker, a.data_root, s, a.threads) if a.worker_compile
+               else model_worker(a.worker, a.data_root, s, a.threads, a.worker_profile))
+        a.worker_out.write_text(json.dumps(out))
         return 0
     if a.setup_ocnn:
         from perf.sparse import OCNN_VENV, setup_ocnn
@@ -780,6 +855,12 @@ def main(argv: list[str] | None = None) -> int:
         jobs = a.jobs or (2 if a.quick else 1)
         model_rows, ok = bench_models(s, a.quick, a.threads, log, a.models, jobs)
         rows += model_rows
+    if "compile" in a.sections:
+        t = time.perf_counter()
+        compile_rows, compile_ok = bench_compile(s, 1, log, a.models)
+        rows += compile_rows
+        ok = ok and compile_ok
+        log(f"compile done in {time.perf_counter() - t:.0f} s")
     if "paper-inputs" in a.sections:
         t = time.perf_counter()
         paper_rows, paper_ok = bench_paper_inputs(s, a.quick, a.threads, log)

@@ -151,6 +151,22 @@ def report_class_removal(name: str, profile: str, out: Path, seeds: str | None =
     return 0
 
 
+def report_histograms_128(name: str, profile: str, out: Path, seeds: str | None = None,
+                          data: DataRef | None = None) -> int:
+    """The "Geometry or semantics?" study: class histograms of 128 points, oracle vs predicted."""
+    out_dir = out / profile
+    df = study_frame(name, profile, seeds, require=True, data=data)
+    write_table(df[["method", "input", "acc", "miou", "seeds", "run_ids"]], out_dir, "class_histograms_128",
+                f"Scene type from 128 points ({profile} profile): the multi-task net trained on 128-point clouds, "
+                f"and Random Forests on the oracle and on its predicted class histograms of the same points.",
+                note=profile_note(profile))
+    files = [out_dir / f"class_histograms_128.{ext}" for ext in ("csv", "md", "tex")]
+    files += update_findings(profile, out_dir, seeds, data)
+    log_report_run(name, profile, files)
+    print(f"wrote {out_dir}/class_histograms_128.csv, .md, .tex")
+    return 0
+
+
 def report_table2(name: str, profile: str, out: Path, seeds: str | None = None, data: DataRef | None = None) -> int:
     out_dir = out / profile
     r = best_model(study_frame(name, profile, seeds, require=True, data=data))
@@ -194,7 +210,8 @@ def report_dryrun(profile: str, out: Path, data: DataRef | None) -> int:
 
 
 REPORTS = {"table1": report_table1, "table2": report_table2, "sparsity-curve": report_sparsity,
-           "crop-curve": report_crop, "class-removal": report_class_removal, "figures": report_figures}
+           "crop-curve": report_crop, "class-removal": report_class_removal, "figures": report_figures,
+           "class-histograms-128": report_histograms_128}
 
 
 def build_report(name: str, profile: str, out: Path = Path("results"), data: str = "synthetic",

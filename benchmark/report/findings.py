@@ -12,8 +12,8 @@ over its seeds of the per-scan correctness on the draw). A claim is a statement 
 - **inconclusive**: the interval straddles the threshold;
 - **not run**: a study the claim needs has no finished runs.
 
-C9 needs the 128-point class-histogram baselines, which no packaged experiment trains yet: it
-reads "not run" until one does.
+C9 reads the ``class-histograms-128`` study (a segmentation network trained on 128-point clouds
+and the oracle and predicted class histograms of the same 128 points).
 """
 from __future__ import annotations
 
@@ -234,6 +234,19 @@ def _class_removal(c: Claim, profile: str, seeds, data) -> None:
               f"mean |acc change| {res['acc_change'].abs().mean():.2f} pp")
 
 
+def _histograms_128(c: Claim, profile: str, seeds, data) -> None:
+    from benchmark.experiments import run_specs
+
+    runs = finished_runs_by_spec(run_specs("class-histograms-128", profile, seeds, identity(profile, data)))
+    rows = ["class_hist_oracle_128", "class_hist_pred_128"]
+    if not all(runs.get(r) for r in rows):
+        return
+    table = pd.DataFrame({r: correctness(runs[r]) for r in rows})
+    c.estimate, c.low, c.high = bootstrap(table, lambda a: a[rows[0]] - a[rows[1]])
+    c.verdict = verdict(c.low, c.high, 20, True)
+    c.ours = "; ".join(_seed_text(r, runs[r]) for r in rows)
+
+
 def findings(profile: str, seeds: str | None = None, data: DataRef | None = None) -> pd.DataFrame:
     """One line per claim (module docstring), from every study that has finished runs."""
     from benchmark.experiments import run_specs
@@ -243,6 +256,7 @@ def findings(profile: str, seeds: str | None = None, data: DataRef | None = None
     if runs:
         _table1(claims, runs)
     _sparsity(claims["C8"], profile, seeds, data)
+    _histograms_128(claims["C9"], profile, seeds, data)
     _crop(claims["C10"], profile, seeds, data)
     _class_removal(claims["C11"], profile, seeds, data)
     return pd.DataFrame([{"claim": c.id, "statement": c.statement, "paper": c.evidence, "test": c.threshold,

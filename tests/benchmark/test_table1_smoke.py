@@ -84,7 +84,9 @@ STUDIES = {
     "table2": ["table2.csv", "table2.md", "table2.tex"],
     "figures": ["confusion_matrix.png", "hard_samples.png", "scene_type_distribution.png", "example_scenes.png"],
     "sparsity-curve": ["sparsity.csv", "sparsity_curve.png", "sparsity_per_class.png", "point_density.png"],
+    "class-histograms-128": ["class_histograms_128.csv", "class_histograms_128.md", "class_histograms_128.tex"],
 }
+TRAINS_ITS_OWN = ("sparsity-curve", "class-histograms-128")
 
 
 def test_every_study_runs_and_reports_from_the_table1_store(smoke_table1):
@@ -95,7 +97,7 @@ def test_every_study_runs_and_reports_from_the_table1_store(smoke_table1):
     for name, files in STUDIES.items():
         run = run_cli(["run", name, "--profile", "smoke", "--jobs", "2"], cwd, store, timeout=1800)
         assert run.returncode == 0, name + run.stdout[-2000:] + run.stderr[-3000:]
-        if name != "sparsity-curve":
+        if name not in TRAINS_ITS_OWN:
             assert "] training " not in run.stdout, f"{name} reuses Table 1's trained models"
         rep = run_cli(["report", name, "--profile", "smoke"], cwd, store)
         assert rep.returncode == 0 and "Traceback" not in rep.stderr, name + rep.stderr[-3000:]
@@ -113,6 +115,10 @@ def test_every_study_runs_and_reports_from_the_table1_store(smoke_table1):
     t2 = pd.read_csv(out / "table2.csv")
     assert len(t2) == 3 and {"bathroom", "kitchen", "avg recall", "mIoU"} <= set(t2.columns)
     assert t2.loc[0, ["bathroom", "kitchen", "office"]].between(0, 1).all()
+    h128 = pd.read_csv(out / "class_histograms_128.csv")
+    assert len(h128) == 3 and h128["acc"].between(0, 100).all()
+    c9 = pd.read_csv(out / "findings.csv").set_index("claim").loc["C9"]
+    assert c9["verdict"] != "not run" and "class_hist_pred_128" in c9["ours"]
     sp = pd.read_csv(out / "sparsity.csv")
     assert len(sp) == 4 and sorted(sp["num_points"].astype(int).unique()) == [32, 128]
     assert sp["acc"].between(0, 100).all()

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from perf.bench import MODELS, Row, compare, parse_wall_time, peak_extra_mib, single, table1_row
+from perf.bench import MODELS, SECTIONS, Row, compare, parse_wall_time, peak_extra_mib, single, table1_row
 
 REQUIRED = ["benchmark", "ours", "alternative", "ours_value", "alternative_value", "unit", "speedup"]
 
@@ -63,8 +63,9 @@ def test_peak_extra_mib_sees_a_fresh_allocation():
 def test_quick_bench_writes_complete_finite_results(tmp_path):
     out = tmp_path / "bench"
     env = dict(os.environ, OMP_NUM_THREADS="1")
+    sections = [x for x in SECTIONS if x != "compile"]  # compiling every model takes minutes: below
     proc = subprocess.run([sys.executable, "-m", "perf.bench", "--quick", "--out", str(out),
-                           "--table1-wall", str(tmp_path / "absent.txt")],
+                           "--table1-wall", str(tmp_path / "absent.txt"), "--sections", *sections],
                           check=False, capture_output=True, text=True, timeout=600, env=env,
                           cwd=Path(__file__).resolve().parents[2])
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-3000:]
@@ -105,3 +106,20 @@ def test_quick_bench_writes_complete_finite_results(tmp_path):
     for field in ("CPU:", "cores:", "torch:", "threads:", "date:", "load average"):
         assert field in md
     assert md.count("\n| ") == len(rows) + 1  # header + one line per CSV row
+
+
+@pytest.mark.slow
+def test_compile_rows_compare_compiled_and_eager_steps_of_the_same_model(tmp_path):
+    out = tmp_path / "bench"
+    proc = subprocess.run([sys.executable, "-m", "perf.bench", "--quick", "--out", str(out), "--sections", "compile",
+                           "--models", "PointNet"], check=False, capture_output=True, text=True, timeout=600,
+                          env=dict(os.environ, OMP_NUM_THREADS="1"), cwd=Path(__file__).resolve().parents[2])
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-3000:]
+    with open(out / "bench.csv", newline="") as f:
+        rows = [r for r in csv.DictReader(f) if "torch.compile" in r["benchmark"]]
+    assert [r["benchmark"].split(" (")[0] for r in rows] == ["training step PointNet, torch.compile vs eager"]
+    r = rows[0]
+    assert r["ours"] == "torch.compile (inductor)" and r["alternative"] == "eager"
+    assert float(r["ours_value"]) > 0 and float(r["alternative_value"]) > 0
+    loss_diff = float(r["note"].rsplit("differs by ", 1)[1])
+    assert loss_diff < 1e-3, "same weights, same batch: the compiled loss equals the eager one"
