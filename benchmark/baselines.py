@@ -265,8 +265,8 @@ def predict_semantic_labels(checkpoint_path: str | Path, data_module_kwargs: dic
     voxel_size = hp.voxel_size if hp.input == "voxels" else None
     if hp.input == "voxels" and voxel_size is None:
         raise BaselineError("input='voxels' needs a voxel_size")
-    if num_points is None and hp.input == "points":
-        num_points = hp.num_points
+    if num_points is None:  # the data module's own selection, as in training and evaluation
+        num_points = hp.num_points if hp.input == "points" else hp.voxel_num_points
     device = device or ("cuda" if torch.cuda.is_available() else "cpu")
     net = model if model is not None else load_segmentation_model(checkpoint_path, model_cls, trusted, device)
     net = net.to(device).eval()
@@ -309,7 +309,7 @@ def find_source_run(spec, row: str):
 def _run_data_kwargs(run) -> dict:
     """The data settings the source network was trained with, from its logged config params."""
     out = {}
-    for key in ("input", "voxel_size", "use_color", "num_points", "batch_size"):
+    for key in ("input", "voxel_size", "use_color", "num_points", "voxel_num_points", "batch_size"):
         raw = run.data.params.get(f"data.{key}")
         if raw is None:
             continue
@@ -453,6 +453,7 @@ def _source(spec) -> tuple[Path, dict, dict, bool]:
         tags, trusted = {"source_row": row, "source_run_id": run.info.run_id}, True
     if spec.baseline.endswith("_128"):
         kw.pop("num_points", None)  # the baseline's own count applies
+        kw.pop("voxel_num_points", None)
     kw.update(params.get("segmentation_data") or {})
     return ckpt, kw, tags, trusted
 

@@ -16,6 +16,8 @@ quick:
   model/dgcnn_xyz.yaml: profile/quick/dgcnn.yaml
   model/dgcnn_color.yaml: profile/quick/dgcnn.yaml
   model/multitask_color.yaml: profile/quick/multitask.yaml
+  model/pointnext_xyz.yaml: profile/quick/pointnext.yaml
+  model/pointnext_color.yaml: profile/quick/pointnext.yaml
 paper: {}
 # The dry run's own layer per model (after benchmark/configs/dryrun/base.yaml), whatever the profile.
 dryrun:

@@ -4,7 +4,8 @@
 # both; the report says by how much this protocol inflates each row. On real ScanNet the same
 # pair is data.split rooms vs paper. Smoke (CI) runs two rows; quick the rows that cost minutes
 # (the baselines, PointNet, ResNet14), not DGCNN, PointNet++ and the multi-task net (with the
-# predicted-label histogram that needs it), which would double the 2-core budget of `make table1`.
+# predicted-label histogram that needs it), which would double the 2-core budget of `make table1`;
+# quick: one seed (Table 1 itself has two).
 name: table1-by-scan
 extra_rows: true  # the user's rows of --extra-rows too, on this split
 row_overrides: [--data.split, scans]
@@ -21,4 +22,4 @@ rows:
   - {row: resnet14_xyz, method: ResNet14, input: XYZ only, configs: [model/resnet14_xyz.yaml], overrides: [--data.split, scans], profiles: [quick, paper]}
   - {row: resnet14_color, method: ResNet14, input: XYZ+colour, configs: [model/resnet14_color.yaml], overrides: [--data.split, scans], profiles: [quick, paper]}
   - {row: multitask_color, method: Multi-task, input: XYZ+colour, configs: [model/multitask_color.yaml], overrides: [--data.split, scans], profiles: [paper]}
-seeds: {smoke: [0], quick: [0, 1], paper: [0, 1, 2]}
+seeds: {smoke: [0], quick: [0], paper: [0, 1, 2]}

@@ -1,9 +1,11 @@
 # quick (default): Table 1 on the embedded dataset on 2 CPU cores (results/README.md has the
 # measured times), every deep row trained to its plateau, two seeds. 600 scans at 0.1 of
 # ScanNet's density (about 7k points each), 512 points per scene for every point network (the
-# paper's sparsity study: PointNet++ 84.4 % at 512 points vs 87.0 at 1024 and 87.8 at 4096), 10 cm
-# voxels instead of 2 cm, validation every second epoch. Epochs per model (16 by default, instead of
-# 300) are set by its measured cost and learning curve in profile/quick/ (mapped to the models by
+# paper's sparsity study: PointNet++ 84.4 % at 512 points vs 87.0 at 1024 and 87.8 at 4096); the
+# voxel nets see the first 2048 FPS points of a scan at 10 cm voxels instead of all points at 2 cm
+# (about 1,700 sites a scene instead of 4,300: the multi-task U-Net's step 4.4 s instead of 8.1 on
+# one core), validation every second epoch. Epochs per model (16 by default, instead of
+# 300) are set by its measured cost (on one core, at batch 16) and learning curve in profile/quick/ (mapped to the models by
 # configs/overlays.yaml), which also anneals every learning rate to zero (cosine): over a few
 # dozen epochs a constant rate leaves the last epochs swinging by several points.
 # Layer widths and depths are the paper's: parameter counts never change with the profile.
@@ -24,6 +26,7 @@ data:
   data_root: data/quick
   split: rooms
   num_points: 512
+  voxel_num_points: 2048
   voxel_size: 0.1
   batch_size: 16
   num_workers: 0
