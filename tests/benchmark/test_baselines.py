@@ -202,6 +202,12 @@ def test_predicted_labels_cover_every_point_by_voxel(dataset, checkpoint):
     d = load_cached(root / "cache" / f"{ids[0]}.npz")
     np.testing.assert_array_equal(sparse[ids[0]], np.maximum(d["sem"][d["fps"][:128]], 0))
 
+    # a network trained on the first N FPS points (data.voxel_num_points) labels those N points
+    prefix = B.predict_semantic_labels(checkpoint, {**kw, "voxel_num_points": 256}, ids[:1], model_cls=OracleSegNet,
+                                       device="cpu")
+    assert prefix[ids[0]].shape == (256,)
+    assert np.mean(prefix[ids[0]] == np.maximum(d["sem"][d["fps"][:256]], 0)) > 0.9
+
 
 def test_untrusted_checkpoint_with_pickled_objects_is_refused(tmp_path):
     path = _save(OracleSegNet(), tmp_path / "odd.ckpt", hyper={"margin": 5.0, "ns": argparse.Namespace(a=1)})
