@@ -264,6 +264,27 @@ def findings(profile: str, seeds: str | None = None, data: DataRef | None = None
                           "verdict": c.verdict} for c in claims.values()])
 
 
+BEYOND = [("pointnext_xyz", "pointnet2_xyz", "PointNeXt-S - PointNet++, XYZ only"),
+          ("pointnext_color", "pointnet2_color", "PointNeXt-S - PointNet++, XYZ+colour")]
+
+
+def beyond_the_paper(profile: str, seeds: str | None = None, data: DataRef | None = None) -> pd.DataFrame:
+    """Rows that are not the paper's against their paper counterpart (PointNeXt-S vs PointNet++):
+    the same paired bootstrap, no verdict (the paper claims nothing about them)."""
+    from benchmark.experiments import run_specs
+
+    runs = finished_runs_by_spec(run_specs("table1", profile, seeds, identity(profile, data)))
+    lines = []
+    for ours, base, what in BEYOND:
+        if not runs.get(ours) or not runs.get(base):
+            continue
+        table = pd.DataFrame({r: correctness(runs[r]) for r in (ours, base)})
+        d, lo, hi = bootstrap(table, lambda a, o=ours, b=base: a[o] - a[b])
+        lines.append({"comparison": what, "d": d, "ci_low": lo, "ci_high": hi,
+                      "ours": "; ".join(_seed_text(r, runs[r]) for r in (ours, base))})
+    return pd.DataFrame(lines)
+
+
 def protocol_inflation(rooms: pd.DataFrame, scans: pd.DataFrame) -> pd.DataFrame:
     """Per Table 1 row: accuracy on the room-disjoint split, on the by-scan split, and the difference
     (frames of :func:`benchmark.report.frames.table1_frame`)."""
@@ -273,7 +294,8 @@ def protocol_inflation(rooms: pd.DataFrame, scans: pd.DataFrame) -> pd.DataFrame
     return both
 
 
-def write_findings(df: pd.DataFrame, out_dir: Path, profile: str, inflation: pd.DataFrame | None = None) -> list[Path]:
+def write_findings(df: pd.DataFrame, out_dir: Path, profile: str, inflation: pd.DataFrame | None = None,
+                   beyond: pd.DataFrame | None = None) -> list[Path]:
     from benchmark.report.tables import atomic_write_text
 
     atomic_write_text(out_dir / "findings.csv", df.to_csv(index=False, float_format="%.2f"))
@@ -293,5 +315,10 @@ def write_findings(df: pd.DataFrame, out_dir: Path, profile: str, inflation: pd.
                   ("acc on the by-scan split (re-scans of training rooms in validation, the paper's protocol) "
                    "minus acc on the room-disjoint split, same scans, same settings."), "",
                   _shown(inflation).to_markdown(index=False, floatfmt=".1f", missingval="-"), ""]
+    if beyond is not None and not beyond.empty:
+        lines += ["## Beyond the paper", "", "Accuracy differences (pp) with the same paired bootstrap; not claims of the paper.", ""]
+        lines += [f"- {r['comparison']}: {r['d']:.1f} [{r['ci_low']:.1f}, {r['ci_high']:.1f}] ({r['ours']})"
+                  for _, r in beyond.iterrows()]
+        lines.append("")
     atomic_write_text(out_dir / "findings.md", "\n".join(lines) + "\n")
     return [out_dir / "findings.csv", out_dir / "findings.md"]

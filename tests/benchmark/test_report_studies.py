@@ -337,3 +337,25 @@ def test_crop_ratio_one_reproduces_the_source_runs_metrics_and_predictions(point
     assert [r[0] for r in half_rows] == [r[0] for r in rows]
     assert np.abs(np.array([r[2] for r in half_rows], dtype=np.float64) - probs).max() > 1e-3
     assert half != full
+
+
+# --- beyond the paper ----------------------------------------------------------------------------
+def test_pointnext_is_compared_with_pointnet2_by_the_paired_bootstrap(store, tmp_path):
+    from benchmark.report.findings import beyond_the_paper, write_findings
+
+    ref = DataRef("synthetic", tmp_path / "data")
+    specs = {(s.row, s.seed): s for s in run_specs("table1", "quick", data=ref.identity())}
+    scans, targets = [f"scene00{i:02d}_00" for i in range(8)], [1, 2, 3, 4, 5, 6, 7, 8]
+    for seed in (0, 1):
+        right = predictions(scans, targets)
+        half = right.assign(prediction=[t if i % 2 else 21 for i, t in enumerate(targets)])
+        log_run(store, specs[("pointnext_xyz", seed)], {"val_best/acc": 1.0}, predictions=right, tmp=tmp_path / "a")
+        log_run(store, specs[("pointnet2_xyz", seed)], {"val_best/acc": 0.5}, predictions=half, tmp=tmp_path / "a")
+    df = beyond_the_paper("quick", data=ref)
+    assert df["comparison"].tolist() == ["PointNeXt-S - PointNet++, XYZ only"], "colour rows have no runs"
+    line = df.iloc[0]
+    assert line["d"] == pytest.approx(50.0) and line["ci_low"] <= 50.0 <= line["ci_high"] < 100
+    assert "pointnext_xyz 100.0 ± 0.0 (2 seeds)" in line["ours"]
+    write_findings(pd.DataFrame(columns=["claim", "statement", "paper", "test", "ours", "d", "ci_low", "ci_high",
+                                         "verdict"]), tmp_path, "quick", beyond=df)
+    assert "## Beyond the paper" in (tmp_path / "findings.md").read_text()
