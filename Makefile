@@ -82,8 +82,8 @@ figures: install  ## the paper's figures (confusion matrix, hard samples, distri
 
 all-results: table1 table2 sparsity-curve crop-curve class-removal class-histograms-128 figures  ## every table and figure
 
-bench: install  ## performance benchmarks -> results/bench/ (the first run makes ocnn's scratch venv)
-	$(PY) -m perf.bench
+bench: install  ## performance benchmarks -> results/bench/ (the first run makes ocnn's scratch venv; BENCH_ARGS="--sections compile --out results/bench/compile": one section)
+	$(PY) -m perf.bench $(BENCH_ARGS)
 
 server: install  ## a team's MLflow server on PostgreSQL (SERVER_DIR=server, PORT=5000, 127.0.0.1; runners: MLFLOW_TRACKING_URI=http://127.0.0.1:5000)
 	$(VENV)/bin/scenebench server --dir $${SERVER_DIR:-server} --port $${PORT:-5000} --pg-port $${PG_PORT:-5433}
