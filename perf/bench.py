@@ -520,8 +520,12 @@ def compile_worker(name: str, data_root: Path, s: Sizes, threads: int) -> dict:
     torch.set_num_threads(threads)
     warnings.filterwarnings("ignore")
     cfg = bench_config(name, s)
-    loader = iter(datamodule(cfg, data_root, s.train_batch).train_dataloader())
-    batches = [next(loader) for _ in range(s.train_steps + 1)]  # distinct batches: voxel counts differ
+    loader = datamodule(cfg, data_root, s.train_batch).train_dataloader()
+    batches, epoch = [], 0  # distinct batches (voxel counts differ), over as many epochs as it takes
+    while len(batches) <= s.train_steps:
+        loader.sampler.set_epoch(epoch)
+        batches += list(loader)[: s.train_steps + 1 - len(batches)]
+        epoch += 1
     torch.manual_seed(0)
     eager = _instantiate(cfg["model"]).train()
     state = {k: v.clone() for k, v in eager.state_dict().items()}
