@@ -1,5 +1,5 @@
 # quick (default): Table 1 on the embedded dataset on 2 CPU cores (results/README.md has the
-# measured times), every deep row trained to its plateau, two seeds. 600 scans at 0.1 of
+# measured times), two seeds, every learning rate annealed to zero within the budget. 600 scans at 0.1 of
 # ScanNet's density (about 7k points each), 512 points per scene for every point network (the
 # paper's sparsity study: PointNet++ 84.4 % at 512 points vs 87.0 at 1024 and 87.8 at 4096); the
 # voxel nets see the first 2048 FPS points of a scan at 10 cm voxels instead of all points at 2 cm
