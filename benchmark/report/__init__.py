@@ -17,7 +17,7 @@ from benchmark.dataset import DataRef, data_ref
 from benchmark.errors import UsageError
 from benchmark.experiments import load_experiment, run_specs
 from benchmark.report import curves, figures
-from benchmark.report.findings import beyond_the_paper, findings, protocol_inflation, write_findings
+from benchmark.report.findings import beyond_the_paper, findings, protocol_inflation, table1_runs, write_findings
 from benchmark.report.frames import (
     best_model,
     class_removal_frame,
@@ -73,8 +73,8 @@ def update_findings(profile: str, out_dir: Path, seeds: str | None, data: DataRe
     scans = frames.get(BY_SCAN)
     scans = table1_frame(BY_SCAN, profile, seeds, data) if scans is None else scans
     inflation = protocol_inflation(rooms, scans) if (scans["seeds"] > 0).any() else None
-    return write_findings(findings(profile, seeds, data), out_dir, profile, inflation,
-                          beyond_the_paper(profile, seeds, data))
+    runs = table1_runs(profile, seeds, data)  # read once: the claims and the comparisons use them
+    return write_findings(findings(profile, seeds, data, runs), out_dir, profile, inflation, beyond_the_paper(runs))
 
 
 def report_table1(name: str, profile: str, out: Path, seeds: str | None = None, data: DataRef | None = None) -> int:

@@ -247,12 +247,19 @@ def _histograms_128(c: Claim, profile: str, seeds, data) -> None:
     c.ours = "; ".join(_seed_text(r, runs[r]) for r in rows)
 
 
-def findings(profile: str, seeds: str | None = None, data: DataRef | None = None) -> pd.DataFrame:
-    """One line per claim (module docstring), from every study that has finished runs."""
+def table1_runs(profile: str, seeds: str | None = None, data: DataRef | None = None) -> dict[str, list]:
+    """row -> finished runs of Table 1 (room-disjoint split), what the claims and the comparisons read."""
     from benchmark.experiments import run_specs
 
+    return finished_runs_by_spec(run_specs("table1", profile, seeds, identity(profile, data)))
+
+
+def findings(profile: str, seeds: str | None = None, data: DataRef | None = None,
+             runs: dict[str, list] | None = None) -> pd.DataFrame:
+    """One line per claim (module docstring), from every study that has finished runs (``runs``:
+    Table 1's, from :func:`table1_runs`, when the caller has them)."""
     claims = {c.id: dataclasses.replace(c) for c in CLAIMS}  # fresh copies: the results are set on them
-    runs = finished_runs_by_spec(run_specs("table1", profile, seeds, identity(profile, data)))
+    runs = table1_runs(profile, seeds, data) if runs is None else runs
     if runs:
         _table1(claims, runs)
     _sparsity(claims["C8"], profile, seeds, data)
@@ -268,12 +275,10 @@ BEYOND = [("pointnext_xyz", "pointnet2_xyz", "PointNeXt-S - PointNet++, XYZ only
           ("pointnext_color", "pointnet2_color", "PointNeXt-S - PointNet++, XYZ+colour")]
 
 
-def beyond_the_paper(profile: str, seeds: str | None = None, data: DataRef | None = None) -> pd.DataFrame:
-    """Rows that are not the paper's against their paper counterpart (PointNeXt-S vs PointNet++):
-    the same paired bootstrap, no verdict (the paper claims nothing about them)."""
-    from benchmark.experiments import run_specs
-
-    runs = finished_runs_by_spec(run_specs("table1", profile, seeds, identity(profile, data)))
+def beyond_the_paper(runs: dict[str, list]) -> pd.DataFrame:
+    """Rows that are not the paper's against their paper counterpart (PointNeXt-S vs PointNet++),
+    from Table 1's finished runs: the same paired bootstrap, no verdict (the paper claims nothing
+    about them)."""
     lines = []
     for ours, base, what in BEYOND:
         if not runs.get(ours) or not runs.get(base):

@@ -341,7 +341,7 @@ def test_crop_ratio_one_reproduces_the_source_runs_metrics_and_predictions(point
 
 # --- beyond the paper ----------------------------------------------------------------------------
 def test_pointnext_is_compared_with_pointnet2_by_the_paired_bootstrap(store, tmp_path):
-    from benchmark.report.findings import beyond_the_paper, write_findings
+    from benchmark.report.findings import beyond_the_paper, table1_runs, write_findings
 
     ref = DataRef("synthetic", tmp_path / "data")
     specs = {(s.row, s.seed): s for s in run_specs("table1", "quick", data=ref.identity())}
@@ -351,7 +351,7 @@ def test_pointnext_is_compared_with_pointnet2_by_the_paired_bootstrap(store, tmp
         half = right.assign(prediction=[t if i % 2 else 21 for i, t in enumerate(targets)])
         log_run(store, specs[("pointnext_xyz", seed)], {"val_best/acc": 1.0}, predictions=right, tmp=tmp_path / "a")
         log_run(store, specs[("pointnet2_xyz", seed)], {"val_best/acc": 0.5}, predictions=half, tmp=tmp_path / "a")
-    df = beyond_the_paper("quick", data=ref)
+    df = beyond_the_paper(table1_runs("quick", data=ref))
     assert df["comparison"].tolist() == ["PointNeXt-S - PointNet++, XYZ only"], "colour rows have no runs"
     line = df.iloc[0]
     assert line["d"] == pytest.approx(50.0) and line["ci_low"] <= 50.0 <= line["ci_high"] < 100
