@@ -8,7 +8,7 @@ the stages as plain data.
 
 The paper's stages (docs/facts.md section 9), from YAML:
 
-1. alpha = 0: semantic segmentation only (authors: SGD lr 0.1, momentum 0.9, poly decay);
+1. alpha = 0: semantic segmentation only (Adam 1e-3 as the paper's text, poly decay; authors' code: SGD 0.1);
 2. encoder and decoder frozen, alpha = 1: only the classification head trains (Adam 1e-3);
 3. everything unfrozen, end-to-end fine-tuning with a small learning rate (Adam 1e-5).
 

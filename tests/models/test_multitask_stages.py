@@ -30,7 +30,7 @@ def test_packaged_stages_are_the_papers_three_stages_in_every_profile():
     model = _config_stages(CONFIGS / "model" / "multitask_color.yaml")
     profiles = {p.parent.name: _config_stages(p) for p in sorted(CONFIGS.glob("profile/*/multitask.yaml"))}
     assert set(profiles) == {"smoke", "quick"}
-    epochs = {"paper": [100, 100, 100], "smoke": [1, 1, 1], "quick": [6, 2, 2]}
+    epochs = {"paper": [100, 100, 100], "smoke": [1, 1, 1], "quick": [5, 2, 1]}
     # quick fine-tunes at Adam 1e-4: 1e-5 (the authors') barely moves the net in its few steps
     stage3_lr = {"paper": 0.00001, "smoke": 0.00001, "quick": 0.0001}
     for name, stages in {"paper": model, **profiles}.items():
@@ -48,15 +48,18 @@ def test_packaged_stages_are_the_papers_three_stages_in_every_profile():
         assert [schedule.stage_at(e) for e in (0, a - 1, a, b - 1, b, sum(epochs[name]) - 1)] == [0, 0, 1, 1, 2, 2]
     s1, s2, s3 = model
     assert (s1["alpha"], s2["alpha"], s3["alpha"]) == (0.0, 1.0, 0.5)
-    assert s1["optimizer"] == {"name": "sgd", "lr": 0.1, "momentum": 0.9, "weight_decay": 0.0001}
+    # the paper's text (every model at Adam 1e-3); the authors' code: SGD 0.1, momentum 0.9
+    assert s1["optimizer"] == {"name": "adam", "lr": 0.001}
     assert s1["scheduler"] == "poly" and s2["scheduler"] == s3["scheduler"] == "none"
     assert s2["optimizer"] == {"name": "adam", "lr": 0.001} and s3["optimizer"] == {"name": "adam", "lr": 0.00001}
     assert s1["freeze"] == s3["freeze"] == [] and s2["freeze"] == ["encoder", "decoder", "seg_head"]
 
 
-# The smoke profile's stages, stage 1 over two epochs so that its poly decay spans an epoch boundary.
+# The smoke profile's stages, stage 1 over two epochs so that its poly decay spans an epoch boundary,
+# and with the authors' SGD (the configs' Adam 1e-3 is stage 2's too): every stage its own optimiser.
 STAGES = _config_stages(CONFIGS / "profile" / "smoke" / "multitask.yaml")
 STAGES[0]["epochs"] = 2
+STAGES[0]["optimizer"] = {"name": "sgd", "lr": 0.1, "momentum": 0.9, "weight_decay": 0.0001}
 STAGE_OF_EPOCH = [0, 0, 1, 2]
 POLY_STEPS = 2 * BATCHES  # stage 1: two epochs of two steps
 

@@ -5,7 +5,7 @@ trainer:
       init_args:
         stages:
           - {name: segmentation, epochs: 1, alpha: 0.0, freeze: [],
-             optimizer: {name: sgd, lr: 0.1, momentum: 0.9, weight_decay: 0.0001}, scheduler: poly}
+             optimizer: {name: adam, lr: 0.001}, scheduler: poly}
           - {name: classifier, epochs: 1, alpha: 1.0, freeze: [encoder, decoder, seg_head],
              optimizer: {name: adam, lr: 0.001}, scheduler: none}
           - {name: finetune, epochs: 1, alpha: 0.5, freeze: [],
