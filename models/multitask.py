@@ -159,14 +159,19 @@ class StagedMultiTaskSchedule(Callback):
     Args:
         stages: list of {name, epochs, alpha, freeze: parts of the network (encoder, decoder,
             seg_head, cls_head), optimizer: {name: sgd|adam, lr, momentum, weight_decay},
-            scheduler: poly|none}. The run lasts the sum of the stages' epochs (it sets
-            ``trainer.max_epochs``).
+            scheduler: poly|none, batch_size (optional; default the datamodule's)}. The run lasts
+            the sum of the stages' epochs (it sets ``trainer.max_epochs``).
+
+    A stage's own ``batch_size`` matters for the classifier stages of a coarse-voxel profile: the
+    classification head ends at stride 64, which at 10 cm voxels is one or two sites a scan, so its
+    last BatchNorm normalises over about one value per scan of the batch. Small batches suit
+    segmentation (thousands of labelled voxels a scan, more steps per epoch), not that layer.
     """
 
     def __init__(self, stages: list[dict] | None = None):
         self.stages = [dict(s) for s in (stages or DEFAULT_STAGES)]
         for s in self.stages:
-            unknown = set(s) - {"name", "epochs", "alpha", "freeze", "optimizer", "scheduler"}
+            unknown = set(s) - {"name", "epochs", "alpha", "freeze", "optimizer", "scheduler", "batch_size"}
             if unknown:
                 raise ValueError(f"unknown stage key(s): {', '.join(sorted(unknown))}")
             bad = set(s.get("freeze", [])) - set(PARTS)
@@ -189,8 +194,32 @@ class StagedMultiTaskSchedule(Callback):
         pl_module.stages = self.stages
         if stage == "fit":  # the stages define the length of the run
             trainer.fit_loop.max_epochs = self.total_epochs
+            self._reload_every = trainer.reload_dataloaders_every_n_epochs
+            dm = trainer.datamodule
+            self._base_batch = dm.hparams.batch_size if dm is not None and "batch_size" in dm.hparams else None
+
+    def _use_batch_size(self, trainer, index: int) -> bool:
+        """Set the datamodule's batch size to stage ``index``'s; True if it changed."""
+        want = self.stages[index].get("batch_size", self._base_batch)
+        dm = trainer.datamodule
+        if want is None or dm is None or self._base_batch is None or dm.hparams.batch_size == want:
+            return False
+        dm.hparams.batch_size = int(want)
+        return True
+
+    def on_train_start(self, trainer, pl_module) -> None:
+        # A resumed run: the epoch is restored only now, after the fit loop built its first train
+        # loader at the config's batch size; dropping that loader makes the epoch build its own.
+        if self._use_batch_size(trainer, self.stage_at(trainer.current_epoch)):
+            trainer.fit_loop._combined_loader = None
+
+    def on_train_epoch_end(self, trainer, pl_module) -> None:
+        # Lightning builds the next epoch's train loader before on_train_epoch_start, if told to reload.
+        if self._use_batch_size(trainer, self.stage_at(trainer.current_epoch + 1)):
+            trainer.reload_dataloaders_every_n_epochs = 1
 
     def on_train_epoch_start(self, trainer, pl_module) -> None:
+        trainer.reload_dataloaders_every_n_epochs = self._reload_every
         index = self.stage_at(trainer.current_epoch)
         if index != pl_module.stage_index:
             pl_module.stage_index = index

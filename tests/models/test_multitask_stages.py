@@ -30,15 +30,19 @@ def test_packaged_stages_are_the_papers_three_stages_in_every_profile():
     model = _config_stages(CONFIGS / "model" / "multitask_color.yaml")
     profiles = {p.parent.name: _config_stages(p) for p in sorted(CONFIGS.glob("profile/*/multitask.yaml"))}
     assert set(profiles) == {"smoke", "quick"}
-    epochs = {"paper": [100, 100, 100], "smoke": [1, 1, 1], "quick": [5, 2, 1]}
+    epochs = {"paper": [100, 100, 100], "smoke": [1, 1, 1], "quick": [5, 7, 2]}
     # quick fine-tunes at Adam 1e-4: 1e-5 (the authors') barely moves the net in its few steps
     stage3_lr = {"paper": 0.00001, "smoke": 0.00001, "quick": 0.0001}
+    # quick batches its classifier stages by 16 (profile/quick/multitask.yaml says why)
+    batch = {"paper": [None] * 3, "smoke": [None] * 3, "quick": [None, 16, 16]}
     for name, stages in {"paper": model, **profiles}.items():
         assert [s["epochs"] for s in stages] == epochs[name], name
         assert stages[2]["optimizer"]["lr"] == stage3_lr[name], name
+        assert [s.get("batch_size") for s in stages] == batch[name], name
         # otherwise only the epochs differ between profiles: optimisers, loss weights and freezing are the paper's
         def same(stage):
-            return {k: (v if k != "optimizer" else {**v, "lr": None}) for k, v in stage.items() if k != "epochs"}
+            return {k: (v if k != "optimizer" else {**v, "lr": None}) for k, v in stage.items()
+                    if k not in ("epochs", "batch_size")}
 
         assert [same(s) for s in stages] == [same(s) for s in model], name
         assert [s["optimizer"]["lr"] for s in stages[:2]] == [s["optimizer"]["lr"] for s in model[:2]], name
@@ -195,3 +199,31 @@ def test_resume_at_a_stage_boundary_starts_the_next_stage_like_a_straight_run(st
     assert metrics.keys() == ref_metrics.keys() and "val/acc" in metrics and "val/seg_miou" in metrics
     for k, v in ref_metrics.items():
         assert (math.isnan(v) and math.isnan(metrics[k])) or metrics[k] == v, k
+
+
+class BatchSizes(Callback):
+    def __init__(self):
+        self.seen = []
+
+    def on_train_batch_start(self, trainer, pl_module, batch, batch_idx):
+        self.seen.append((trainer.current_epoch, batch.batch_size))
+
+
+@pytest.mark.slow
+def test_a_stage_can_batch_its_own_way_and_a_resume_keeps_it(tiny_dataset, tmp_path):
+    """Stage 2 (two epochs) at batch 2, stages 1 and 3 at the datamodule's 4: stopped after the
+    first epoch of stage 2 and resumed, the run batches 4, 2 | 2, 4 epoch by epoch."""
+    root, _ = tiny_dataset
+    stages = copy.deepcopy(STAGES)
+    stages[0]["epochs"], stages[1]["epochs"], stages[1]["batch_size"] = 1, 2, 2
+    ckpt = ModelCheckpoint(dirpath=tmp_path, save_last=True)
+    first, dm = _setup(root)
+    sizes = BatchSizes()
+    multitask_trainer(tmp_path, ckpt, sizes, StopAfter(1), stages=stages, batches=BATCHES).fit(first, datamodule=dm)
+    assert sizes.seen == [(0, 4), (0, 4), (1, 2), (1, 2)]
+    resumed, dm = _setup(root)
+    sizes = BatchSizes()
+    multitask_trainer(tmp_path, sizes, stages=stages, batches=BATCHES).fit(
+        resumed, datamodule=dm, ckpt_path=str(tmp_path / "last.ckpt"))
+    assert sizes.seen == [(2, 2), (2, 2), (3, 4), (3, 4)]
+    assert dm.hparams.batch_size == 4

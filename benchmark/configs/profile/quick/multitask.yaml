@@ -7,12 +7,17 @@
 # at batch 4 (pilot: `scenebench fit --profile quick --config model/multitask_color.yaml
 # --data.batch_size 4`, stage 1 only, Adam 1e-3: 0.16, 0.21, 0.27, 0.29 per epoch; SGD 0.1:
 # 0.14, 0.15, 0.19, 0.21). 10 cm voxels of 2048 points, as ResNet14 (at 15 cm its stride-64
-# classification head saw about one site per room). Stages of 5 + 2 + 1 epochs (the paper
+# classification head saw about one site per room). Stages of 5 + 7 + 2 epochs (the paper
 # profile: 100 each): segmentation at Adam 1e-3 (the paper's text; the authors' code: SGD 0.1)
-# with poly decay over the stage's steps; the classifier on the frozen network (forward only
-# through the encoder, the cheap stage); then end-to-end at Adam 1e-4. The paper says only "a
-# small learning rate" for stage 3; the authors' code uses 1e-5, which over the quick profile's
-# few steps barely moves the network.
+# with poly decay over the stage's steps, in batches of 4; the classifier on the frozen network
+# (forward only through the encoder, the cheap stage: 7 epochs cost about 3 min) and the
+# end-to-end fine-tuning at Adam 1e-4 in batches of 16: the classification head ends at stride 64,
+# one or two sites a scan at 10 cm, so its last BatchNorm sees about one value per scan of the
+# batch, 4 values at batch 4. Measured on the first run of this profile (batch 4 in every stage,
+# 5 + 2 + 1 epochs, seed 0): the head reached 35.9 % while a logistic regression on the frozen
+# encoder's pooled stride-16 features reached 51.6 % and the predicted class histogram 65.8 %.
+# The paper says only "a small learning rate" for stage 3; the authors' code uses 1e-5, which
+# over the quick profile's few steps barely moves the network.
 data:
   batch_size: 4
 trainer:
@@ -22,7 +27,7 @@ trainer:
         stages:
           - {name: segmentation, epochs: 5, alpha: 0.0, freeze: [],
              optimizer: {name: adam, lr: 0.001}, scheduler: poly}
-          - {name: classifier, epochs: 2, alpha: 1.0, freeze: [encoder, decoder, seg_head],
-             optimizer: {name: adam, lr: 0.001}, scheduler: none}
-          - {name: finetune, epochs: 1, alpha: 0.5, freeze: [],
-             optimizer: {name: adam, lr: 0.0001}, scheduler: none}
+          - {name: classifier, epochs: 7, alpha: 1.0, freeze: [encoder, decoder, seg_head],
+             optimizer: {name: adam, lr: 0.001}, scheduler: none, batch_size: 16}
+          - {name: finetune, epochs: 2, alpha: 0.5, freeze: [],
+             optimizer: {name: adam, lr: 0.0001}, scheduler: none, batch_size: 16}
