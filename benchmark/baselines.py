@@ -292,13 +292,18 @@ def predict_semantic_labels(checkpoint_path: str | Path, data_module_kwargs: dic
 
 
 def find_source_run(spec, row: str):
-    """The newest FINISHED MLflow run of ``row`` in the experiment of ``spec`` with its profile, seed
-    and data (the fingerprint of the data it was trained on), or BaselineError."""
+    """The FINISHED MLflow run of ``row`` that ``spec`` waits for (its run key, when ``spec`` came from
+    run_specs), else the newest one of ``row`` in the experiment of ``spec`` with its profile, seed
+    and data (the fingerprint of the data it was trained on); or BaselineError."""
     from benchmark import tracking as T
 
-    tags = {T.ROW: row, T.PROFILE: spec.profile, T.SEED: str(spec.seed)}
-    if spec.data.get("fingerprint"):
-        tags[T.DATA_FINGERPRINT] = spec.data["fingerprint"]
+    key = spec.after_keys.get(row)
+    if key:  # the run of the row's current config, not an older one of the same row and seed
+        tags = {T.RUN_KEY: key}
+    else:
+        tags = {T.ROW: row, T.PROFILE: spec.profile, T.SEED: str(spec.seed)}
+        if spec.data.get("fingerprint"):
+            tags[T.DATA_FINGERPRINT] = spec.data["fingerprint"]
     run = T.finished(spec.experiment, **tags)
     if run is None:
         raise BaselineError(f"no finished run of row {row!r} (profile {spec.profile}, seed {spec.seed}, this data) "

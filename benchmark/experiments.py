@@ -41,6 +41,7 @@ class RunSpec:
     overrides: list[str] = field(default_factory=list)
     baseline: str | None = None
     after: list[str] = field(default_factory=list)
+    after_keys: dict[str, str] = field(default_factory=dict)  # row in ``after`` -> its run key (run_specs)
     params: dict = field(default_factory=dict)
     data: dict = field(default_factory=dict)  # the data's identity (benchmark.dataset.DataRef.identity)
     name: str = ""  # the experiment's YAML (as run_specs was given it)
@@ -68,6 +69,8 @@ class RunSpec:
                  "baseline": self.baseline, "params": self.params, "config": config, "data": self.data}
         if self.is_evaluation:  # a retrained source model makes its evaluations new runs too
             ident["source"] = source_spec(self).run_key
+        if self.after_keys:  # so does a retrained row that this one reads (class_hist_pred: multitask_color)
+            ident["after"] = self.after_keys
         blob = json.dumps(ident, sort_keys=True, default=str)
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
@@ -137,6 +140,8 @@ def run_specs(name: str, profile: str, seeds: str | None = None, data: dict | No
                                    "value": v, "base_row": r["row"]}}))
             else:
                 specs.append(RunSpec(experiment=mlflow_name, seed=s, **base))
+    for spec in specs:
+        spec.after_keys = {s.row: s.run_key for s in specs if s.row in spec.after and s.seed == spec.seed}
     return specs
 
 

@@ -281,6 +281,28 @@ def test_failing_baseline_is_marked_failed(dataset, store):
     assert runs and runs[0].info.status == "FAILED" and finished_run(spec) is None
 
 
+
+def test_predicted_baseline_reads_the_source_run_of_the_current_config(dataset, store, checkpoint, monkeypatch):
+    """A row from run_specs knows its source's run key: an older finished run of the same row and
+    seed (another config) is never read."""
+    from mlflow.tracking import MlflowClient
+
+    root, _ = dataset
+    client = MlflowClient(f"sqlite:///{store}/mlflow.db")
+    src = client.create_run(experiment_id(client, "table1"), run_name="multitask_color", tags={
+        "row": "multitask_color", "profile": "smoke", "seed": "0", "run_key": "older0000000000",
+        "run_dir": str(checkpoint.parent)})
+    client.log_param(src.info.run_id, "data.input", "voxels")
+    client.set_terminated(src.info.run_id, "FINISHED")
+    monkeypatch.setattr(checkpoints, "_multitask_class", lambda: OracleSegNet)
+    spec = _spec("class_hist_pred", "class_histogram_predicted", after=["multitask_color"],
+                 after_keys={"multitask_color": "current00000000"})
+    with pytest.raises(B.BaselineError, match="multitask_color"):
+        B.run_baseline(spec, root)
+    client.set_tag(src.info.run_id, "run_key", "current00000000")
+    run = client.get_run(B.run_baseline(spec, root))
+    assert run.info.status == "FINISHED" and run.data.tags["source_run_id"] == src.info.run_id
+
 def test_predicted_baseline_uses_the_finished_multitask_run(dataset, store, checkpoint, monkeypatch, tmp_path):
     """A stand-in multi-task run (tags and config as the CLI logs them) feeds the predicted row."""
     from mlflow.tracking import MlflowClient

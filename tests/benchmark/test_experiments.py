@@ -64,6 +64,25 @@ def test_run_key_changes_with_a_value_of_any_layer(tmp_path, monkeypatch):
     assert changed == {"pointnet2_xyz", "pointnet2_color"}, changed
 
 
+
+def test_a_row_that_reads_another_rows_model_is_new_when_that_model_is():
+    """class_hist_pred labels points with multitask_color's network: a new multi-task config is a
+    new predicted-histogram run too, and the baseline is told which run (its run key) to read."""
+    specs = run_specs("table1", "quick")
+    keys = {(s.row, s.seed): s.run_key for s in specs}
+    for s in specs:
+        want = {"multitask_color": keys[("multitask_color", s.seed)]} if s.row == "class_hist_pred" else {}
+        assert s.after_keys == want, s.row
+
+
+def test_a_new_source_model_changes_its_readers_run_key(tmp_path, monkeypatch):
+    copy = _configs_copy(tmp_path, monkeypatch)
+    before = _keys()
+    overlay = copy / "profile" / "quick" / "multitask.yaml"
+    overlay.write_text(overlay.read_text().replace("{name: classifier, epochs: 7", "{name: classifier, epochs: 8"))
+    after = _keys()
+    assert {r for r in before if before[r] != after[r]} == {"multitask_color", "class_hist_pred"}
+
 def test_run_key_holds_the_data_identity():
     a = {s.row: s.run_key for s in run_specs("table1", "smoke", data={"source": "synthetic", "fingerprint": "aa"})}
     b = {s.row: s.run_key for s in run_specs("table1", "smoke", data={"source": "scannet", "fingerprint": "aa"})}
