@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import os
+import sys
 
 import numpy as np
 import pytest
@@ -9,6 +10,22 @@ import pytest
 from datamodules.scannet import NYU40_TRAIN_IDS, Scan, write_scan
 
 os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")
+
+
+def pytest_configure(config):
+    """Each xdist worker gets its share of the cores, and so does every process it starts: torch's
+    default (a thread per core in every worker) oversubscribes them, and an oversubscribed OpenMP
+    pool spins (a multi-task test: 90 s instead of 40 beside one busy process). Before the test
+    modules import torch; a thread count the caller set is kept."""
+    if hasattr(config, "workerinput"):
+        workers = int(config.workerinput["workercount"])
+    elif getattr(config.option, "numprocesses", None):
+        return  # the xdist controller, which runs no test (its workers inherit its environment)
+    else:
+        workers = 1
+    os.environ.setdefault("OMP_NUM_THREADS", str(max(1, (os.cpu_count() or 1) // workers)))
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(int(os.environ["OMP_NUM_THREADS"]))
 
 
 def make_room(rng: np.random.Generator, scene_type: int, n: int = 3000, size_class: int = 0):

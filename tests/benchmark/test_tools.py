@@ -17,3 +17,19 @@ def test_each_runner_gets_the_arguments_without_jobs(argv, expected):
 def test_jobs_below_one_is_a_usage_error():
     with pytest.raises(UsageError, match="--jobs must be at least 1"):
         run(["table1", "--jobs", "0"])
+
+
+class _Data:
+    def identity(self):
+        return {"source": "synthetic", "fingerprint": "aa"}
+
+
+@pytest.mark.parametrize("experiment, trains", [("table1", True), ("sparsity-curve", True), ("crop-curve", False),
+                                                ("class-removal", False), ("table2", False), ("figures", False)])
+def test_jobs_start_runners_only_where_there_is_training_to_share(experiment, trains):
+    import argparse
+
+    from benchmark.tools import _trains
+
+    a = argparse.Namespace(experiment=experiment, profile="smoke", seeds=None)
+    assert _trains(a, _Data()) is trains

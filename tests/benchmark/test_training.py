@@ -152,14 +152,26 @@ def test_ddp_on_an_odd_split_finishes_and_evaluates_like_one_process(odd_dataset
     (["--config", "model/nope.yaml"], "model/pointnet_xyz.yaml"),
     (["--effective_batch_size", "20"], "not a multiple of data.batch_size 16"),
 ])
-def test_bad_config_or_data_is_one_clear_error(train_dataset, tmp_path, args, message):
+def test_bad_config_or_data_is_one_clear_error(train_dataset, tmp_path, args, message, monkeypatch, capsys):
+    """In this process (the entry point calls the same ``main``; a process start costs about 11 s
+    of imports), except the first case, which goes through a real ``scenebench`` process."""
     store = tmp_path / "m.db"
     base = [a for a in FIT] + ["--data.data_root", str(train_dataset), "--trainer.max_epochs", "1"]
-    p = run_cli(base + args, tmp_path, store)
-    assert p.returncode == 2, p.stderr[-2000:]
-    assert message in p.stderr
-    assert "Traceback" not in p.stderr
-    errors = [ln for ln in p.stderr.splitlines() if ln.strip()]
+    if args[0] == "--model.init_args.nonsense":
+        p = run_cli(base + args, tmp_path, store)
+        code, stderr = p.returncode, p.stderr
+    else:
+        from benchmark.cli import main
+
+        monkeypatch.chdir(tmp_path)
+        monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{store}")
+        with pytest.raises(SystemExit) as e:
+            main(base + args)
+        code, stderr = e.value.code, capsys.readouterr().err
+    assert code == 2, stderr[-2000:]
+    assert message in stderr
+    assert "Traceback" not in stderr
+    errors = [ln for ln in stderr.splitlines() if ln.strip()]
     assert len(errors) == 1 and errors[0].startswith("scenebench: error:"), errors
     if store.exists():
         assert len(_runs(store)) == 0, "checked before anything runs: no MLflow run left behind"
