@@ -43,10 +43,10 @@ TEST_WORKERS ?= 2
 
 test: install  ## run the test suite (fast tests and the slow smoke-profile end-to-end tests)
 	@bash .ci/ensure-test-system.sh
-	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile --durations=25
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder --durations=25
 
 test-fast: install  ## the suite without the slow end-to-end tests (minutes)
-	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile -m "not slow"
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder -m "not slow"
 
 data: install  ## write the embedded synthetic ScanNet-format dataset and its cache for PROFILE
 	$(VENV)/bin/scenebench data $(RUN_ARGS)

@@ -114,8 +114,7 @@ def _run(argv: list[str]) -> None:
 
 def main(argv: list[str] | None = None) -> None:
     argv = list(sys.argv[1:] if argv is None else argv)
-    from datamodules.datamodule import DataError
-    from datamodules.prepare import CacheError, PrepareError
+    from datamodules.errors import CacheError, DataError, PrepareError
     from datamodules.scannet import ScanError
     from datamodules.splits import SplitError
 

@@ -28,7 +28,7 @@ class DataRef:
         return self.root / "cache"
 
     def identity(self) -> dict:
-        from benchmark.provenance import data_fingerprint
+        from benchmark.identity import data_fingerprint
 
         return {"source": self.source, "fingerprint": data_fingerprint(self.cache_dir)}
 

@@ -16,14 +16,11 @@ import torch
 from torch.utils.data import DataLoader, Dataset, Sampler
 
 from datamodules.batch import PADDING_ID, collate
+from datamodules.errors import DataError  # also imported from here by callers
 from datamodules.preprocess import evaluation_rng, network_input, select_points
 from datamodules.scannet import IGNORE
 from datamodules.splits import make_split, shared_space_count
 from datamodules.transforms import build_augmentation
-
-
-class DataError(ValueError):
-    """An expected fault in the data set-up (missing root, missing cache, bad split)."""
 
 
 def crop_corner(xyz: np.ndarray, ratio: float) -> np.ndarray:

@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from datamodules.sampling import fps_order
+from datamodules.errors import CacheError, PrepareError
 from datamodules.scannet import (
     IGNORE,
     NUM_SCENE_TYPES,
@@ -52,14 +52,6 @@ FPS_K = 16384  # the largest point count of the sparsity study
 MANIFEST = "manifest.json"
 _LOCK = ".prepare.lock"
 _MANIFEST_EVERY_S = 2.0  # the per-file fingerprints make the manifest a summary, not the record
-
-
-class CacheError(ValueError):
-    """A cache file that is unreadable or not in the expected format; the message names it."""
-
-
-class PrepareError(RuntimeError):
-    """A bad argument to :func:`prepare` as a whole (the message is one line)."""
 
 
 @dataclass
@@ -243,6 +235,8 @@ def _build(scan_dir: str, out_dir: str, params: dict, fp: dict, entry: dict) -> 
     """(scene id, manifest entry with status 'ok' or 'failed'); never raises for bad input."""
     sid = Path(scan_dir).name
     path = cache_path(out_dir, sid)
+    from datamodules.sampling import fps_order  # torch: only where a scan is built, not where a cache is checked
+
     try:
         scan = read_scan(scan_dir)
         order = fps_order(scan.xyz, params["fps_k"], start=params["fps_start"])

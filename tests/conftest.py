@@ -28,6 +28,22 @@ def pytest_configure(config):
         sys.modules["torch"].set_num_threads(int(os.environ["OMP_NUM_THREADS"]))
 
 
+
+# The longest modules first (`make test` prints the slowest tests): with --dist loadfile
+# --no-loadscope-reorder xdist hands whole modules to the workers in collection order. By default
+# it starts the modules with the most tests first, so the two-test smoke end-to-end module (about
+# 10 minutes) started last and ran alone on one core at the end.
+LONGEST_FIRST = ["tests/benchmark/test_table1_smoke.py", "tests/benchmark/test_training.py",
+                 "tests/reliability/test_cluster.py", "tests/models/test_multitask.py"]
+
+
+def pytest_collection_modifyitems(session, config, items):
+    def rank(item):
+        path = item.nodeid.split("::")[0]
+        return LONGEST_FIRST.index(path) if path in LONGEST_FIRST else len(LONGEST_FIRST)
+
+    items.sort(key=rank)  # stable: the order within a module and among the others is kept
+
 def make_room(rng: np.random.Generator, scene_type: int, n: int = 3000, size_class: int = 0):
     """A box room whose shape depends on its size class, with a floor, walls and one labelled object."""
     size = np.array([3.0 * 1.8 ** size_class, 3.0 * 1.3 ** size_class, 2.5])

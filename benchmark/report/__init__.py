@@ -40,7 +40,7 @@ __all__ = ["PAPER_TABLE1", "PAPER_TABLE2_RECALL", "REPORTS", "atomic_write_text"
 
 def log_report_run(name: str, profile: str, files: list[Path]) -> None:
     """Every figure and table of a report also lands in MLflow, in one report run per experiment."""
-    from benchmark.provenance import git_state
+    from benchmark.identity import git_state
 
     commit, dirty = git_state()
     tags = {tracking.EXPERIMENT: name, tracking.PROFILE: profile, tracking.STAGE: "report",

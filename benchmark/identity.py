@@ -1,0 +1,56 @@
+"""What identifies a run and its data, with nothing heavy imported: the config hash, the git state
+and the data fingerprint. Runners and reports need them without Lightning and torch, which
+benchmark.provenance (the run's MLflow logger) imports: about 5 s of CPU a process here.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import subprocess
+from pathlib import Path
+
+
+def config_hash(config: dict) -> str:
+    """Hash of what determines a run's numbers (the seed is tagged separately)."""
+    blob = json.dumps(config, sort_keys=True, default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def flatten(d: dict, prefix: str = "") -> dict[str, str]:
+    out: dict[str, str] = {}
+    for k, v in d.items():
+        key = f"{prefix}.{k}" if prefix else str(k)
+        if isinstance(v, dict):
+            out.update(flatten(v, key))
+        else:
+            out[key] = json.dumps(v, default=str) if not isinstance(v, str) else v
+    return out
+
+
+def git_state(repo: Path | None = None) -> tuple[str, bool]:
+    repo = repo or Path(__file__).resolve().parents[1]
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=repo, capture_output=True, text=True,
+                                timeout=10, check=False).stdout.strip()
+        dirty = bool(subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=repo,
+                                    capture_output=True, text=True, timeout=10, check=False).stdout.strip())
+    except (OSError, subprocess.SubprocessError):
+        return "unknown", False
+    return commit or "unknown", dirty
+
+
+def data_fingerprint(cache_dir: Path) -> str:
+    """Hash of the cache manifest: format version, parameters and every scan's content digest
+    (its size and label where a manifest predates digests)."""
+    manifest = Path(cache_dir) / "manifest.json"
+    if not manifest.is_file():
+        return "none"
+    m = json.loads(manifest.read_text())
+    # Machine-independent: no absolute paths or mtimes, so the same data hashes the same anywhere.
+    scans = {sid: {"status": s.get("status"), "scene_type": s.get("scene_type"), "points": s.get("points"),
+                   **({"digest": s["digest"]} if s.get("digest") else
+                      {"sizes": sorted(v.get("size") for v in (s.get("sources") or {}).values()
+                                       if isinstance(v, dict))})}
+             for sid, s in sorted(m.get("scans", {}).items())}
+    core = {"format_version": m.get("format_version"), "params": m.get("params"), "scans": scans}
+    return hashlib.sha256(json.dumps(core, sort_keys=True, default=str).encode()).hexdigest()[:16]
