@@ -1,4 +1,6 @@
 """benchmark.experiments: how an experiment's YAML expands into runs."""
+import pytest
+
 from benchmark.experiments import run_specs
 
 
@@ -54,15 +56,20 @@ def test_run_key_ignores_comments_and_key_order(tmp_path, monkeypatch):
     assert _keys() == before
 
 
-def test_run_key_changes_with_a_value_of_any_layer(tmp_path, monkeypatch):
+@pytest.mark.parametrize("overlay, old, new, changed", [
+    ("pointnet2.yaml", "npoint: [64, 16]", "npoint: [64, 8]", {"pointnet2_xyz", "pointnet2_color"}),
+    # class_hist_pred reads multitask_color's network: a new multi-task run is a new histogram run
+    ("multitask.yaml", "{name: classifier, epochs: 7", "{name: classifier, epochs: 8",
+     {"multitask_color", "class_hist_pred"}),
+])
+def test_run_key_changes_with_a_value_of_any_layer(tmp_path, monkeypatch, overlay, old, new, changed):
     copy = _configs_copy(tmp_path, monkeypatch)
     before = _keys()
-    overlay = copy / "profile" / "quick" / "pointnet2.yaml"
-    overlay.write_text(overlay.read_text().replace("npoint: [64, 16]", "npoint: [64, 8]"))
+    path = copy / "profile" / "quick" / overlay
+    assert old in path.read_text()
+    path.write_text(path.read_text().replace(old, new))
     after = _keys()
-    changed = {r for r in before if before[r] != after[r]}
-    assert changed == {"pointnet2_xyz", "pointnet2_color"}, changed
-
+    assert {r for r in before if before[r] != after[r]} == changed
 
 
 def test_a_row_that_reads_another_rows_model_is_new_when_that_model_is():
@@ -74,14 +81,6 @@ def test_a_row_that_reads_another_rows_model_is_new_when_that_model_is():
         want = {"multitask_color": keys[("multitask_color", s.seed)]} if s.row == "class_hist_pred" else {}
         assert s.after_keys == want, s.row
 
-
-def test_a_new_source_model_changes_its_readers_run_key(tmp_path, monkeypatch):
-    copy = _configs_copy(tmp_path, monkeypatch)
-    before = _keys()
-    overlay = copy / "profile" / "quick" / "multitask.yaml"
-    overlay.write_text(overlay.read_text().replace("{name: classifier, epochs: 7", "{name: classifier, epochs: 8"))
-    after = _keys()
-    assert {r for r in before if before[r] != after[r]} == {"multitask_color", "class_hist_pred"}
 
 def test_run_key_holds_the_data_identity():
     a = {s.row: s.run_key for s in run_specs("table1", "smoke", data={"source": "synthetic", "fingerprint": "aa"})}
