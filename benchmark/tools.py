@@ -97,22 +97,22 @@ def run(argv: list[str]) -> int:
         raise UsageError(f"--jobs must be at least 1, got {a.jobs}")
     if a.launcher == "slurm":
         return _run_slurm(a)
-    if a.jobs > 1:
-        ref = ensure_data(a.profile, a.data, a.scannet_root)  # once, before the runners look for it
-        if _trains(a, ref):
-            return run_parallel(_without_jobs(argv), a.jobs)
+    if a.jobs > 1 and _trains(a):
+        ensure_data(a.profile, a.data, a.scannet_root)  # once, before the runners look for it
+        return run_parallel(_without_jobs(argv), a.jobs)
     return run_experiment(a.experiment, a.profile, data=a.data, scannet_root=a.scannet_root,
                           seeds=a.seeds, devices=a.devices)
 
 
-
-def _trains(a: argparse.Namespace, ref) -> bool:
+def _trains(a: argparse.Namespace) -> bool:
     """Whether the experiment has a training run for ``--jobs`` runners to share. Evaluation-only
     experiments (crop, class removal, Table 2, figures) take about a second a run: one process,
-    this one, is faster than starting runners (about 11 s of imports each on this machine)."""
+    this one, is faster than starting runners (about 11 s of imports each on this machine). Which
+    runs evaluate does not depend on the data, so the data is not looked at here."""
     from benchmark.experiments import run_specs
 
-    return any(not s.is_evaluation for s in run_specs(a.experiment, a.profile, a.seeds, ref.identity()))
+    return any(not s.is_evaluation for s in run_specs(a.experiment, a.profile, a.seeds))
+
 
 def _run_slurm(a: argparse.Namespace) -> int:
     import os

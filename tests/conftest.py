@@ -28,7 +28,6 @@ def pytest_configure(config):
         sys.modules["torch"].set_num_threads(int(os.environ["OMP_NUM_THREADS"]))
 
 
-
 # The longest modules first (`make test` prints the slowest tests): with --dist loadfile
 # --no-loadscope-reorder xdist hands whole modules to the workers in collection order. By default
 # it starts the modules with the most tests first, so the two-test smoke end-to-end module (about
@@ -43,6 +42,7 @@ def pytest_collection_modifyitems(session, config, items):
         return LONGEST_FIRST.index(path) if path in LONGEST_FIRST else len(LONGEST_FIRST)
 
     items.sort(key=rank)  # stable: the order within a module and among the others is kept
+
 
 def make_room(rng: np.random.Generator, scene_type: int, n: int = 3000, size_class: int = 0):
     """A box room whose shape depends on its size class, with a floor, walls and one labelled object."""

@@ -19,11 +19,6 @@ def test_jobs_below_one_is_a_usage_error():
         run(["table1", "--jobs", "0"])
 
 
-class _Data:
-    def identity(self):
-        return {"source": "synthetic", "fingerprint": "aa"}
-
-
 @pytest.mark.parametrize("experiment, trains", [("table1", True), ("sparsity-curve", True), ("crop-curve", False),
                                                 ("class-removal", False), ("table2", False), ("figures", False)])
 def test_jobs_start_runners_only_where_there_is_training_to_share(experiment, trains):
@@ -32,4 +27,4 @@ def test_jobs_start_runners_only_where_there_is_training_to_share(experiment, tr
     from benchmark.tools import _trains
 
     a = argparse.Namespace(experiment=experiment, profile="smoke", seeds=None)
-    assert _trains(a, _Data()) is trains
+    assert _trains(a) is trains
