@@ -27,6 +27,7 @@ import yaml
 from benchmark import tracking
 from benchmark.config import config_layers, configs_dir, dry_run, dry_run_layers, packaged, resolve
 from benchmark.errors import UsageError
+from benchmark.fit_process import FitProcess, forkable
 
 
 @dataclass
@@ -206,9 +207,10 @@ def claim(spec: RunSpec, root: Path = Path("runs")):
 
 
 def fit_command(spec: RunSpec, data_root: Path, devices: str | None) -> list[str]:
-    """The ``scenebench fit`` that trains a run: the same command a user types for one model, so
-    ``--profile`` brings in the same config layers (benchmark.config)."""
-    cmd = [sys.executable, "-m", "benchmark.cli", "fit", "--profile", spec.profile]
+    """The ``scenebench fit`` that trains a run (``fit ...``, the arguments after the program):
+    the same command a user types for one model, so ``--profile`` brings in the same config
+    layers (benchmark.config)."""
+    cmd = ["fit", "--profile", spec.profile]
     for c in spec.configs:
         cmd += ["--config", c]
     cmd += ["--experiment", spec.experiment, "--row", spec.row, "--seed_everything", str(spec.seed),
@@ -281,8 +283,11 @@ def _train(spec: RunSpec, data_root: Path, devices: str | None, label: str = "")
     env = None
     if spec.python_path:  # a user's own backbone: its folder on the training process's path
         env = dict(os.environ, PYTHONPATH=os.pathsep.join([*spec.python_path, os.environ.get("PYTHONPATH", "")]))
-    proc = subprocess.Popen(cmd, env=env, stderr=subprocess.PIPE, text=True, errors="replace",
-                            preexec_fn=_die_with_parent() if sys.platform == "linux" else None)  # noqa: PLW1509 - the child only calls prctl
+    if sys.platform == "linux" and forkable(cmd):
+        proc = FitProcess(cmd, spec.python_path)
+    else:
+        proc = subprocess.Popen([sys.executable, "-m", "benchmark.cli", *cmd], env=env, stderr=subprocess.PIPE, text=True, errors="replace",
+                                preexec_fn=_die_with_parent() if sys.platform == "linux" else None)  # noqa: PLW1509 - the child only calls prctl
     last = ""
     for line in proc.stderr:  # the fit's own stderr, passed on; its last line says why it failed
         sys.stderr.write(line)

@@ -101,11 +101,34 @@ def train_dataset(tmp_path_factory):
 def pointnet_checkpoint(train_dataset, tmp_path_factory):
     """(best.ckpt, working dir) of a one-epoch PointNet (xyz) run on ``train_dataset``."""
     cwd = tmp_path_factory.mktemp("pointnet_run")
-    p = run_cli(["fit", "--profile", "smoke", "--config", "model/pointnet_xyz.yaml", "--data.data_root",
-                 str(train_dataset), "--data.num_points", "256", "--trainer.max_epochs", "1", "--experiment", "c"],
-                cwd, cwd / "m.db")
+    p = fork_cli(["fit", "--profile", "smoke", "--config", "model/pointnet_xyz.yaml", "--data.data_root",
+                  str(train_dataset), "--data.num_points", "256", "--trainer.max_epochs", "1", "--experiment", "c"],
+                 cwd, cwd / "m.db")
     assert p.returncode == 0, p.stderr[-2000:]
     return next(cwd.glob("runs/c/*/best.ckpt")), cwd
+
+
+def fork_cli(args, cwd, store, extra_env=None, timeout=None):
+    """`scenebench ARGS` (fit, validate) as a runner starts its training runs: forked from this
+    worker's forkserver (benchmark/fit_process.py), which imported Lightning once, instead of
+    about 11 s of imports in a new process. Returns CompletedProcess, like ``run_cli``.
+    ``timeout`` is accepted for run_cli's signature and unused: the fits here are short."""
+    import subprocess
+    import tempfile
+    from pathlib import Path
+
+    from benchmark.fit_process import FitProcess
+
+    fd, out = tempfile.mkstemp(suffix=".out")
+    os.close(fd)
+    env = {"MLFLOW_TRACKING_URI": f"sqlite:///{store}", "OMP_NUM_THREADS": "1", **(extra_env or {})}
+    try:
+        proc = FitProcess(args, env=env, cwd=cwd, stdout=out)
+        err = "".join(proc.stderr)
+        code = proc.wait()
+        return subprocess.CompletedProcess(args, code, Path(out).read_text(errors="replace"), err)
+    finally:
+        os.unlink(out)
 
 
 def run_cli(args, cwd, store, timeout=600, extra_env=None):

@@ -66,7 +66,7 @@ def test_fit_resolves_a_row_as_run_trains_it(spec, tmp_path):
     for c in spec.configs:
         by_hand += ["--config", c]
     by_hand += ["--data.data_root", str(tmp_path), *spec.overrides]
-    trained = _printed(fit_command(spec, tmp_path, None)[3:])  # the runner's `fit ...`, without the python
+    trained = _printed(fit_command(spec, tmp_path, None))  # the runner's `fit ...`
     assert trained == _printed(by_hand)
     # and the resolver's merge (run keys, baselines, benches) is what LightningCLI parses
     expected = {k: v for k, v in spec.config.items() if k not in (*IDENTITY, "synth")}

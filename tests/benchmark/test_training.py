@@ -6,7 +6,7 @@ from pathlib import Path
 import mlflow
 import pytest
 
-from tests.conftest import run_cli
+from tests.conftest import fork_cli, run_cli
 
 pytestmark = pytest.mark.slow
 
@@ -14,8 +14,9 @@ FIT = ["fit", "--profile", "smoke", "--config", "model/pointnet_xyz.yaml", "--da
        "--data.batch_size", "16", "--experiment", "unit"]
 
 
-def _fit(root, cwd, store, epochs, *extra, **kw):
-    return run_cli(FIT + ["--data.data_root", str(root), "--trainer.max_epochs", str(epochs), *extra], cwd, store, **kw)
+def _fit(root, cwd, store, epochs, *extra, cli=fork_cli, **kw):
+    """A fit forked as the runner forks it; ``cli=run_cli``: a new ``scenebench`` process, as a user types it."""
+    return cli(FIT + ["--data.data_root", str(root), "--trainer.max_epochs", str(epochs), *extra], cwd, store, **kw)
 
 
 def _runs(store, experiment="unit"):
@@ -31,7 +32,7 @@ def _val_metrics(run):
 
 def test_fit_learns_and_records_everything(train_dataset, tmp_path):
     store = tmp_path / "mlflow.db"
-    p = _fit(train_dataset, tmp_path, store, 10)
+    p = _fit(train_dataset, tmp_path, store, 10, cli=run_cli)
     assert p.returncode == 0, p.stderr[-3000:]
     runs = _runs(store)
     assert len(runs) == 1
@@ -121,7 +122,7 @@ def test_ddp_on_an_odd_split_finishes_and_evaluates_like_one_process(odd_dataset
     store = tmp_path / "m.db"
     split = ["--data.val_fraction", "0.2"]
     p = _fit(odd_dataset, tmp_path, store, 2, "--trainer.strategy", "ddp", "--trainer.devices", "2", *split,
-             timeout=420)
+             cli=run_cli, timeout=420)  # Lightning starts the second process by re-running the command line
     assert p.returncode == 0, p.stderr[-3000:]
     r = _runs(store).iloc[0]
     assert r["status"] == "FINISHED" and r["metrics.val/num_scans"] == 9
@@ -130,8 +131,8 @@ def test_ddp_on_an_odd_split_finishes_and_evaluates_like_one_process(odd_dataset
     assert sorted(pred["scene_id"]) == sorted(dm.splits["val"]), "every val scan once, no padding row"
     # the same weights evaluated by one process: the same numbers
     ckpt = next(tmp_path.glob("runs/unit/*/last.ckpt"))
-    v = run_cli(["validate", *FIT[1:], "--data.data_root", str(odd_dataset), *split, "--ckpt_path", str(ckpt)],
-                tmp_path, store)
+    v = fork_cli(["validate", *FIT[1:], "--data.data_root", str(odd_dataset), *split, "--ckpt_path", str(ckpt)],
+                 tmp_path, store)
     assert v.returncode == 0, v.stderr[-3000:]
     one = _runs(store).iloc[-1]
     assert one["tags.stage"] == "validate"
@@ -194,8 +195,8 @@ def test_checkpoint_of_another_architecture_is_refused(train_dataset, tmp_path):
     store = tmp_path / "m.db"
     assert _fit(train_dataset, tmp_path, store, 1).returncode == 0
     ckpt = next(tmp_path.glob("runs/unit/*/last.ckpt"))
-    p = run_cli(["validate", "--profile", "smoke", "--config", "model/pointnet_color.yaml", "--data.data_root",
-                 str(train_dataset), "--ckpt_path", str(ckpt), "--experiment", "unit"], tmp_path, store)
+    p = fork_cli(["validate", "--profile", "smoke", "--config", "model/pointnet_color.yaml", "--data.data_root",
+                  str(train_dataset), "--ckpt_path", str(ckpt), "--experiment", "unit"], tmp_path, store)
     assert p.returncode == 2 and "another architecture" in p.stderr and "Traceback" not in p.stderr
 
 
@@ -210,9 +211,9 @@ def test_checkpoint_of_another_architecture_is_refused(train_dataset, tmp_path):
 def test_every_backbone_learns_on_small_data(train_dataset, tmp_path, config, extra, epochs):
     """A short smoke-sized fit of each network ends far above chance (4 room types: 0.25)."""
     store = tmp_path / "m.db"
-    p = run_cli(["fit", "--profile", "smoke", "--config", config, *extra, "--data.data_root", str(train_dataset),
-                 "--data.num_points", "256", "--trainer.max_epochs", str(epochs), "--experiment", "unit"],
-                tmp_path, store)
+    p = fork_cli(["fit", "--profile", "smoke", "--config", config, *extra, "--data.data_root", str(train_dataset),
+                  "--data.num_points", "256", "--trainer.max_epochs", str(epochs), "--experiment", "unit"],
+                 tmp_path, store)
     assert p.returncode == 0, p.stderr[-3000:]
     r = _runs(store).iloc[0]
     assert r["status"] == "FINISHED"

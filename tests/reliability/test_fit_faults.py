@@ -16,7 +16,7 @@ import pandas as pd
 import pytest
 import torch
 
-from tests.conftest import run_cli
+from tests.conftest import fork_cli
 
 pytestmark = pytest.mark.slow
 
@@ -93,12 +93,12 @@ def test_kills_mid_epoch_and_mid_checkpoint_write_change_nothing(train_dataset, 
     assert _checkpoints_whole(run_dir)["last.ckpt"] == 0, "killed in epoch 1: epoch 0's checkpoint remains"
 
     # killed half-way through writing epoch 1's checkpoints into the run folder
-    killed = run_cli(_args(train_dataset) + [f"--trainer.callbacks+={FAULTS}.KillMidCheckpointWrite"], b,
-                     b / "m.db", extra_env=tmpdir_elsewhere)
+    killed = fork_cli(_args(train_dataset) + [f"--trainer.callbacks+={FAULTS}.KillMidCheckpointWrite"], b,
+                      b / "m.db", extra_env=tmpdir_elsewhere)
     assert killed.returncode == -9, killed.stderr[-3000:]
     assert _checkpoints_whole(run_dir)["last.ckpt"] == 0, "the previous good checkpoint is intact"
 
-    done = run_cli(_args(train_dataset), b, b / "m.db")
+    done = fork_cli(_args(train_dataset), b, b / "m.db")
     assert done.returncode == 0, done.stderr[-3000:]
     assert not [p for p in run_dir.iterdir() if p.name.endswith(".tmp")]
     assert _checkpoints_whole(run_dir)["last.ckpt"] > 0

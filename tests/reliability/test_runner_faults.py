@@ -39,16 +39,24 @@ def _children(pid: int) -> list[int]:
 
 
 def _trainers(pid: int) -> list[int]:
-    """The runner's `fit` children only: it also runs short-lived helpers (git, for provenance)."""
+    """The runner's training processes, forked by its forkserver (benchmark/fit_process.py) and
+    named ``scenebench fit``; the runner also runs short-lived helpers (git, for provenance)."""
     out = []
-    for c in _children(pid):
+    for c in [g for k in _children(pid) for g in _children_or_none(k)]:
         try:
-            cmd = Path(f"/proc/{c}/cmdline").read_bytes().split(b"\0")
+            name = Path(f"/proc/{c}/comm").read_text().strip()
         except (FileNotFoundError, ProcessLookupError):
             continue
-        if b"benchmark.cli" in cmd and b"fit" in cmd:
+        if name == "scenebench fit":
             out.append(c)
     return out
+
+
+def _children_or_none(pid: int) -> list[int]:
+    try:
+        return _children(pid)
+    except (FileNotFoundError, ProcessLookupError):
+        return []
 
 
 def _alive(pid: int) -> bool:
