@@ -5,7 +5,7 @@ only and leaves the runner (and its claims on the other runs) alone. Started as 
 ``python -m benchmark.cli fit``, every child imported Lightning, torch, MLflow and the networks
 again: about 10 s of CPU per run on a 2-core machine, a third of a smoke-sized fit. Here a
 forkserver (multiprocessing's) imports them once per runner and forks each child from that
-state; the child then runs ``benchmark.cli.main(["fit", ...])``, the very command a user types.
+state; the child then runs ``benchmark.cli`` as ``python -m`` does, the very command a user types.
 
 The child dies with its runner: the forkserver asks the kernel for SIGKILL when the runner dies
 (benchmark/fit_server.py, the first module it imports), and each child asks for the same when
@@ -16,6 +16,7 @@ from __future__ import annotations
 import ctypes
 import multiprocessing
 import os
+import runpy
 import sys
 from collections.abc import Iterator
 
@@ -73,9 +74,9 @@ def _child(argv: list[str], python_path: list[str], stderr, runner: int, env: di
         sys.path[:0] = python_path
         os.environ["PYTHONPATH"] = os.pathsep.join([*python_path, os.environ.get("PYTHONPATH", "")])
     sys.argv = ["scenebench", *argv]
-    from benchmark.cli import main
-
-    main(argv)
+    # What `python -m benchmark.cli ARGV` runs, here from the imported state (the CLI also
+    # imports this module, through the runner: running it by name keeps imports one way).
+    runpy.run_module("benchmark.cli", run_name="__main__", alter_sys=False)
 
 
 def _let_the_forkserver_go() -> None:

@@ -109,10 +109,10 @@ def pointnet_checkpoint(train_dataset, tmp_path_factory):
 
 
 def fork_cli(args, cwd, store, extra_env=None, timeout=None):
-    """`scenebench ARGS` (fit, validate) as a runner starts its training runs: forked from this
-    worker's forkserver (benchmark/fit_process.py), which imported Lightning once, instead of
-    about 11 s of imports in a new process. Returns CompletedProcess, like ``run_cli``.
-    ``timeout`` is accepted for run_cli's signature and unused: the fits here are short."""
+    """`scenebench ARGS` (fit, validate, report, classify) the way a runner starts its training
+    runs: forked from this worker's forkserver (benchmark/fit_process.py), which imported
+    Lightning, MLflow and pandas once, instead of about 11 s of imports in a new process.
+    Returns CompletedProcess, like ``run_cli``; ``timeout`` is accepted for its signature, unused."""
     import subprocess
     import tempfile
     from pathlib import Path

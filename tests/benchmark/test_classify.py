@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 from plyfile import PlyData, PlyElement
 
-from tests.conftest import run_cli
+from tests.conftest import fork_cli, run_cli
 
 pytestmark = pytest.mark.slow
 
@@ -31,7 +31,7 @@ def test_classify_a_bare_xyz_ply(checkpoint, tmp_path):
     v["x"], v["y"], v["z"] = xyz.T
     path = tmp_path / "cloud.ply"
     PlyData([PlyElement.describe(v, "vertex")]).write(str(path))
-    p = run_cli(["classify", str(path), "--checkpoint", str(ckpt)], cwd, cwd / "m.db")
+    p = fork_cli(["classify", str(path), "--checkpoint", str(ckpt)], cwd, cwd / "m.db")
     assert p.returncode == 0, p.stderr
     assert p.stdout.startswith("cloud: ")
 
@@ -44,7 +44,7 @@ def test_classify_bad_input_is_one_line(checkpoint, tmp_path, what):
     args = {"missing checkpoint": [str(junk), "--checkpoint", str(tmp_path / "none.ckpt")],
             "not a ply": [str(junk), "--checkpoint", str(ckpt)],
             "not a checkpoint": [str(junk), "--checkpoint", str(junk)]}[what]
-    p = run_cli(["classify", *args], cwd, cwd / "m.db")
+    p = fork_cli(["classify", *args], cwd, cwd / "m.db")
     assert p.returncode == 2 and "Traceback" not in p.stderr
     assert len(p.stderr.strip().splitlines()) == 1 and p.stderr.startswith("scenebench: error:")
 

@@ -6,7 +6,7 @@ import pandas as pd
 import pytest
 
 from benchmark.report import PAPER_TABLE1
-from tests.conftest import run_cli
+from tests.conftest import fork_cli, run_cli
 
 pytestmark = pytest.mark.slow
 
@@ -58,12 +58,12 @@ def test_table1_smoke_end_to_end_then_nothing_to_train(smoke_table1):
     second = run_cli(["run", "table1", "--profile", "smoke"], tmp_path, store)
     assert second.returncode == 0
     assert "training" not in second.stdout and "baseline " not in second.stdout, "all runs found finished"
-    assert run_cli(["report", "table1", "--profile", "smoke"], tmp_path, store).returncode == 0
+    assert fork_cli(["report", "table1", "--profile", "smoke"], tmp_path, store).returncode == 0
     assert {p.name: p.read_bytes() for p in out.glob("table1.*")} == tables
 
     by_scan = run_cli(["run", "table1-by-scan", "--profile", "smoke"], tmp_path, store, timeout=1800)
     assert by_scan.returncode == 0, by_scan.stdout[-2000:] + by_scan.stderr[-3000:]
-    assert run_cli(["report", "table1", "--profile", "smoke"], tmp_path, store).returncode == 0
+    assert fork_cli(["report", "table1", "--profile", "smoke"], tmp_path, store).returncode == 0
     scans = pd.read_csv(out / "table1_by_scan.csv").set_index("row")
     assert scans.loc[["colour_hist", "pointnet_xyz"], "seeds"].tolist() == [1, 1]
     assert "by-scan split inflates" in (out / "findings.md").read_text()
@@ -99,7 +99,7 @@ def test_every_study_runs_and_reports_from_the_table1_store(smoke_table1):
         assert run.returncode == 0, name + run.stdout[-2000:] + run.stderr[-3000:]
         if name not in TRAINS_ITS_OWN:
             assert "] training " not in run.stdout, f"{name} reuses Table 1's trained models"
-        rep = run_cli(["report", name, "--profile", "smoke"], cwd, store)
+        rep = fork_cli(["report", name, "--profile", "smoke"], cwd, store)
         assert rep.returncode == 0 and "Traceback" not in rep.stderr, name + rep.stderr[-3000:]
         for f in files:
             assert (out / f).stat().st_size > 0, f
