@@ -28,12 +28,16 @@ def pytest_configure(config):
         sys.modules["torch"].set_num_threads(int(os.environ["OMP_NUM_THREADS"]))
 
 
-# The longest modules first (`make test` prints the slowest tests): with --dist loadfile
-# --no-loadscope-reorder xdist hands whole modules to the workers in collection order. By default
-# it starts the modules with the most tests first, so the two-test smoke end-to-end module (about
-# 10 minutes) started last and ran alone on one core at the end.
+# The longest modules first (`make test` prints the slowest tests), the longest-processing-time
+# rule: with --dist loadfile --no-loadscope-reorder xdist hands whole modules to the workers in
+# collection order. By default it starts the modules with the most tests first, so the two-test
+# smoke end-to-end module (about 10 minutes) started last and ran alone on one core at the end.
 LONGEST_FIRST = ["tests/benchmark/test_table1_smoke.py", "tests/benchmark/test_training.py",
-                 "tests/reliability/test_cluster.py", "tests/models/test_multitask.py"]
+                 "tests/reliability/test_team_server.py", "tests/reliability/test_cluster.py",
+                 "tests/perf/test_bench.py", "tests/reliability/test_concurrency.py",
+                 "tests/models/test_multitask.py", "tests/reliability/test_runner_faults.py",
+                 "tests/reliability/test_ui_browser.py", "tests/benchmark/test_dryrun.py",
+                 "tests/reliability/test_fit_faults.py"]
 
 
 def pytest_collection_modifyitems(session, config, items):
