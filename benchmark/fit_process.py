@@ -19,6 +19,7 @@ import os
 import runpy
 import sys
 from collections.abc import Iterator
+from pathlib import Path
 
 # What a fit imports, all but the user's own modules, after benchmark.fit_server: Lightning, torch, the data module (via
 # benchmark.lightning_cli), the networks the configs name, MLflow, its SQL store and what its run
@@ -29,12 +30,21 @@ PRELOAD = ["benchmark.fit_server", "benchmark.lightning_cli", "models.pointnet",
            "matplotlib.backends.backend_agg"]
 NAME = b"scenebench fit"  # at most 15 bytes: the kernel's limit for a task's name
 _PR_SET_NAME, _PR_SET_PDEATHSIG = 15, 1
+_PACKAGES = ("benchmark", "models", "datamodules")
 _context = None
+_stamp: tuple | None = None  # the suite's source files when the forkserver imported them
+
+
+def _source_stamp() -> tuple:
+    root = Path(__file__).resolve().parents[1]
+    return tuple(sorted((str(f), st.st_mtime_ns, st.st_size) for pkg in _PACKAGES for f in (root / pkg).rglob("*.py")
+                        for st in [f.stat()]))
 
 
 def _forkserver():
-    global _context
+    global _context, _stamp
     if _context is None:
+        _stamp = _source_stamp()
         _context = multiprocessing.get_context("forkserver")
         _context.set_forkserver_preload(PRELOAD)
     return _context
@@ -125,9 +135,14 @@ class FitProcess:
 
 
 def forkable(argv: list[str]) -> bool:
-    """Whether a fit can run in a forked child: one process. Lightning starts the other processes
-    of a multi-device run by re-running this process's command line, which a forked child lacks;
-    such fits (``--trainer.devices 2``, a strategy, nodes) start as a fresh ``scenebench fit``."""
+    """Whether a fit can run in a forked child: one process, and the suite's code as the
+    forkserver imported it. Lightning starts the other processes of a multi-device run by
+    re-running this process's command line, which a forked child lacks; such fits
+    (``--trainer.devices 2``, a strategy, nodes) start as a fresh ``scenebench fit``, and so does
+    every fit once a source file changed after the server started (an edit or a checkout during a
+    long ``run``: the run records the commit it finds, so it must run that commit's code)."""
+    if _stamp is not None and _source_stamp() != _stamp:
+        return False
     for flag, value in zip(argv, [*argv[1:], ""]):
         name, _, inline = flag.partition("=")
         if name in ("--trainer.strategy", "--trainer.num_nodes"):
