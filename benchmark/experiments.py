@@ -280,13 +280,14 @@ def _train(spec: RunSpec, data_root: Path, devices: str | None, label: str = "")
     cmd = fit_command(spec, data_root, devices)
     print(f"{_head(spec, label)} training {spec.row} seed {spec.seed}", flush=True)
     t0 = time.time()
-    env = None
-    if spec.python_path:  # a user's own backbone: its folder on the training process's path
-        env = dict(os.environ, PYTHONPATH=os.pathsep.join([*spec.python_path, os.environ.get("PYTHONPATH", "")]))
     if sys.platform == "linux" and forkable(cmd):
-        proc = FitProcess(cmd, spec.python_path)
+        proc = FitProcess(cmd, spec.python_path)  # a user's own backbone: its folders on the child's path
     else:
-        proc = subprocess.Popen([sys.executable, "-m", "benchmark.cli", *cmd], env=env, stderr=subprocess.PIPE, text=True, errors="replace",
+        env = None
+        if spec.python_path:
+            env = dict(os.environ, PYTHONPATH=os.pathsep.join([*spec.python_path, os.environ.get("PYTHONPATH", "")]))
+        proc = subprocess.Popen([sys.executable, "-m", "benchmark.cli", *cmd], env=env, stderr=subprocess.PIPE,
+                                text=True, errors="replace",
                                 preexec_fn=_die_with_parent() if sys.platform == "linux" else None)  # noqa: PLW1509 - the child only calls prctl
     last = ""
     for line in proc.stderr:  # the fit's own stderr, passed on; its last line says why it failed

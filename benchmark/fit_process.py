@@ -17,17 +17,19 @@ import ctypes
 import multiprocessing
 import os
 import runpy
+import signal
 import sys
 from collections.abc import Iterator
 from pathlib import Path
 
-# What a fit imports, all but the user's own modules, after benchmark.fit_server: Lightning, torch, the data module (via
-# benchmark.lightning_cli), the networks the configs name, MLflow, its SQL store and what its run
-# context looks for (git, IPython), pandas, and matplotlib's Agg canvas (the confusion matrix).
-PRELOAD = ["benchmark.fit_server", "benchmark.lightning_cli", "models.pointnet", "models.dgcnn", "models.pointnet2", "models.pointnext",
-           "models.resnet14", "models.multitask", "datamodules.prepare", "mlflow", "mlflow.tracking",
-           "mlflow.store.tracking.sqlalchemy_store", "git", "IPython", "pandas", "matplotlib.figure",
-           "matplotlib.backends.backend_agg"]
+# benchmark.fit_server first, then what a fit imports, all but the user's own modules: Lightning,
+# torch and the data module (through benchmark.lightning_cli), the networks the configs name,
+# MLflow, its SQL store and what its run context looks for (git, IPython), pandas, and
+# matplotlib's Agg canvas (the confusion matrix).
+PRELOAD = ["benchmark.fit_server", "benchmark.lightning_cli", "models.pointnet", "models.dgcnn", "models.pointnet2",
+           "models.pointnext", "models.resnet14", "models.multitask", "datamodules.prepare", "mlflow",
+           "mlflow.tracking", "mlflow.store.tracking.sqlalchemy_store", "git", "IPython", "pandas",
+           "matplotlib.figure", "matplotlib.backends.backend_agg"]
 NAME = b"scenebench fit"  # at most 15 bytes: the kernel's limit for a task's name
 _PR_SET_NAME, _PR_SET_PDEATHSIG = 15, 1
 _PACKAGES = ("benchmark", "models", "datamodules")
@@ -61,7 +63,7 @@ def _child(argv: list[str], python_path: list[str], stderr, runner: int, env: di
     try:
         prctl = ctypes.CDLL(None, use_errno=True).prctl
         prctl(_PR_SET_NAME, ctypes.c_char_p(NAME), 0, 0, 0)
-        prctl(_PR_SET_PDEATHSIG, 9, 0, 0, 0)  # SIGKILL when the forkserver goes
+        prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)  # when the forkserver goes
     except (OSError, AttributeError):
         pass
     _let_the_forkserver_go()
@@ -69,11 +71,11 @@ def _child(argv: list[str], python_path: list[str], stderr, runner: int, env: di
         os.kill(runner, 0)  # the runner died before the signal was armed: nobody is waiting
     except ProcessLookupError:
         os._exit(1)
+    os.environ.clear()  # the parent's environment now, as a new process would have it
     os.environ.update(env)
-    if "TMPDIR" in env:
-        import tempfile
+    import tempfile
 
-        tempfile.tempdir = None  # chosen again from the environment on next use
+    tempfile.tempdir = None  # chosen again from this environment (TMPDIR) on next use
     if "OMP_NUM_THREADS" in env:  # torch sized its thread pool from the forkserver's environment
         import torch
 
@@ -106,15 +108,17 @@ def _let_the_forkserver_go() -> None:
 class FitProcess:
     """``scenebench fit ARGV`` in a forked child: ``stderr`` yields its lines, ``wait()`` its exit status.
 
-    ``env`` is added to the forkserver's environment (the runner's when it started), ``cwd`` is the
-    child's working directory, and ``stdout`` a file its output is appended to (else the runner's).
+    The child's environment is this process's at the start, updated by ``env``, as a new process
+    would get it (not the forkserver's, which is this process's when the server started); ``cwd``
+    is the child's working directory, ``stdout`` a file its output is appended to (else this
+    process's standard output).
     """
 
     def __init__(self, argv: list[str], python_path: list[str] | None = None, env: dict[str, str] | None = None,
                  cwd: str | os.PathLike | None = None, stdout: str | os.PathLike | None = None):
         ctx = _forkserver()
         read, write = ctx.Pipe(duplex=False)
-        args = (list(argv), list(python_path or []), write, os.getpid(), dict(env or {}),
+        args = (list(argv), list(python_path or []), write, os.getpid(), {**os.environ, **(env or {})},
                 None if cwd is None else str(cwd), None if stdout is None else str(stdout))
         self._proc = ctx.Process(target=_child, args=args, name="scenebench fit")
         self._proc.start()
