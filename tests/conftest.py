@@ -112,11 +112,16 @@ def pointnet_checkpoint(train_dataset, tmp_path_factory):
     return next(cwd.glob("runs/c/*/best.ckpt")), cwd
 
 
-def fork_cli(args, cwd, store, extra_env=None, timeout=None):
+def _cli_env(store, extra_env) -> dict[str, str]:
+    """What a test's `scenebench` process runs with: its own MLflow store, one thread."""
+    return {"MLFLOW_TRACKING_URI": f"sqlite:///{store}", "OMP_NUM_THREADS": "1", **(extra_env or {})}
+
+
+def fork_cli(args, cwd, store, extra_env=None):
     """`scenebench ARGS` (fit, validate, report, classify) the way a runner starts its training
     runs: forked from this worker's forkserver (benchmark/fit_process.py), which imported
     Lightning, MLflow and pandas once, instead of about 11 s of imports in a new process.
-    Returns CompletedProcess, like ``run_cli``; ``timeout`` is accepted for its signature, unused."""
+    Returns CompletedProcess, like ``run_cli``."""
     import subprocess
     import tempfile
     from pathlib import Path
@@ -125,9 +130,8 @@ def fork_cli(args, cwd, store, extra_env=None, timeout=None):
 
     fd, out = tempfile.mkstemp(suffix=".out")
     os.close(fd)
-    env = {"MLFLOW_TRACKING_URI": f"sqlite:///{store}", "OMP_NUM_THREADS": "1", **(extra_env or {})}
     try:
-        proc = FitProcess(args, env=env, cwd=cwd, stdout=out)
+        proc = FitProcess(args, env=_cli_env(store, extra_env), cwd=cwd, stdout=out)
         err = "".join(proc.stderr)
         code = proc.wait()
         return subprocess.CompletedProcess(args, code, Path(out).read_text(errors="replace"), err)
@@ -141,8 +145,6 @@ def run_cli(args, cwd, store, timeout=600, extra_env=None):
     import sys
     from pathlib import Path
 
-    env = dict(os.environ, MLFLOW_TRACKING_URI=f"sqlite:///{store}", OMP_NUM_THREADS="1",
-               PYTHONPATH=str(Path(__file__).resolve().parents[1]))
-    env.update(extra_env or {})
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1]), **_cli_env(store, extra_env)}
     return subprocess.run([sys.executable, "-m", "benchmark.cli", *args], cwd=cwd, env=env, capture_output=True,
                           text=True, timeout=timeout, check=False)

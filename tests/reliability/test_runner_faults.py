@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 
+from benchmark import fit_process
 from tests.reliability.conftest import runs_in_store, start_runner, write_experiment
 
 pytestmark = pytest.mark.slow
@@ -47,7 +48,7 @@ def _trainers(pid: int) -> list[int]:
             name = Path(f"/proc/{c}/comm").read_text().strip()
         except (FileNotFoundError, ProcessLookupError):
             continue
-        if name == "scenebench fit":
+        if name == fit_process.NAME.decode():
             out.append(c)
     return out
 
