@@ -31,7 +31,8 @@ above 1 means ours is better either way. What is measured, all in one run:
   settings, one thread, in a subprocess of its own: median step over distinct batches, the
   first (compiling) call, and the first step's loss in both (same weights, same batch).
 - Inference latency of every model at batch 1, one thread, 1024 and 4096 points (median).
-- Wall time of ``make table1 PROFILE=quick``: not run here (up to 45 min); read from
+- Wall time of ``make table1 PROFILE=quick`` on a fresh clone, install and data included (the
+  target: at most 60 min on the 2-core machine): not run here (about an hour); read from
   ``results/bench/table1_quick_wall.txt`` when someone wrote it.
 
 The machine may be shared: every comparison is measured side by side in one run, times are
@@ -727,14 +728,14 @@ def parse_wall_time(text: str) -> float:
 
 
 def table1_row(path: Path) -> Row:
-    what, ours = "wall time of make table1 PROFILE=quick (warm install)", "make table1"
+    what, ours = "wall time of make table1 PROFILE=quick (fresh clone: install and data included)", "make table1"
     if not path.is_file():
-        return Row(what, ours, None, "min", target="< 45 min", note=f"not measured ({path} absent)")
+        return Row(what, ours, None, "min", target="< 60 min", note=f"not measured ({path} absent)")
     try:
         minutes = parse_wall_time(path.read_text()) / 60
     except ValueError as e:
-        return Row(what, ours, None, "min", target="< 45 min", note=f"not measured ({e})")
-    return single(what, ours, minutes, "min", below=45, note=f"read from {path}")
+        return Row(what, ours, None, "min", target="< 60 min", note=f"not measured ({e})")
+    return single(what, ours, minutes, "min", below=60, note=f"read from {path}")
 
 
 # --- machine and output --------------------------------------------------------------------------

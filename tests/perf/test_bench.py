@@ -34,8 +34,8 @@ def test_table1_row_reads_the_file_or_says_not_measured(tmp_path):
     path.write_text("real 40m0.0s\n")
     row = table1_row(path)
     assert row.ours_value == pytest.approx(40.0) and row.unit == "min" and row.met is True
-    path.write_text("3000 s")
-    assert table1_row(path).met is False  # 50 min is over the 45 min target
+    path.write_text("3900 s")
+    assert table1_row(path).met is False  # 65 min is over the 60 min target
 
 
 def test_speedup_is_better_than_one_when_ours_is_better():
