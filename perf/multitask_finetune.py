@@ -10,17 +10,15 @@ fine-tuning epochs still gain; this measures how much more fine-tuning would giv
 """
 from __future__ import annotations
 
-import argparse
 import tempfile
 import time
 
 import lightning as L
 from lightning.pytorch import Callback
 
-from benchmark.checkpoints import load_module
 from datamodules.datamodule import ScanNetDataModule
 from models.multitask import StagedMultiTaskSchedule
-from perf.multitask_heads import checkpoint_data
+from perf.multitask_heads import checkpoint_parser, load
 
 
 class _Record(Callback):
@@ -57,18 +55,12 @@ def run(module, data: dict, epochs: int = 5, lr: float = 1e-4, alpha: float = 0.
 
 
 def main(argv: list[str] | None = None) -> None:
-    p = argparse.ArgumentParser(prog="python -m perf.multitask_finetune", description=__doc__.splitlines()[0])
-    p.add_argument("checkpoint", help="a multi-task checkpoint (e.g. runs/table1/<key>-s0/last.ckpt)")
-    p.add_argument("--data-root", help="data root (default: the checkpoint's own)")
-    p.add_argument("--epochs", type=int, default=5)
+    p = checkpoint_parser("python -m perf.multitask_finetune", __doc__, "runs/table1/<key>-s0/last.ckpt", 5)
     p.add_argument("--lr", type=float, default=1e-4)
     p.add_argument("--alpha", type=float, default=0.5)
-    p.add_argument("--seed", type=int, default=0)
     a = p.parse_args(argv)
-    data = checkpoint_data(a.checkpoint)
-    if a.data_root:
-        data["data_root"] = a.data_root
-    run(load_module(a.checkpoint, trusted=True), data, a.epochs, a.lr, a.alpha, a.seed)
+    module, data = load(a)
+    run(module, data, a.epochs, a.lr, a.alpha, a.seed)
 
 
 if __name__ == "__main__":

@@ -129,17 +129,28 @@ def run(net: nn.Module, data: dict, epochs: int = 8, seed: int = 0, log=print) -
     return result
 
 
-def main(argv: list[str] | None = None) -> None:
-    p = argparse.ArgumentParser(prog="python -m perf.multitask_heads", description=__doc__.splitlines()[0])
-    p.add_argument("checkpoint", help="a multi-task checkpoint (e.g. runs/table1/<key>-s0/best_seg.ckpt)")
+def checkpoint_parser(prog: str, doc: str, example: str, epochs: int) -> argparse.ArgumentParser:
+    """The arguments both multi-task diagnostics take: a checkpoint, its data root, epochs, seed."""
+    p = argparse.ArgumentParser(prog=prog, description=doc.splitlines()[0])
+    p.add_argument("checkpoint", help=f"a multi-task checkpoint (e.g. {example})")
     p.add_argument("--data-root", help="data root (default: the checkpoint's own)")
-    p.add_argument("--epochs", type=int, default=8)
+    p.add_argument("--epochs", type=int, default=epochs)
     p.add_argument("--seed", type=int, default=0)
-    a = p.parse_args(argv)
-    data = checkpoint_data(a.checkpoint)
-    if a.data_root:
-        data["data_root"] = a.data_root
-    run(load_module(a.checkpoint, trusted=True).network, data, a.epochs, a.seed)
+    return p
+
+
+def load(args: argparse.Namespace):
+    """(the checkpoint's module, its datamodule settings with ``--data-root`` applied)."""
+    data = checkpoint_data(args.checkpoint)
+    if args.data_root:
+        data["data_root"] = args.data_root
+    return load_module(args.checkpoint, trusted=True), data
+
+
+def main(argv: list[str] | None = None) -> None:
+    a = checkpoint_parser("python -m perf.multitask_heads", __doc__, "runs/table1/<key>-s0/best_seg.ckpt", 8).parse_args(argv)
+    module, data = load(a)
+    run(module.network, data, a.epochs, a.seed)
 
 
 if __name__ == "__main__":
