@@ -71,6 +71,7 @@ COLUMNS = ["benchmark", "ours", "alternative", "ours_value", "alternative_value"
            "target", "met", "note"]
 SECTIONS = ("fps", "neighbours", "conv", "models", "compile", "paper-inputs", "table1")
 TABLE1_WALL = Path("results/bench/table1_quick_wall.txt")
+TABLE1_TARGET_MIN = 60  # minutes: make table1 PROFILE=quick on a fresh clone, install and data included
 PROFILE = "quick"
 
 # The Table 1 networks as the quick profile trains them (colour input, the paper's best rows).
@@ -730,12 +731,12 @@ def parse_wall_time(text: str) -> float:
 def table1_row(path: Path) -> Row:
     what, ours = "wall time of make table1 PROFILE=quick (fresh clone: install and data included)", "make table1"
     if not path.is_file():
-        return Row(what, ours, None, "min", target="< 60 min", note=f"not measured ({path} absent)")
+        return Row(what, ours, None, "min", target=f"< {TABLE1_TARGET_MIN} min", note=f"not measured ({path} absent)")
     try:
         minutes = parse_wall_time(path.read_text()) / 60
     except ValueError as e:
-        return Row(what, ours, None, "min", target="< 60 min", note=f"not measured ({e})")
-    return single(what, ours, minutes, "min", below=60, note=f"read from {path}")
+        return Row(what, ours, None, "min", target=f"< {TABLE1_TARGET_MIN} min", note=f"not measured ({e})")
+    return single(what, ours, minutes, "min", below=TABLE1_TARGET_MIN, note=f"read from {path}")
 
 
 # --- machine and output --------------------------------------------------------------------------
