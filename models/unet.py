@@ -86,13 +86,19 @@ class UNetDecoder(nn.Module):
 
 
 class ClassificationHead(nn.Module):
-    """conv k3 s2, BN, conv k3 s2, BN, ReLU, global average pooling, linear (docs/facts.md section 7)."""
+    """conv k3 s2, BN, conv k3 s2, BN, ReLU, global average pooling, linear (docs/facts.md section 7).
 
-    def __init__(self, in_channels: int = 256, width: int = 512, num_classes: int = 21):
+    ``stride``: of both convs (2, the paper's: stride 64 of 2 cm voxels, 1.28 m cells). At the
+    quick profile's 10 cm the same strides leave one or two cells a room; stride 1 keeps cells of
+    about the paper's size (1.6 m) with the same parameters. perf/multitask_heads.py compares the
+    two on a trained encoder (results/README.md: no gain), so no profile changes it.
+    """
+
+    def __init__(self, in_channels: int = 256, width: int = 512, num_classes: int = 21, stride: int = 2):
         super().__init__()
         self.convs = nn.Sequential(
-            SparseConv3d(in_channels, width, kernel_size=3, stride=2), SparseBatchNorm(width),
-            SparseConv3d(width, width, kernel_size=3, stride=2), SparseBatchNorm(width), SparseReLU())
+            SparseConv3d(in_channels, width, kernel_size=3, stride=stride), SparseBatchNorm(width),
+            SparseConv3d(width, width, kernel_size=3, stride=stride), SparseBatchNorm(width), SparseReLU())
         self.pool = GlobalAvgPool()
         self.linear = nn.Linear(width, num_classes)
 

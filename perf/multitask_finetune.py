@@ -1,6 +1,7 @@
 """Would a longer stage 3 lift the multi-task net? Fine-tune a finished run for more epochs.
 
-``python -m perf.multitask_finetune CHECKPOINT [--data-root DIR] [--epochs 5] [--lr 1e-4]``
+``python -m perf.multitask_finetune CHECKPOINT [--data-root DIR] [--epochs 5] [--lr 1e-4]
+[--batch-size B] [--cls-head-stride 1]``
 loads a multi-task checkpoint (the last one of a finished run, say), trains the whole network
 end to end as the schedule's stage 3 does (L = alpha L_cls + (1 - alpha) L_sem, Adam, nothing
 frozen; a fresh optimiser), validates after every epoch and prints scene accuracy and
@@ -35,6 +36,13 @@ class _Record(Callback):
                  f"seg mIoU {seg}")
 
 
+def set_head_stride(head, stride: int) -> None:
+    """Run a trained models.unet.ClassificationHead's two convs at ``stride`` (same weights: a
+    conv's parameters do not depend on its stride)."""
+    for conv in (head.convs[0], head.convs[2]):
+        conv.stride = stride
+
+
 def run(module, data: dict, epochs: int = 5, lr: float = 1e-4, alpha: float = 0.5, seed: int = 0,
         log=print) -> list[dict]:
     """``module``: a models.multitask.MultiTaskSceneNet; ``data``: ScanNetDataModule arguments.
@@ -58,8 +66,15 @@ def main(argv: list[str] | None = None) -> None:
     p = checkpoint_parser("python -m perf.multitask_finetune", __doc__, "runs/table1/<key>-s0/last.ckpt", 5)
     p.add_argument("--lr", type=float, default=1e-4)
     p.add_argument("--alpha", type=float, default=0.5)
+    p.add_argument("--batch-size", type=int, help="default: the checkpoint's own")
+    p.add_argument("--cls-head-stride", type=int, choices=(1, 2),
+                   help="run the trained classification head's two convs at this stride (same weights)")
     a = p.parse_args(argv)
     module, data = load(a)
+    if a.batch_size:
+        data["batch_size"] = a.batch_size
+    if a.cls_head_stride:
+        set_head_stride(module.network.cls_head, a.cls_head_stride)
     run(module, data, a.epochs, a.lr, a.alpha, a.seed)
 
 

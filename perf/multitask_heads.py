@@ -46,6 +46,7 @@ def heads(width: int, num_classes: int) -> dict[str, tuple[nn.Module, float, boo
         "paper head, Adam 1e-3": (ClassificationHead(width, num_classes=num_classes), 1e-3, True),
         "paper head, Adam 1e-4": (ClassificationHead(width, num_classes=num_classes), 1e-4, True),
         "paper head, Adam 1e-3, no augmentation": (ClassificationHead(width, num_classes=num_classes), 1e-3, False),
+        "paper head at stride 1, Adam 1e-3": (ClassificationHead(width, num_classes=num_classes, stride=1), 1e-3, True),
         "pooling -> linear, Adam 1e-3": (PooledLinear(width, num_classes), 1e-3, True),
     }
 

@@ -71,3 +71,23 @@ def test_each_kernel_map_is_built_once_per_forward(monkeypatch):
     assert len(built) == len(set(built))
     # The four transposed convs reuse the k2 s2 maps of the four down convs.
     assert sum(1 for key in built if key[2] == 2) == 4
+
+
+
+def test_classification_head_at_stride_1_is_the_same_head_on_finer_cells():
+    """perf/multitask_finetune.set_head_stride turns a trained stride-2 head into the stride-1 one."""
+    from models.sparse import sparse_input
+    from models.unet import ClassificationHead
+    from perf.multitask_finetune import set_head_stride
+
+    torch.manual_seed(0)
+    paper = ClassificationHead(3, width=16, num_classes=5).eval()
+    fine = ClassificationHead(3, width=16, num_classes=5, stride=1).eval()
+    assert [p.shape for p in paper.parameters()] == [p.shape for p in fine.parameters()]
+    fine.load_state_dict(paper.state_dict())
+    x, _ = sparse_input(room_batch(colour=True), 0.5, 3)
+    with torch.no_grad():
+        coarse = paper(x)
+        assert len(paper.convs[:2](x).feats) < len(fine.convs[:2](x).feats)  # stride 1 keeps every site
+        set_head_stride(paper, 1)
+        assert torch.allclose(paper(x), fine(x)) and not torch.allclose(coarse, fine(x))

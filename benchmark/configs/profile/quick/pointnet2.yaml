@@ -1,10 +1,12 @@
 # quick: PointNet++ with the paper's ratio of centres to input points (512 / 128 for 4096 points)
 # for the profile's 512 points: 64 / 16 centres, and half the samples per ball. Layer widths
-# unchanged: the parameter count stays 1.74 M. 0.6 s a step on one core; 12 epochs annealed to
-# zero by cosine instead of the paper's constant rate (the previous quick run's 12 constant-rate
-# epochs left +3.8 / +10.9 pp of gain in their last quarter).
+# unchanged: the parameter count stays 1.74 M. 0.6 s a step on one core. 16 epochs annealed to
+# zero by cosine instead of the paper's constant rate: at 12 (a209c10's store) the xyz row was
+# still rising at its end (val acc 37.0, 39.1, 39.7 and 32.6, 36.4, 36.4 % at epochs 8, 10, 12:
+# 3.3 pp gained over the last quarter), and 12 constant-rate epochs before that had left +3.8 /
+# +10.9 pp.
 trainer:
-  max_epochs: 12
+  max_epochs: 16
 model:
   init_args:
     scheduler: cosine
