@@ -1,6 +1,9 @@
 """``scenebench status EXPERIMENT``: every run of an experiment and its state, from the tracking
 store alone (so it answers the same on any machine that reaches the store).
 
+A finished run's line gives its accuracy and its wall time (MLflow's start to end), and the footer
+their sum: what the experiment costs on the machines that ran it.
+
 States: ``finished`` (a FINISHED run with the run's key), ``running`` (a live claim: its claimer and
 the age of its last heartbeat), ``queued`` (a SLURM job submitted for it that has not started),
 ``failed`` (the last claim ended FAILED: the last line of its error), ``expired`` (its claimer
@@ -25,12 +28,14 @@ def status_frame(experiment: str, profile: str, data: str = "synthetic", scannet
     rows = []
     name = specs[0].experiment if specs else experiment
     for spec in specs:
-        row = {"row": spec.row, "seed": spec.seed, "state": "not started", "detail": "", "run_key": spec.run_key}
+        row = {"row": spec.row, "seed": spec.seed, "state": "not started", "detail": "", "minutes": None,
+               "run_key": spec.run_key}
         done = finished_run(spec)
         mine = claims.get(spec.run_key, [])
         if done is not None:
             acc = done.data.metrics.get("val_best/acc")
-            row.update(state="finished", detail=f"acc {100 * acc:.1f} %" if acc is not None else "")
+            row.update(state="finished", detail=f"acc {100 * acc:.1f} %" if acc is not None else "",
+                       minutes=run_minutes(done))
         elif any(c.live for c in mine):
             c = next(c for c in mine if c.live)
             row.update(state="running", detail=f"by {c.claimer}, last heartbeat {c.age:.0f} s ago")
@@ -46,8 +51,17 @@ def status_frame(experiment: str, profile: str, data: str = "synthetic", scannet
     return df
 
 
+def run_minutes(run) -> float | None:
+    """An MLflow run's wall time in minutes (None while it has no end time)."""
+    start, end = run.info.start_time, run.info.end_time
+    return round((end - start) / 60000, 1) if start and end else None
+
+
 def status_table(experiment: str, profile: str, data: str = "synthetic", scannet_root: str | None = None,
                  seeds: str | None = None) -> str:
     df = status_frame(experiment, profile, data, scannet_root, seeds)
     counts = ", ".join(f"{n} {s}" for s, n in df["state"].value_counts().items())
-    return df.drop(columns=["run_key"]).to_markdown(index=False) + f"\n\n{df.attrs['name']} ({profile}): {counts}"
+    total = f"; {df['minutes'].sum():.0f} run-minutes" if df["minutes"].notna().any() else ""
+    shown = df.drop(columns=["run_key"]).assign(minutes=df["minutes"].map(lambda m: "" if pd.isna(m) else f"{m:.1f}"))
+    return (shown.to_markdown(index=False, colalign=("left", "right", "left", "left", "right"))
+            + f"\n\n{df.attrs['name']} ({profile}): {counts}{total}")

@@ -69,6 +69,7 @@ def test_every_run_trains_in_a_slurm_job_of_its_own(cluster, smoke_cwd):
     status = _scenebench(["status", str(exp), "--profile", "smoke"], smoke_cwd, env)
     assert status.returncode == 0, status.stderr[-2000:]
     assert status.stdout.count("finished") >= 2 and "cl (smoke): 2 finished" in status.stdout, status.stdout
+    assert "run-minutes" in status.stdout and "minutes" in status.stdout.splitlines()[0], status.stdout
 
     again = _scenebench(["run", str(exp), "--profile", "smoke", *SLURM], smoke_cwd, env)
     assert again.returncode == 0 and "nothing to submit" in again.stdout, again.stdout + again.stderr
