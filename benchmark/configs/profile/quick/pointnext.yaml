@@ -1,4 +1,6 @@
 # quick: PointNeXt-S costs 0.9 s a step at batch 16 and 512 points on one core. 10 epochs (its
-# recipe's cosine schedule).
+# recipe's cosine schedule). Tested longer at 381ad40: 14 epochs gave 36.4 / 37.0 % (xyz) and
+# 37.5 / 41.8 % (colour) against 37.0 / 34.8 and 41.3 / 38.6 at 10, the same within the seeds'
+# spread, so 10 stay.
 trainer:
   max_epochs: 10
