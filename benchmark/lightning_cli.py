@@ -158,6 +158,10 @@ class SceneCLI(LightningCLI):
         h, seed, cfg, run_dir, logger = self._provenance
         import yaml
 
+        # Creating the MLflow run and naming it in the run folder come first and together: a runner
+        # killed while the tags and config below are logged (a second or more on a busy store) then
+        # resumes into this run instead of leaving it RUNNING forever beside a new one.
+        _write_atomic(run_dir / "mlflow_run_id", logger.run_id)
         dm = self.datamodule
         tags = run_tags(cfg.get("experiment"), cfg.get("row"), cfg.get("profile"), seed, cfg.get("run_key") or h,
                         dm.data_root if dm is not None else None, self.subcommand,
@@ -170,7 +174,6 @@ class SceneCLI(LightningCLI):
                                         "data": {k: cfg["data"].get(k) for k in data_keys}}
         logger.log_config(flatten({k: v for k, v in cfg.items() if k != "config"}),
                           yaml.safe_dump(cfg, sort_keys=False))
-        (run_dir / "mlflow_run_id").write_text(logger.run_id)
 
     def before_fit(self) -> None:
         if not _is_main_process():  # DDP children: rank 0 prepared the data and owns the MLflow run
@@ -197,6 +200,13 @@ class SceneCLI(LightningCLI):
         self._record_provenance()
 
     before_test = before_validate
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    """``path`` holds ``text`` or what it held before, never a part (a kill between write and rename)."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
 
 
 def _is_main_process() -> bool:
