@@ -4,6 +4,7 @@
 # the cosine decay (late gain 0.3 / 0.0 pp), yet 12 epochs reached 44.6 / 40.8 % (xyz) and
 # 50.0 / 52.7 % (colour) against 33.7 / 34.2 and 37.5 / 40.2 at 8: a longer schedule is the test
 # of convergence, not a flat end of a decayed one. Still rising at 12 (late gain 7.3 / 10.3 pp at
-# e293527): not converged. 16 epochs, tried after: xyz 52.2 / 50.5 %, still rising; the next step.
+# e293527): not converged. 16 epochs, tried after: xyz 52.2 / 50.5 % (still rising), colour
+# 51.1 / 54.3 (flattening); the next step.
 trainer:
   max_epochs: 12
