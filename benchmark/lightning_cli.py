@@ -21,6 +21,7 @@ from benchmark.callbacks import BestLastTracker, CostMeter, ProgressLines, StepS
 from benchmark.checkpoints import AtomicCheckpointIO, check_checkpoint
 from benchmark.provenance import ScenebenchLogger, config_hash, flatten, run_tags
 from datamodules.datamodule import ScanNetDataModule
+from datamodules.prepare import write_text_atomic
 from models.lit import SceneModule
 
 SEGMENTATION_CHECKPOINT = "best_seg"  # <run_dir>/best_seg.ckpt: the epoch of the best val/seg_miou
@@ -161,7 +162,7 @@ class SceneCLI(LightningCLI):
         # Creating the MLflow run and naming it in the run folder come first and together: a runner
         # killed while the tags and config below are logged (a second or more on a busy store) then
         # resumes into this run instead of leaving it RUNNING forever beside a new one.
-        _write_atomic(run_dir / "mlflow_run_id", logger.run_id)
+        write_text_atomic(run_dir / "mlflow_run_id", logger.run_id)
         dm = self.datamodule
         tags = run_tags(cfg.get("experiment"), cfg.get("row"), cfg.get("profile"), seed, cfg.get("run_key") or h,
                         dm.data_root if dm is not None else None, self.subcommand,
@@ -200,13 +201,6 @@ class SceneCLI(LightningCLI):
         self._record_provenance()
 
     before_test = before_validate
-
-
-def _write_atomic(path: Path, text: str) -> None:
-    """``path`` holds ``text`` or what it held before, never a part (a kill between write and rename)."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
 
 
 def _is_main_process() -> bool:

@@ -178,14 +178,19 @@ def _write_npz_atomic(path: Path, arrays: dict) -> None:
         raise
 
 
-def _write_json_atomic(path: Path, obj: dict) -> None:
+def write_text_atomic(path: Path, text: str) -> None:
+    """``path`` holds ``text`` or what it held before, never a part (a kill between write and rename)."""
     tmp = _tmp_name(path)
     try:
-        tmp.write_text(json.dumps(obj, indent=1, sort_keys=True) + "\n")
+        tmp.write_text(text)
         os.replace(tmp, path)
     except BaseException as e:
         _failed_write(e, tmp)
         raise
+
+
+def _write_json_atomic(path: Path, obj: dict) -> None:
+    write_text_atomic(path, json.dumps(obj, indent=1, sort_keys=True) + "\n")
 
 
 def _failed_write(e: BaseException, tmp: Path) -> None:
