@@ -102,6 +102,12 @@ class ClassificationHead(nn.Module):
         self.pool = GlobalAvgPool()
         self.linear = nn.Linear(width, num_classes)
 
+    def set_stride(self, stride: int) -> None:
+        """Run both convs at ``stride`` from now on, with the trained weights (a conv's parameters
+        do not depend on its stride)."""
+        for conv in (self.convs[0], self.convs[2]):
+            conv.stride = stride
+
     def forward(self, x: SparseTensor) -> Tensor:
         return self.linear(self.pool(self.convs(x)))
 

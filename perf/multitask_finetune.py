@@ -36,13 +36,6 @@ class _Record(Callback):
                  f"seg mIoU {seg}")
 
 
-def set_head_stride(head, stride: int) -> None:
-    """Run a trained models.unet.ClassificationHead's two convs at ``stride`` (same weights: a
-    conv's parameters do not depend on its stride)."""
-    for conv in (head.convs[0], head.convs[2]):
-        conv.stride = stride
-
-
 def run(module, data: dict, epochs: int = 5, lr: float = 1e-4, alpha: float = 0.5, seed: int = 0,
         log=print) -> list[dict]:
     """``module``: a models.multitask.MultiTaskSceneNet; ``data``: ScanNetDataModule arguments.
@@ -74,7 +67,7 @@ def main(argv: list[str] | None = None) -> None:
     if a.batch_size:
         data["batch_size"] = a.batch_size
     if a.cls_head_stride:
-        set_head_stride(module.network.cls_head, a.cls_head_stride)
+        module.network.cls_head.set_stride(a.cls_head_stride)
     run(module, data, a.epochs, a.lr, a.alpha, a.seed)
 
 

@@ -73,12 +73,11 @@ def test_each_kernel_map_is_built_once_per_forward(monkeypatch):
     assert sum(1 for key in built if key[2] == 2) == 4
 
 
-
 def test_classification_head_at_stride_1_is_the_same_head_on_finer_cells():
-    """perf/multitask_finetune.set_head_stride turns a trained stride-2 head into the stride-1 one."""
+    """ClassificationHead.set_stride (perf.multitask_finetune --cls-head-stride) turns a trained
+    stride-2 head into the stride-1 one."""
     from models.sparse import sparse_input
     from models.unet import ClassificationHead
-    from perf.multitask_finetune import set_head_stride
 
     torch.manual_seed(0)
     paper = ClassificationHead(3, width=16, num_classes=5).eval()
@@ -89,5 +88,5 @@ def test_classification_head_at_stride_1_is_the_same_head_on_finer_cells():
     with torch.no_grad():
         coarse = paper(x)
         assert len(paper.convs[:2](x).feats) < len(fine.convs[:2](x).feats)  # stride 1 keeps every site
-        set_head_stride(paper, 1)
+        paper.set_stride(1)
         assert torch.allclose(paper(x), fine(x)) and not torch.allclose(coarse, fine(x))
