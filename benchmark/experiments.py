@@ -127,14 +127,14 @@ def run_specs(name: str, profile: str, seeds: str | None = None, data: dict | No
                 "data": dict(data or {}), "name": name_given, "python_path": list(r.get("python_path", []))}
         for s in seed_list:
             if "vary" in exp:
-                for v in exp["vary"][profile]:
+                for v in exp["vary"].get(profile, []):  # a profile the study gives no values: no runs
                     specs.append(RunSpec(experiment=mlflow_name, seed=s, **{
                         **base, "row": f"{r['row']}@{_label(v)}",
                         "overrides": base["overrides"] + [f"--{r['vary_key']}", "null" if v is None else str(v)],
                         "params": {**base["params"], "vary_key": r["vary_key"], "value": v, "base_row": r["row"]}}))
             elif "evaluate" in exp:
                 key = exp["evaluate"]["key"]
-                for v in exp["evaluate"]["values"][profile]:
+                for v in exp["evaluate"]["values"].get(profile, []):
                     specs.append(RunSpec(experiment=mlflow_name, seed=s, **{
                         **base, "row": f"{r['row']}@{_label(v)}", "configs": [],
                         "params": {**base["params"], "source": exp["source"], "source_row": r["row"], "key": key,
@@ -346,6 +346,9 @@ def run_experiment(name: str, profile: str, data: str = "synthetic", scannet_roo
                    only_rows: set[str] | None = None) -> int:
     from benchmark.dataset import ensure_data
 
+    if only_rows is None and not run_specs(name, profile, seeds):  # before any data is made for it
+        raise UsageError(f"experiment {name!r} has no runs for profile {profile!r}: its YAML gives rows or values "
+                         f"for other profiles only")
     ref = ensure_data(profile, data, scannet_root)
     data_root = ref.root
     specs = [s for s in run_specs(name, profile, seeds, ref.identity()) if only_rows is None or s.row in only_rows]

@@ -17,6 +17,20 @@ def test_a_row_limited_to_profiles_runs_only_there(tmp_path):
     assert {s.seed for s in quick} == {0, 1}, "an evaluation runs on every seed of its source"
 
 
+def test_a_profile_a_study_gives_no_values_has_no_runs_of_it(tmp_path, monkeypatch):
+    from benchmark.errors import UsageError
+    from benchmark.experiments import run_experiment
+
+    copy = _configs_copy(tmp_path, monkeypatch)
+    (copy / "profile" / "mine.yaml").write_text((copy / "profile" / "smoke.yaml").read_text())
+    assert run_specs("sparsity-curve", "mine") == [] and run_specs("crop-curve", "mine") == []
+    assert len(run_specs("table1", "mine")) == len(run_specs("table1", "smoke"))  # rows without values: all run
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(UsageError, match="'sparsity-curve' has no runs for profile 'mine'"):
+        run_experiment("sparsity-curve", "mine")
+    assert not (tmp_path / "data").exists(), "refused before any data is made"
+
+
 def test_smoke_evaluates_fewer_rows_and_quick_every_deep_row():
     for name in ("table2", "figures"):
         assert len(run_specs(name, "smoke")) == 2
