@@ -18,7 +18,11 @@ hash of the cached arrays: what the data fingerprint of a run is made of, so tha
 whose scans merely have the same sizes are not taken for one).
 
 Files are written to a temporary name in ``out`` and moved into place with ``os.replace``, so a
-killed run leaves whole files or none (leftover temporaries are removed by the next run). Bump
+killed run leaves whole files or none (leftover temporaries are removed by the next run). A scan
+whose folder is gone from the scans folder being prepared leaves the cache and the manifest with
+it: otherwise a dataset made again with other settings (or a ScanNet folder with scans removed)
+would keep training on the old scans, and its data fingerprint would differ from a fresh
+machine's. Bump
 ``FORMAT_VERSION`` whenever the layout or the reader's output changes: it invalidates every file.
 """
 from __future__ import annotations
@@ -61,6 +65,7 @@ class PrepareReport:
     skipped: list[str] = field(default_factory=list)  # valid cache with matching fingerprint
     failed: dict[str, str] = field(default_factory=dict)  # scene id -> one-line error
     corrupt: dict[str, str] = field(default_factory=dict)  # scene id -> why its old cache was rebuilt
+    removed: list[str] = field(default_factory=list)  # cached scans whose folder is gone from the source
 
     @property
     def ok(self) -> bool:
@@ -69,7 +74,8 @@ class PrepareReport:
     def summary(self) -> str:
         n = len(self.built) + len(self.skipped) + len(self.failed)
         lines = [(f"prepared {n} scans into {self.out_dir}: {len(self.built)} built, "
-                  f"{len(self.skipped)} up to date, {len(self.failed)} failed")]
+                  f"{len(self.skipped)} up to date, {len(self.failed)} failed"
+                  + (f", {len(self.removed)} removed (their folders are gone)" if self.removed else ""))]
         lines += [f"  rebuilt corrupt cache: {msg}" for msg in self.corrupt.values()]
         lines += [f"  failed: {msg}" for msg in self.failed.values()]
         return "\n".join(lines)
@@ -374,8 +380,14 @@ def prepare(scans_dir: str | Path, out_dir: str | Path, workers: int | None = No
             mine = {d.name for d in todo}
             for sid in set(old["scans"]) - mine:
                 cache_path(out_dir, sid).unlink(missing_ok=True)
-        manifest = {"format_version": FORMAT_VERSION, "params": params, "scans": scans}
         report = PrepareReport(out_dir)
+        here, names = os.path.abspath(scans_dir), {d.name for d in todo}
+        for sid in sorted(scans):
+            if sid not in names and os.path.dirname(scans[sid].get("dir") or "") == here:
+                del scans[sid]
+                cache_path(out_dir, sid).unlink(missing_ok=True)
+                report.removed.append(sid)
+        manifest = {"format_version": FORMAT_VERSION, "params": params, "scans": scans}
         last_write = time.monotonic()
 
         def record(sid: str, entry: dict, status: str) -> None:

@@ -150,6 +150,27 @@ def test_two_source_folders_share_one_cache(tmp_path):
     assert test_scan["scene_type"] == 0 and (test_scan["sem"] == IGNORE).all()
 
 
+def test_a_scan_whose_folder_is_gone_leaves_the_cache(tmp_path):
+    import shutil
+
+    from benchmark.identity import data_fingerprint
+
+    for i in range(3):
+        make_scan(tmp_path / "scans", i)
+    make_scan(tmp_path / "scans_test", 9, write_labels=False, scene_type=0)
+    run(tmp_path / "scans_test", tmp_path / "c")
+    run(tmp_path / "scans", tmp_path / "c")
+    shutil.rmtree(tmp_path / "scans" / "scene0001_00")  # the dataset made again without it
+    report = run(tmp_path / "scans", tmp_path / "c")
+    assert report.removed == ["scene0001_00"] and "1 removed" in report.summary()
+    assert not cache_path(tmp_path / "c", "scene0001_00").exists()
+    m = json.loads((tmp_path / "c" / "manifest.json").read_text())
+    assert sorted(m["scans"]) == ["scene0000_00", "scene0002_00", "scene0009_00"], "the other folder's scan stays"
+    run(tmp_path / "scans_test", tmp_path / "fresh")
+    run(tmp_path / "scans", tmp_path / "fresh")
+    assert data_fingerprint(tmp_path / "c") == data_fingerprint(tmp_path / "fresh"), "as a fresh machine's cache"
+
+
 def test_parallel_workers_give_the_same_files(scans, tmp_path):
     root, dirs = scans
     run(root, tmp_path / "serial")
