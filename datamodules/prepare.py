@@ -376,12 +376,12 @@ def prepare(scans_dir: str | Path, out_dir: str | Path, workers: int | None = No
         # Scans of other source folders (scans/ and scans_test/ share one cache) stay listed,
         # unless the format or the parameters changed: then their files are invalid too.
         scans = dict(old["scans"]) if same else {}
+        names = {d.name for d in todo}
         if old and not same:
-            mine = {d.name for d in todo}
-            for sid in set(old["scans"]) - mine:
+            for sid in set(old["scans"]) - names:
                 cache_path(out_dir, sid).unlink(missing_ok=True)
         report = PrepareReport(out_dir)
-        here, names = os.path.abspath(scans_dir), {d.name for d in todo}
+        here = os.path.abspath(scans_dir)
         for sid in sorted(scans):
             if sid not in names and os.path.dirname(scans[sid].get("dir") or "") == here:
                 del scans[sid]
