@@ -81,7 +81,7 @@ def test_overlays_apply_to_the_models_they_name():
     assert "npoint" not in paper["model"]["init_args"]["backbone"]["init_args"], "paper: the model's own 512 / 128"
     assert resolve("quick", ["model/resnet14_xyz.yaml"])["trainer"]["max_epochs"] == \
         yaml.safe_load((configs_dir() / "profile" / "quick.yaml").read_text())["trainer"]["max_epochs"]
-    assert resolve("quick", ["model/pointnet_xyz.yaml"])["trainer"]["max_epochs"] == 24
+    assert resolve("quick", ["model/pointnet_xyz.yaml"])["trainer"]["max_epochs"] == 12
 
 
 PAPER_PARAMS_M = {"pointnet": 0.68, "dgcnn": 1.80, "pointnet2": 1.74, "resnet14": 21.4, "multitask": 35.3,

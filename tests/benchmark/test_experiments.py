@@ -73,7 +73,7 @@ def test_run_key_ignores_comments_and_key_order(tmp_path, monkeypatch):
 @pytest.mark.parametrize("overlay, old, new, changed", [
     ("pointnet2.yaml", "npoint: [64, 16]", "npoint: [64, 8]", {"pointnet2_xyz", "pointnet2_color"}),
     # class_hist_pred reads multitask_color's network: a new multi-task run is a new histogram run
-    ("multitask.yaml", "{name: classifier, epochs: 7", "{name: classifier, epochs: 8",
+    ("multitask.yaml", "{name: classifier, epochs: 4", "{name: classifier, epochs: 5",
      {"multitask_color", "class_hist_pred"}),
 ])
 def test_run_key_changes_with_a_value_of_any_layer(tmp_path, monkeypatch, overlay, old, new, changed):

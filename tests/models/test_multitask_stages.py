@@ -30,7 +30,7 @@ def test_packaged_stages_are_the_papers_three_stages_in_every_profile():
     model = _config_stages(CONFIGS / "model" / "multitask_color.yaml")
     profiles = {p.parent.name: _config_stages(p) for p in sorted(CONFIGS.glob("profile/*/multitask.yaml"))}
     assert set(profiles) == {"smoke", "quick"}
-    epochs = {"paper": [100, 100, 100], "smoke": [1, 1, 1], "quick": [5, 7, 2]}
+    epochs = {"paper": [100, 100, 100], "smoke": [1, 1, 1], "quick": [3, 4, 1]}
     # quick fine-tunes at Adam 1e-4: 1e-5 (the authors') barely moves the net in its few steps
     stage3_lr = {"paper": 0.00001, "smoke": 0.00001, "quick": 0.0001}
     # quick batches its classifier stages by 16 (profile/quick/multitask.yaml says why)

@@ -5,6 +5,8 @@
 # 50.0 / 52.7 % (colour) against 33.7 / 34.2 and 37.5 / 40.2 at 8: a longer schedule is the test
 # of convergence, not a flat end of a decayed one. Still rising at 12 (late gain 7.3 / 10.3 pp at
 # e293527): not converged. 16 epochs, tried after: xyz 52.2 / 50.5 % (still rising), colour
-# 51.1 / 54.3 (flattening); the next step.
+# 51.1 / 54.3 (flattening). At 1200 scans (quick since session 13): 8 epochs (16's steps at 600)
+# left a late gain of 8.2 pp (xyz, two seeds: 54.2 %); 12 epochs gave 57.6 / 60.9 / 61.7 % at
+# epochs 8 / 10 / 12 (seed 0), 13-14 min a run beside another.
 trainer:
   max_epochs: 12

@@ -17,7 +17,9 @@
 # 5 + 2 + 1 epochs, seed 0): the head reached 35.9 % while a logistic regression on the frozen
 # encoder's pooled stride-16 features reached 51.6 % and the predicted class histogram 65.8 %.
 # The paper says only "a small learning rate" for stage 3; the authors' code uses 1e-5, which
-# over the quick profile's few steps barely moves the network.
+# over the quick profile's few steps barely moves the network. At 1200 scans (quick since session
+# 13) the stages are 3 + 4 + 1 epochs, the steps of 5 + 7 + 2 at 600 (pilot: 39.7 % over two
+# seeds, seg mIoU 36.4, 17-22 min a run beside another).
 data:
   batch_size: 4
 trainer:
@@ -25,9 +27,9 @@ trainer:
     - class_path: models.multitask.StagedMultiTaskSchedule
       init_args:
         stages:
-          - {name: segmentation, epochs: 5, alpha: 0.0, freeze: [],
+          - {name: segmentation, epochs: 3, alpha: 0.0, freeze: [],
              optimizer: {name: adam, lr: 0.001}, scheduler: poly}
-          - {name: classifier, epochs: 7, alpha: 1.0, freeze: [encoder, decoder, seg_head],
+          - {name: classifier, epochs: 4, alpha: 1.0, freeze: [encoder, decoder, seg_head],
              optimizer: {name: adam, lr: 0.001}, scheduler: none, batch_size: 16}
-          - {name: finetune, epochs: 2, alpha: 0.5, freeze: [],
+          - {name: finetune, epochs: 1, alpha: 0.5, freeze: [],
              optimizer: {name: adam, lr: 0.0001}, scheduler: none, batch_size: 16}

@@ -4,9 +4,11 @@
 # zero by cosine instead of the paper's constant rate: at 12 (a209c10's store) the xyz row was
 # still rising at its end (val acc 37.0, 39.1, 39.7 and 32.6, 36.4, 36.4 % at epochs 8, 10, 12:
 # 3.3 pp gained over the last quarter), and 12 constant-rate epochs before that had left +3.8 /
-# +10.9 pp.
+# +10.9 pp. At 1200 scans (quick since session 13): 8 epochs (16's steps at 600) left a late
+# gain of 3.9 pp (xyz, 51.6 %); 12 epochs gave 54.7 / 57.9 / 57.1 % (xyz) and 45.6 / 46.4 / 46.1
+# (colour) at epochs 8 / 10 / 12, seed 0: flat over the last quarter.
 trainer:
-  max_epochs: 16
+  max_epochs: 12
 model:
   init_args:
     scheduler: cosine

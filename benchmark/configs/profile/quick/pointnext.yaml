@@ -1,6 +1,7 @@
 # quick: PointNeXt-S costs 0.9 s a step at batch 16 and 512 points on one core. 10 epochs (its
 # recipe's cosine schedule). Tested longer at 381ad40: 14 epochs gave 36.4 / 37.0 % (xyz) and
 # 37.5 / 41.8 % (colour) against 37.0 / 34.8 and 41.3 / 38.6 at 10, the same within the seeds'
-# spread, so 10 stay.
+# spread, so 10 stayed. At 1200 scans (quick since session 13): 5 epochs, 10's steps at 600 (38.3 /
+# 44.0 % xyz / colour, seed 0, against 35.9 / 39.9 at 600).
 trainer:
-  max_epochs: 10
+  max_epochs: 5
