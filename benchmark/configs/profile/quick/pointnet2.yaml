@@ -6,7 +6,8 @@
 # 3.3 pp gained over the last quarter), and 12 constant-rate epochs before that had left +3.8 /
 # +10.9 pp. At 1200 scans (quick since session 13): 8 epochs (16's steps at 600) left a late
 # gain of 3.9 pp (xyz, 51.6 %); 12 epochs gave 54.7 / 57.9 / 57.1 % (xyz) and 45.6 / 46.4 / 46.1
-# (colour) at epochs 8 / 10 / 12, seed 0: flat over the last quarter.
+# (colour) at epochs 8 / 10 / 12, seed 0: flat from epoch 10, yet 9f7f837's Table 1 has it at a
+# late gain of 5.4 / 3.8 pp (xyz / colour, two seeds): not converged by the 1 pp rule.
 trainer:
   max_epochs: 12
 model:
