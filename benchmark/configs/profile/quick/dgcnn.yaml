@@ -8,6 +8,7 @@
 # 51.1 / 54.3 (flattening). At 1200 scans (quick since session 13): 8 epochs (16's steps at 600)
 # left a late gain of 8.2 pp (xyz, two seeds: 54.2 %); 12 epochs gave 57.6 / 60.9 / 61.7 % at
 # epochs 8 / 10 / 12 (seed 0), 13-14 min a run beside another; in 9f7f837's Table 1 (two DGCNN
-# runs side by side) 24.5-25.3 min a run, 62.1 / 64.5 %, late gain 5.0 / 5.9 pp: not converged.
+# runs side by side) 24.5-25.3 min a run on session 13's machine, 15.0-15.4 on session 14's (the
+# same numbers): 62.1 / 64.5 %, late gain 5.0 / 5.9 pp: not converged.
 trainer:
   max_epochs: 12
