@@ -46,6 +46,9 @@ def run(module, data: dict, epochs: int = 5, lr: float = 1e-4, alpha: float = 0.
     stage = {"name": "finetune", "epochs": epochs, "alpha": alpha, "freeze": [],
              "optimizer": {"name": "adam", "lr": lr}, "scheduler": "none"}
     module.stage_index = 0
+    # a loaded checkpoint comes in eval mode, and Lightning keeps the mode it finds: BatchNorm would
+    # train on frozen running statistics, which stage 3 of a real run does not do
+    module.train()
     record = _Record(log)
     with tempfile.TemporaryDirectory() as tmp:
         trainer = L.Trainer(max_epochs=epochs, accelerator="cpu", devices=1, logger=False, enable_progress_bar=False,
