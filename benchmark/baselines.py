@@ -311,10 +311,14 @@ def find_source_run(spec, row: str):
     return run
 
 
+# The data settings of a segmentation network that its predicted labels depend on.
+NETWORK_DATA_KEYS = ("input", "voxel_size", "use_color", "num_points", "voxel_num_points", "batch_size")
+
+
 def _run_data_kwargs(run) -> dict:
     """The data settings the source network was trained with, from its logged config params."""
     out = {}
-    for key in ("input", "voxel_size", "use_color", "num_points", "voxel_num_points", "batch_size"):
+    for key in NETWORK_DATA_KEYS:
         raw = run.data.params.get(f"data.{key}")
         if raw is None:
             continue

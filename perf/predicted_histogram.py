@@ -12,18 +12,15 @@ from __future__ import annotations
 
 import argparse
 
-from benchmark.baselines import BaselineResult, evaluate_baseline
+from benchmark.baselines import NETWORK_DATA_KEYS, BaselineResult, evaluate_baseline
 from perf.multitask_heads import checkpoint_data
-
-# the data settings of the segmentation network that Table 1's row reads (benchmark.baselines._run_data_kwargs)
-NETWORK_KEYS = ("input", "voxel_size", "use_color", "num_points", "voxel_num_points", "batch_size")
 
 
 def predicted_histogram(checkpoint: str, data_root: str | None = None, seed: int = 0) -> BaselineResult:
     data = checkpoint_data(checkpoint)
     if data_root:
         data["data_root"] = data_root
-    network = {k: data[k] for k in NETWORK_KEYS if data.get(k) is not None}
+    network = {k: data[k] for k in NETWORK_DATA_KEYS if data.get(k) is not None}
     return evaluate_baseline("class_histogram_predicted", data, seed, checkpoint=checkpoint,
                              predict_kwargs=network, trusted=True)
 

@@ -19,7 +19,9 @@
 # The paper says only "a small learning rate" for stage 3; the authors' code uses 1e-5, which
 # over the quick profile's few steps barely moves the network. At 1200 scans (quick since session
 # 13) the stages are 3 + 4 + 1 epochs, the steps of 5 + 7 + 2 at 600 (pilot: 39.7 % over two
-# seeds, seg mIoU 36.4, 17-22 min a run beside another).
+# seeds, seg mIoU 36.4, 17-22 min a run beside another). Session 15's pilots (results/README.md):
+# 9 segmentation epochs lift seg mIoU to 55-56 % but not the scene accuracy (34 %); stage 3 at
+# Adam 1e-3 instead of 1e-4 gains 20 pp in 3 epochs (not yet tried inside this schedule).
 data:
   batch_size: 4
 trainer:
