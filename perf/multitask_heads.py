@@ -51,11 +51,14 @@ def heads(width: int, num_classes: int) -> dict[str, tuple[nn.Module, float, boo
     }
 
 
-def checkpoint_data(checkpoint: str) -> dict:
-    """The datamodule settings a checkpoint was trained with (Lightning stores them). For this
-    suite's own checkpoints only, as ``load_module(trusted=True)``: the file is unpickled."""
+def checkpoint_data(checkpoint: str, data_root: str | None = None) -> dict:
+    """The datamodule settings a checkpoint was trained with (Lightning stores them), on ``data_root``
+    where one is given. For this suite's own checkpoints only, as ``load_module(trusted=True)``:
+    the file is unpickled."""
     hp = dict(torch.load(checkpoint, map_location="cpu", weights_only=False, mmap=True)["datamodule_hyper_parameters"])
     hp.pop("_instantiator", None)
+    if data_root:
+        hp["data_root"] = data_root
     return hp
 
 
@@ -142,10 +145,7 @@ def checkpoint_parser(prog: str, doc: str, example: str, epochs: int) -> argpars
 
 def load(args: argparse.Namespace):
     """(the checkpoint's module, its datamodule settings with ``--data-root`` applied)."""
-    data = checkpoint_data(args.checkpoint)
-    if args.data_root:
-        data["data_root"] = args.data_root
-    return load_module(args.checkpoint, trusted=True), data
+    return load_module(args.checkpoint, trusted=True), checkpoint_data(args.checkpoint, args.data_root)
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -17,9 +17,7 @@ from perf.multitask_heads import checkpoint_data
 
 
 def predicted_histogram(checkpoint: str, data_root: str | None = None, seed: int = 0) -> BaselineResult:
-    data = checkpoint_data(checkpoint)
-    if data_root:
-        data["data_root"] = data_root
+    data = checkpoint_data(checkpoint, data_root)
     network = {k: data[k] for k in NETWORK_DATA_KEYS if data.get(k) is not None}
     return evaluate_baseline("class_histogram_predicted", data, seed, checkpoint=checkpoint,
                              predict_kwargs=network, trusted=True)
