@@ -7,6 +7,7 @@ provenance tags; the resolved config as params and as ``config.yaml``.
 """
 from __future__ import annotations
 
+import importlib
 import json
 import os
 from pathlib import Path
@@ -32,6 +33,35 @@ _RUN_KEYS = ("experiment", "row", "profile", "run_root", "ckpt_path", "config", 
 _TRAINER_RUN_KEYS = ("logger", "callbacks", "default_root_dir", "enable_progress_bar", "devices",
                      "num_nodes", "accelerator", "strategy", "enable_model_summary")
 _DATA_RUN_KEYS = ("num_workers", "prepare_workers", "cache_dir")
+
+
+def _affects_results(callback) -> bool:
+    """Whether a config's callback changes what a run computes (the multi-task stage schedule),
+    so that it belongs in the config hash. A callback class that only watches or disturbs a run
+    (a test's injected fault, a progress printer) says ``affects_results = False``: a run killed
+    by it resumes, without it, in the same folder. Unknown classes count."""
+    path = callback.get("class_path") if isinstance(callback, dict) else None
+    if not path:
+        return True
+    module, _, name = path.rpartition(".")
+    try:
+        cls = getattr(importlib.import_module(module), name)
+    except (ImportError, AttributeError):
+        return True
+    return bool(getattr(cls, "affects_results", True))
+
+
+def fit_config_hash(cfg: dict) -> str:
+    """The config hash that names a plain ``fit``'s run folder: what the run computes, without
+    where or how it runs (the seed names the folder separately)."""
+    core = {k: v for k, v in cfg.items() if k not in _RUN_KEYS}
+    trainer = core.get("trainer") or {}
+    core["trainer"] = {k: v for k, v in trainer.items() if k not in _TRAINER_RUN_KEYS}
+    schedule = [c for c in trainer.get("callbacks") or [] if _affects_results(c)]
+    if schedule:  # another stage schedule is another run, not one to resume
+        core["trainer"]["callbacks"] = schedule
+    core["data"] = {k: v for k, v in (core.get("data") or {}).items() if k not in _DATA_RUN_KEYS and k != "seed"}
+    return config_hash(core)
 
 
 def accumulation(effective: int, batch_size: int, devices=None, num_nodes=None) -> int:
@@ -98,11 +128,7 @@ class SceneCLI(LightningCLI):
 
     def run_identity(self) -> tuple[str, int, dict]:
         cfg = self._plain_config()
-        seed = int(cfg.get("seed_everything") or 0)
-        core = {k: v for k, v in cfg.items() if k not in _RUN_KEYS}
-        core["trainer"] = {k: v for k, v in (core.get("trainer") or {}).items() if k not in _TRAINER_RUN_KEYS}
-        core["data"] = {k: v for k, v in (core.get("data") or {}).items() if k not in _DATA_RUN_KEYS and k != "seed"}
-        return config_hash(core), seed, cfg
+        return fit_config_hash(cfg), int(cfg.get("seed_everything") or 0), cfg
 
     def run_dir(self) -> Path:
         # `scenebench run` names the run by its run_key, which covers every config value (the

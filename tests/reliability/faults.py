@@ -26,6 +26,8 @@ def _die() -> None:
 class KillMidEpoch(Callback):
     """SIGKILL after training batch ``batch`` of epoch ``epoch``: a death in the middle of an epoch."""
 
+    affects_results = False  # the resumed run, without this callback, is the same run (benchmark/lightning_cli.py)
+
     def __init__(self, epoch: int = 1, batch: int = 1):
         self.epoch, self.batch = epoch, batch
 
@@ -39,12 +41,15 @@ class SlowSteps(Callback):
     so a test can act while a run trains; an environment variable keeps the run's config, and so
     its identity, the same with and without the delay."""
 
+    affects_results = False
+
     def on_train_batch_start(self, trainer, pl_module, batch, batch_idx: int) -> None:
         time.sleep(float(os.environ.get("SCENEBENCH_TEST_STEP_SLEEP", "0")))
 
 
 class _DiskFault(Callback):
     mode = "kill"
+    affects_results = False
 
     def __init__(self, epoch: int = 1):
         self.epoch = epoch
