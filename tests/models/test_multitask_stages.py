@@ -30,19 +30,24 @@ def test_packaged_stages_are_the_papers_three_stages_in_every_profile():
     model = _config_stages(CONFIGS / "model" / "multitask_color.yaml")
     profiles = {p.parent.name: _config_stages(p) for p in sorted(CONFIGS.glob("profile/*/multitask.yaml"))}
     assert set(profiles) == {"smoke", "quick"}
-    epochs = {"paper": [100, 100, 100], "smoke": [1, 1, 1], "quick": [3, 4, 1]}
-    # quick fine-tunes at Adam 1e-4: 1e-5 (the authors') barely moves the net in its few steps
-    stage3_lr = {"paper": 0.00001, "smoke": 0.00001, "quick": 0.0001}
+    epochs = {"paper": [100, 100, 100], "smoke": [1, 1, 1], "quick": [3, 4, 7]}
+    # quick fine-tunes at Adam 1e-3 decayed to zero: 1e-5 (the authors') and 1e-4 barely move the
+    # net in its few steps (profile/quick/multitask.yaml has the pilots)
+    stage3_lr = {"paper": 0.00001, "smoke": 0.00001, "quick": 0.001}
+    stage3_scheduler = {"paper": "none", "smoke": "none", "quick": "poly"}
     # quick batches its classifier stages by 16 (profile/quick/multitask.yaml says why)
     batch = {"paper": [None] * 3, "smoke": [None] * 3, "quick": [None, 16, 16]}
     for name, stages in {"paper": model, **profiles}.items():
         assert [s["epochs"] for s in stages] == epochs[name], name
         assert stages[2]["optimizer"]["lr"] == stage3_lr[name], name
+        assert stages[2]["scheduler"] == stage3_scheduler[name], name
+        assert [s["scheduler"] for s in stages[:2]] == [s["scheduler"] for s in model[:2]], name
         assert [s.get("batch_size") for s in stages] == batch[name], name
-        # otherwise only the epochs differ between profiles: optimisers, loss weights and freezing are the paper's
+        # otherwise only the epochs differ between profiles: optimisers, loss weights and freezing are the paper's,
+        # and so are the first two stages' rates and schedules
         def same(stage):
             return {k: (v if k != "optimizer" else {**v, "lr": None}) for k, v in stage.items()
-                    if k not in ("epochs", "batch_size")}
+                    if k not in ("epochs", "batch_size", "scheduler")}
 
         assert [same(s) for s in stages] == [same(s) for s in model], name
         assert [s["optimizer"]["lr"] for s in stages[:2]] == [s["optimizer"]["lr"] for s in model[:2]], name
