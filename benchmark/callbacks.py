@@ -137,6 +137,9 @@ class ProgressLines(Callback):
     def on_train_epoch_end(self, trainer, pl_module) -> None:
         import time
 
+        if not self._epoch_t0:  # resumed from a checkpoint written at this epoch's end: no epoch ran here
+            self._say(f"resumed after epoch {trainer.current_epoch + 1}/{trainer.max_epochs}")
+            return
         parts = [f"epoch {trainer.current_epoch + 1}/{trainer.max_epochs}"]
         loss = self._value(trainer, "train/loss")
         if loss is not None:

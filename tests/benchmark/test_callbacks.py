@@ -1,0 +1,29 @@
+"""ProgressLines on a real Lightning Trainer: a resumed fit's first line names the restored epoch."""
+import re
+
+import lightning.pytorch as pl
+from lightning.pytorch.callbacks import ModelCheckpoint
+from lightning.pytorch.demos.boring_classes import BoringModel
+
+from benchmark.callbacks import ProgressLines
+
+
+def _trainer(run_dir, epochs):
+    # validation every second epoch, as the quick profile: last.ckpt is then written at validation
+    # end, before the epoch's end hooks, and Lightning runs those hooks again when it resumes
+    return pl.Trainer(max_epochs=epochs, check_val_every_n_epoch=2, limit_train_batches=2, limit_val_batches=1,
+                      callbacks=[ModelCheckpoint(dirpath=run_dir, save_last=True), ProgressLines("[t]")],
+                      logger=False, enable_progress_bar=False, enable_model_summary=False,
+                      default_root_dir=run_dir)
+
+
+def test_resumed_fit_names_the_restored_epoch_instead_of_timing_it(tmp_path, capsys):
+    _trainer(tmp_path, 2).fit(BoringModel())
+    first = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("[t]")]
+    assert first[0].startswith("[t] epoch 1/2") and first[-1] == "[t] done", first
+    _trainer(tmp_path, 3).fit(BoringModel(), ckpt_path=tmp_path / "last.ckpt")
+    lines = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("[t]")]
+    assert lines[0] == "[t] resumed after epoch 2/3", lines
+    assert lines[1].startswith("[t] epoch 3/3"), lines
+    seconds = [int(s) for s in re.findall(r"\((\d+) s\)", "\n".join(first + lines))]
+    assert seconds and max(seconds) < 600, "epoch times, not seconds since 1970"
