@@ -16,7 +16,9 @@ B created its claim after A's listing, and B's listing sees A's live claim. A cl
 (SIGKILL, a lost node) stops beating; its claim expires and the next runner takes the run over,
 marking the dead claim and the training run it had started FAILED. On the claimer's own host a
 dead process is seen at once (its pid is gone), without waiting for the expiry. A claimer that is the same
-SLURM job again (requeued after preemption) takes over its own claim at once.
+SLURM job again (requeued after preemption) takes over its own claim at once. A claimer that was
+only stopped past the expiry (SIGSTOP, a suspended job or VM) finds its claim expired at its next
+heartbeat and stops its training process (``Held.lost``): the taker resumes the run.
 
 File locks under ``runs/`` stay as a fast path between runners of one checkout; this is the guard.
 """
@@ -28,7 +30,7 @@ import random
 import socket
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -127,6 +129,12 @@ class Held:
         self.client, self.claim_id, self.run_dir_hint = client, claim_id, run_dir_hint
         # the holder's outcome, set before the claim is released (benchmark.experiments.run_experiment)
         self.ok, self.error, self.skipped = True, "", False
+        # Set when another runner expired this claim: this process was stopped (SIGSTOP, a
+        # suspended SLURM job or VM) for longer than EXPIRY_S and the run was taken over. The
+        # holder then stops its work (``on_lost``, called once from the heartbeat thread), so that
+        # two trainers never write one run folder for longer than a heartbeat.
+        self.lost = threading.Event()
+        self.on_lost: Callable[[], None] | None = None
         self._stop = threading.Event()
         self._recorded = False
         self._thread = threading.Thread(target=self._beat, daemon=True, name="claim-heartbeat")
@@ -135,8 +143,17 @@ class Held:
     def _beat(self) -> None:
         while not self._stop.wait(HEARTBEAT_S):
             with contextlib.suppress(Exception):  # a store hiccup: the next beat tries again
+                if self._taken_over():
+                    self.lost.set()
+                    if self.on_lost is not None:
+                        self.on_lost()
+                    return
                 self.client.set_tag(self.claim_id, BEAT, f"{time.time():.3f}")
                 self._record_training_run()
+
+    def _taken_over(self) -> bool:
+        run = self.client.get_run(self.claim_id)
+        return run.info.status != "RUNNING" or run.data.tags.get(STATE) != "held"
 
     def _record_training_run(self) -> None:
         if self._recorded or self.run_dir_hint is None:
@@ -151,6 +168,8 @@ class Held:
         was found finished once held: another runner had just completed it)."""
         self._stop.set()
         self._thread.join(timeout=5)
+        if self.lost.is_set():  # the claim is the taker's record now ("expired"): leave it so
+            return
         with contextlib.suppress(Exception):  # the claim then expires by itself
             self._record_training_run()
             if error:

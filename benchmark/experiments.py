@@ -10,7 +10,9 @@ when its holder dies, so a killed runner never leaves a stale claim).
 """
 from __future__ import annotations
 
+import contextlib
 import fcntl
+import functools
 import hashlib
 import json
 import os
@@ -276,7 +278,9 @@ def _accuracy(spec: RunSpec) -> str:
     return f", acc {100 * acc:.1f} %" if acc is not None else ""
 
 
-def _train(spec: RunSpec, data_root: Path, devices: str | None, label: str = "") -> bool:
+def _train(spec: RunSpec, data_root: Path, devices: str | None, label: str = "", held=None) -> bool:
+    """Train the run in a child process; False when it fails, or when ``held`` (its claim) is
+    lost to another runner meanwhile: the child is then killed."""
     cmd = fit_command(spec, data_root, devices)
     print(f"{_head(spec, label)} training {spec.row} seed {spec.seed}", flush=True)
     t0 = time.time()
@@ -289,11 +293,19 @@ def _train(spec: RunSpec, data_root: Path, devices: str | None, label: str = "")
         proc = subprocess.Popen([sys.executable, "-m", "benchmark.cli", *cmd], env=env, stderr=subprocess.PIPE,
                                 text=True, errors="replace",
                                 preexec_fn=_die_with_parent() if sys.platform == "linux" else None)  # noqa: PLW1509 - the child only calls prctl
+    if held is not None:
+        held.on_lost = functools.partial(_kill, proc.pid)
+        if held.lost.is_set():  # lost before the callback was in place
+            _kill(proc.pid)
     last = ""
     for line in proc.stderr:  # the fit's own stderr, passed on; its last line says why it failed
         sys.stderr.write(line)
         last = line.strip() or last
     ok = proc.wait() == 0
+    if held is not None and held.lost.is_set():
+        print(f"[{spec.experiment}] {spec.row} seed {spec.seed}: stopped after {time.time() - t0:.0f} s: another "
+              f"runner took the run over (this runner was suspended past the claim's expiry)", flush=True)
+        return False
     print(f"[{spec.experiment}] {spec.row} seed {spec.seed}: {'done' if ok else 'FAILED'} "
           f"in {time.time() - t0:.0f} s" + (_accuracy(spec) if ok else ""), flush=True)
     if not ok:
@@ -302,6 +314,11 @@ def _train(spec: RunSpec, data_root: Path, devices: str | None, label: str = "")
 
 
 _LAST_ERROR: dict[str, str] = {}  # run key -> the last stderr line of its failed fit
+
+
+def _kill(pid: int) -> None:
+    with contextlib.suppress(ProcessLookupError):  # it has just ended by itself
+        os.kill(pid, signal.SIGKILL)
 
 
 def _evaluate(spec: RunSpec, data_root: Path, label: str = "") -> bool:
@@ -389,9 +406,12 @@ def run_experiment(name: str, profile: str, data: str = "synthetic", scannet_roo
                 elif spec.baseline:
                     ok = _baseline(spec, data_root, label)
                 else:
-                    ok = _train(spec, data_root, devices, label)
+                    ok = _train(spec, data_root, devices, label, held=mine)
                 progress.finished(time.time() - t0)
                 mine.ok, mine.error = ok, "" if ok else _LAST_ERROR.get(spec.run_key, "failed")
+                if mine.lost.is_set():  # not a failure: the taker trains it, this runner waits for it
+                    progressed = True
+                    continue
             if ok:
                 pending.remove(spec)
                 progressed = True

@@ -128,3 +128,29 @@ def test_a_claim_on_a_run_found_finished_ends_skipped(store):
         held.skipped = True
     [c] = claims.claims_of(tracking.client(), "k6")
     assert c.status == "FINISHED" and c.state == "skipped"
+
+
+def test_a_claimer_stopped_past_the_expiry_finds_its_claim_lost_and_leaves_the_takers_record(store, monkeypatch):
+    import threading
+
+    from benchmark import claims, tracking
+
+    monkeypatch.setattr(claims, "HEARTBEAT_S", 3.0)  # the first beat comes after the takeover below
+    held = claims.try_claim("k7")
+    called = threading.Event()
+    held.on_lost = called.set
+    client = tracking.client()
+    # as another runner sees the claim of a process stopped for longer than the expiry
+    client.set_tag(held.claim_id, claims.BEAT, f"{time.time() - 10 * claims.EXPIRY_S:.3f}")
+    monkeypatch.setattr(claims, "claimer_id", lambda: "elsewhere:1")
+    taker = claims.try_claim("k7")
+    assert taker is not None
+    assert called.wait(10), "the heartbeat saw the claim taken over and called on_lost"
+    assert held.lost.is_set() and not taker.lost.is_set()
+    held.release(True)  # the stopped runner's release changes nothing
+    [mine] = [c for c in claims.claims_of(client, "k7") if c.run_id == held.claim_id]
+    assert mine.status == "FAILED" and mine.state == "expired"
+    time.sleep(3.5)  # the taker's own heartbeat finds its claim still held
+    assert not taker.lost.is_set()
+    taker.release(True)
+    assert sorted(c.state for c in claims.claims_of(client, "k7")) == ["done", "expired"]

@@ -110,3 +110,46 @@ def test_a_killed_claimer_is_taken_over_after_expiry_and_nothing_is_lost(server,
     states = sorted(c.data.tags.get("claim.state") for c in _claims(server)
                     if c.data.tags.get("claim.experiment") == "kill")
     assert states == ["done", "expired"], states
+
+
+def test_a_claimer_stopped_past_the_expiry_stops_its_training_once_continued(server, smoke_cwd, tmp_path):
+    """SIGSTOP (a suspended SLURM job or VM) is not death: once continued, the stopped runner must
+    find its claim taken over and kill its training, not finish the run beside the taker."""
+    other = tmp_path / "other-machine"
+    shutil.copytree(smoke_cwd, other)
+    fast = {"SCENEBENCH_CLAIM_HEARTBEAT_S": "1", "SCENEBENCH_CLAIM_EXPIRY_S": "8"}
+    exps = [write_experiment(cwd / "stop.yaml", "stop", [LONG]) for cwd in (smoke_cwd, other)]
+    first = subprocess.Popen([sys.executable, "-m", "benchmark.cli", "run", str(exps[0]), "--profile", "smoke"],
+                             cwd=smoke_cwd, env=runner_env(server, SCENEBENCH_CLAIMER="node7:4242", **fast),
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    deadline = time.monotonic() + 300
+    while not list((smoke_cwd / "runs" / "stop").glob("*/last.ckpt")):
+        assert first.poll() is None, first.communicate()
+        assert time.monotonic() < deadline, "training never reached its first checkpoint"
+        time.sleep(0.2)
+    time.sleep(2)  # a heartbeat records the training run in the claim
+    os.killpg(first.pid, signal.SIGSTOP)  # the runner and its training process, frozen
+    try:
+        second = subprocess.Popen([sys.executable, "-m", "benchmark.cli", "run", str(exps[1]), "--profile", "smoke"],
+                                  cwd=other, env=runner_env(server, **fast), stdout=subprocess.PIPE,
+                                  stderr=subprocess.PIPE, text=True)
+        deadline = time.monotonic() + 120
+        while not any(c.data.tags.get("claim.state") == "held" and c.info.status == "RUNNING"
+                      and c.data.tags.get("claim.claimer") != "node7:4242" for c in _claims(server)
+                      if c.data.tags.get("claim.experiment") == "stop"):
+            assert second.poll() is None, second.communicate()
+            assert time.monotonic() < deadline, "the stopped runner's claim was never taken over"
+            time.sleep(0.5)
+    finally:
+        os.killpg(first.pid, signal.SIGCONT)
+    out2, err2 = second.communicate(timeout=600)
+    out1, err1 = first.communicate(timeout=120)
+    assert second.returncode == 0, out2[-2000:] + err2[-3000:]
+    assert first.returncode == 0, out1[-2000:] + err1[-3000:]
+    assert "another runner took the run over" in out1, out1[-2000:]
+    runs = _runs(server, "stop")
+    statuses = sorted(r.info.status for r in runs)
+    assert statuses == ["FAILED", "FINISHED"], "the stopped runner's training ended where it stood; the taker's finished"
+    states = sorted(c.data.tags.get("claim.state") for c in _claims(server)
+                    if c.data.tags.get("claim.experiment") == "stop")
+    assert states == ["done", "expired"], states
