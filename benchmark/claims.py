@@ -17,8 +17,9 @@ B created its claim after A's listing, and B's listing sees A's live claim. A cl
 marking the dead claim and the training run it had started FAILED. On the claimer's own host a
 dead process is seen at once (its pid is gone), without waiting for the expiry. A claimer that is the same
 SLURM job again (requeued after preemption) takes over its own claim at once. A claimer that was
-only stopped past the expiry (SIGSTOP, a suspended job or VM) finds its claim expired at its next
-heartbeat and stops its training process (``Held.lost``): the taker resumes the run.
+only stopped past the expiry (SIGSTOP, a suspended job or VM), or cut off from the store that long,
+finds its claim expired at its next heartbeat and stops its training process (``Held.lost``): the
+taker resumes the run.
 
 File locks under ``runs/`` stay as a fast path between runners of one checkout; this is the guard.
 """
@@ -130,7 +131,8 @@ class Held:
         # the holder's outcome, set before the claim is released (benchmark.experiments.run_experiment)
         self.ok, self.error, self.skipped = True, "", False
         # Set when another runner expired this claim: this process was stopped (SIGSTOP, a
-        # suspended SLURM job or VM) for longer than EXPIRY_S and the run was taken over. The
+        # suspended SLURM job or VM), or its beats could not reach the store, for longer than
+        # EXPIRY_S, and the run was taken over. The
         # holder then stops its work (``on_lost``, called once from the heartbeat thread), so that
         # two trainers never write one run folder for longer than a heartbeat.
         self.lost = threading.Event()

@@ -304,7 +304,8 @@ def _train(spec: RunSpec, data_root: Path, devices: str | None, label: str = "",
     ok = proc.wait() == 0
     if held is not None and held.lost.is_set():
         print(f"[{spec.experiment}] {spec.row} seed {spec.seed}: stopped after {time.time() - t0:.0f} s: another "
-              f"runner took the run over (this runner was suspended past the claim's expiry)", flush=True)
+              f"runner took the run over (this runner's claim expired: it was suspended, or could not reach the store)",
+              flush=True)
         return False
     print(f"[{spec.experiment}] {spec.row} seed {spec.seed}: {'done' if ok else 'FAILED'} "
           f"in {time.time() - t0:.0f} s" + (_accuracy(spec) if ok else ""), flush=True)
