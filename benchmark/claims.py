@@ -132,9 +132,9 @@ class Held:
         self.ok, self.error, self.skipped = True, "", False
         # Set when another runner expired this claim: this process was stopped (SIGSTOP, a
         # suspended SLURM job or VM), or its beats could not reach the store, for longer than
-        # EXPIRY_S, and the run was taken over. The
-        # holder then stops its work (``on_lost``, called once from the heartbeat thread), so that
-        # two trainers never write one run folder for longer than a heartbeat.
+        # EXPIRY_S, and the run was taken over. The holder then stops its work (``on_lost``,
+        # called once from the heartbeat thread), so that two trainers never write one run folder
+        # for longer than a heartbeat.
         self.lost = threading.Event()
         self.on_lost: Callable[[], None] | None = None
         self._stop = threading.Event()
