@@ -29,6 +29,7 @@ from benchmark.report.frames import finished_runs_by_spec, identity, is_missing,
 
 BOOTSTRAP = 2000
 LEVEL = 0.95
+BASELINES = ("colour_hist", "class_hist_pred", "class_hist_oracle")  # Table 1's geometry-free rows
 
 
 @dataclass
@@ -46,9 +47,10 @@ class Claim:
 
 
 CLAIMS = [
-    Claim("C1", "The multi-task net is the best row of Table 1.",
-          "Table 1: multi-task 90.3 %, next best PointNet++ xyz 87.8 %.",
-          "d = acc(multi-task) - max acc(every other row) > 0", ("table1",)),
+    Claim("C1", "The multi-task net is the best of the paper's networks.",
+          "Results: 90.3 %, 'the best performance among these models' (PointNet, DGCNN, PointNet++, "
+          "ResNet14); next best PointNet++ xyz 87.8 %.",
+          "d = acc(multi-task) - max acc(every other network) > 0", ("table1",)),
     Claim("C2", "Multi-task beats ResNet14 with colour (same encoder and input).",
           "Table 1: 90.3 vs 87.4 %.", "d = acc(multi-task) - acc(ResNet14 colour) > 0", ("table1",)),
     Claim("C3", "PointNet++ and ResNet14 beat PointNet and DGCNN (locality matters).",
@@ -127,7 +129,9 @@ def _table1(claims: dict[str, Claim], runs: dict[str, list]) -> None:
     # the paper's rows only: PointNeXt-S and the user's own rows are not part of its claims
     have = {r: correctness(rs) for r, rs in runs.items() if rs and r in TABLE1}
     table = pd.DataFrame(have)
-    others = [r for r in have if r != "multitask_color"]
+    # C1's rivals are the networks: the paper calls the three histogram rows sanity-check baselines,
+    # and the oracle one an upper bound that reads the ground-truth labels of the scan it classifies
+    others = [r for r in have if r != "multitask_color" and r not in BASELINES]
 
     def check(cid, rows, stat, threshold, above):
         c = claims[cid]

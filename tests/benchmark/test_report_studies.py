@@ -359,3 +359,27 @@ def test_pointnext_is_compared_with_pointnet2_by_the_paired_bootstrap(store, tmp
     write_findings(pd.DataFrame(columns=["claim", "statement", "paper", "test", "ours", "d", "ci_low", "ci_high",
                                          "verdict"]), tmp_path, "quick", beyond=df)
     assert "## Beyond the paper" in (tmp_path / "findings.md").read_text()
+
+
+# --- the claims ----------------------------------------------------------------------------------
+def test_c1_ranks_the_multitask_net_among_the_networks_not_the_baselines(store, tmp_path):
+    """The paper's multi-task net is "the best among these models": the networks. The oracle class
+    histogram reads the ground-truth labels of the scan it classifies (an upper bound), so a run of
+    it above the multi-task net leaves C1 to the networks."""
+    from benchmark.report.findings import findings
+
+    ref = DataRef("synthetic", tmp_path / "data")
+    specs = {(s.row, s.seed): s for s in run_specs("table1", "quick", data=ref.identity())}
+    scans = [f"scene{i:04d}_00" for i in range(40)]
+    targets = [1 + i % 13 for i in range(40)]
+    right = {"class_hist_oracle": 40, "multitask_color": 30, "dgcnn_color": 20, "resnet14_color": 10}
+    for row, n in right.items():
+        pred = predictions(scans, targets).assign(prediction=[t if i < n else 21 for i, t in enumerate(targets)])
+        for seed in (0, 1):
+            log_run(store, specs[(row, seed)], {"val_best/acc": n / 40}, predictions=pred, tmp=tmp_path / "a")
+    df = findings("quick", data=ref).set_index("claim")
+    assert df.loc["C1", "d"] == pytest.approx(25.0), "against DGCNN colour (50 %), not the oracle (100 %)"
+    assert df.loc["C1", "verdict"] == "holds" and df.loc["C1", "ci_low"] > 0
+    assert df.loc["C2", "d"] == pytest.approx(50.0) and df.loc["C2", "verdict"] == "holds"
+    assert df.loc["C7", "verdict"] == "not run", "no colour histogram run"
+    assert df.loc["C8", "verdict"] == "not run"
