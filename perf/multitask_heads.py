@@ -133,12 +133,14 @@ def run(net: nn.Module, data: dict, epochs: int = 8, seed: int = 0, log=print) -
     return result
 
 
-def checkpoint_parser(prog: str, doc: str, example: str, epochs: int) -> argparse.ArgumentParser:
-    """The arguments both multi-task diagnostics take: a checkpoint, its data root, epochs, seed."""
+def checkpoint_parser(prog: str, doc: str, example: str, epochs: int | None = None) -> argparse.ArgumentParser:
+    """The arguments the multi-task diagnostics take: a checkpoint, its data root, seed, and epochs
+    for those that train (``epochs``: its default)."""
     p = argparse.ArgumentParser(prog=prog, description=doc.splitlines()[0])
     p.add_argument("checkpoint", help=f"a multi-task checkpoint (e.g. {example})")
     p.add_argument("--data-root", help="data root (default: the checkpoint's own)")
-    p.add_argument("--epochs", type=int, default=epochs)
+    if epochs is not None:
+        p.add_argument("--epochs", type=int, default=epochs)
     p.add_argument("--seed", type=int, default=0)
     return p
 

@@ -58,7 +58,7 @@ def run(module, data: dict, batches: int = 52, seed: int = 0) -> tuple[dict, dic
 
 
 def main(argv: list[str] | None = None) -> None:
-    p = checkpoint_parser("python -m perf.precise_bn", __doc__, "runs/table1/<key>-s0/last.ckpt", 1)
+    p = checkpoint_parser("python -m perf.precise_bn", __doc__, "runs/table1/<key>-s0/last.ckpt")
     p.add_argument("--batches", type=int, default=52, help="training batches to average (52: one epoch at 16)")
     p.add_argument("--batch-size", type=int, default=16, help="stage 3's batch size in the quick profile")
     a = p.parse_args(argv)
