@@ -16,6 +16,7 @@ from datamodules.batch import PADDING_ID, SceneBatch
 from datamodules.scannet import IGNORE, NUM_SCENE_TYPES
 from models.heads import MLPHead
 from models.metrics import SceneTypeMetrics
+from models.ops.precision import autocast, check_precision, effective_precision
 from models.optim import make_optimizer
 
 
@@ -51,6 +52,10 @@ class SceneModule(LightningModule):
 
     def num_parameters(self) -> int:
         return sum(p.numel() for p in self.parameters())
+
+    def effective_precision(self, device_type: str) -> str:
+        """The precision a forward on ``device_type`` runs at (a run's ``precision`` tag)."""
+        return "32"
 
     def reported_parameters(self) -> int:
         """The parameter count Table 1 reports for this model (all of them by default)."""
@@ -136,12 +141,16 @@ class SceneClassifier(SceneModule):
         scheduler: ``cosine`` (annealed over the run, the paper for PointNet and DGCNN) or ``none``.
         label_smoothing: cross-entropy label smoothing (0 in the paper).
         compile: ``torch.compile`` the backbone (models/compile.py: slower on CPU, so off by default).
+        precision: ``32`` or ``bf16-mixed``, the forward under bfloat16 autocast where the device
+            multiplies bfloat16 natively (models/ops/precision.py); a model setting rather than the
+            Trainer's so that evaluation and ``classify`` run a checkpoint as it was trained.
     """
 
     def __init__(self, backbone: nn.Module, head: dict | None = None, lr: float = 1e-3,
                  weight_decay: float = 0.0, scheduler: str = "cosine", label_smoothing: float = 0.0,
-                 optimizer: str = "adam", compile: bool = False):
+                 optimizer: str = "adam", compile: bool = False, precision: str = "32"):
         super().__init__()
+        check_precision(precision)
         self.save_hyperparameters(ignore=["backbone"])
         if compile:
             from models.compile import compile_in_place
@@ -151,7 +160,12 @@ class SceneClassifier(SceneModule):
         self.head = MLPHead(backbone.out_dim, num_classes=NUM_SCENE_TYPES, **(head or {}))
 
     def forward(self, batch: SceneBatch) -> Tensor:
-        return self.head(self.backbone(batch))
+        with autocast(self.hparams.get("precision", "32"), batch.xyz.device.type):
+            logits = self.head(self.backbone(batch))
+        return logits.float()
+
+    def effective_precision(self, device_type: str) -> str:
+        return effective_precision(self.hparams.get("precision", "32"), device_type)
 
     def training_step(self, batch: SceneBatch, batch_idx: int) -> Tensor:
         loss = self._loss(self(batch), batch)

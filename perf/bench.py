@@ -69,7 +69,7 @@ from perf.points import brute_ball, brute_knn, kdtree_ball, kdtree_knn
 
 COLUMNS = ["benchmark", "ours", "alternative", "ours_value", "alternative_value", "unit", "speedup",
            "target", "met", "note"]
-SECTIONS = ("fps", "neighbours", "conv", "models", "compile", "paper-inputs", "table1")
+SECTIONS = ("fps", "neighbours", "conv", "models", "compile", "precision", "paper-inputs", "table1")
 TABLE1_WALL = Path("results/bench/table1_quick_wall.txt")
 TABLE1_TARGET_MIN = 60  # minutes: make table1 PROFILE=quick on a fresh clone, install and data included
 PROFILE = "quick"
@@ -91,6 +91,9 @@ PAPER_VOXEL_MODELS = ("ResNet14", "multi-task")
 # The multi-task U-Net is left out of the compile rows: its sparse convolutions change shape with
 # every batch as ResNet14's do (whose first compiled call takes minutes), at 4x its step.
 COMPILE_MODELS = ("PointNet", "DGCNN", "PointNet++", "PointNeXt-S", "ResNet14")
+# ``precision`` is a SceneClassifier setting; the multi-task net's step did not gain from bfloat16
+# (its many thin sparse matmuls and bfloat16 index_add_; results/README.md).
+PRECISION_MODELS = COMPILE_MODELS
 MIN_MFU = {"PointNet": 0.20, "DGCNN": 0.20, "PointNet++": 0.20, "PointNeXt-S": 0.20, "ResNet14": 0.10,
            "multi-task": 0.10}
 LATENCY_TARGET_MS = {("PointNet++", 1024): 30.0}
@@ -513,9 +516,12 @@ def model_worker(name: str, data_root: Path, s: Sizes, threads: int, profile: st
             "num_points": cfg["data"].get("num_points"), "kernel_map_s": kmap_s}
 
 
-def compile_worker(name: str, data_root: Path, s: Sizes, threads: int) -> dict:
-    """Eager vs ``torch.compile`` training steps of one model (quick profile), same weights and batches."""
+def variant_worker(name: str, data_root: Path, s: Sizes, threads: int, variant: str) -> dict:
+    """Training steps of one model (quick profile) in float32 eager mode and as ``variant``
+    (``compile``: ``torch.compile``; ``bf16-mixed``: the forward under bfloat16 autocast), same
+    weights and batches."""
     from benchmark.checkpoints import instantiate as _instantiate
+    from benchmark.config import merge
     from models.compile import compile_in_place
     from models.optim import make_optimizer
 
@@ -528,8 +534,12 @@ def compile_worker(name: str, data_root: Path, s: Sizes, threads: int) -> dict:
         loader.sampler.set_epoch(epoch)
         batches += list(loader)[: s.train_steps + 1 - len(batches)]
         epoch += 1
+
+    def build(precision: str):
+        return _instantiate(merge(cfg["model"], {"init_args": {"precision": precision}})).train()
+
     torch.manual_seed(0)
-    eager = _instantiate(cfg["model"]).train()
+    eager = build("32")
     state = {k: v.clone() for k, v in eager.state_dict().items()}
 
     def steps(model) -> tuple[float, float, float]:
@@ -547,49 +557,73 @@ def compile_worker(name: str, data_root: Path, s: Sizes, threads: int) -> dict:
         return times[0], float(np.median(times[1:])), first_loss
 
     _, eager_s, eager_loss = steps(eager)
-    compiled = _instantiate(cfg["model"]).train()
-    compiled.load_state_dict(state)
-    compile_in_place(compiled.backbone)
-    first_s, compiled_s, compiled_loss = steps(compiled)
-    return {"model": name, "eager_s": eager_s, "compiled_s": compiled_s, "first_call_s": first_s,
-            "loss_diff": abs(compiled_loss - eager_loss), "steps": len(batches) - 1, "batch": batches[0].batch_size}
+    other = build("bf16-mixed" if variant == "bf16-mixed" else "32")
+    other.load_state_dict(state)
+    if variant == "compile":
+        compile_in_place(other.backbone)
+    first_s, other_s, other_loss = steps(other)
+    return {"model": name, "eager_s": eager_s, "variant_s": other_s, "first_call_s": first_s,
+            "loss_diff": abs(other_loss - eager_loss), "steps": len(batches) - 1, "batch": batches[0].batch_size}
 
 
-def bench_compile(s: Sizes, threads: int, log: Callable[[str], None], names: list[str]) -> tuple[list[Row], bool]:
+def _variant_rows(s: Sizes, log: Callable[[str], None], names: list[str], variant: str,
+                  row: Callable[[str, dict], Row]) -> tuple[list[Row], bool]:
+    title = {"compile": "torch.compile vs eager", "bf16-mixed": "bf16-mixed vs float32"}[variant]
     rows: list[Row] = []
     ok = True
-    with tempfile.TemporaryDirectory(prefix="bench_compile_") as tmp:
+    with tempfile.TemporaryDirectory(prefix=f"bench_{variant}_") as tmp:
         data_root = make_dataset(Path(tmp), s)
-        for name in [n for n in names if n in COMPILE_MODELS]:
+        for name in names:
             try:
-                r = run_model(name, data_root, s is QUICK, threads, timeout=1200, compiled=True)
+                r = run_model(name, data_root, s is QUICK, 1, timeout=1200, variant=variant)
             except (RuntimeError, subprocess.TimeoutExpired) as e:
                 ok = False
-                log(f"{name} compiled: FAILED {e}")
-                rows.append(Row(f"training step {name}, torch.compile vs eager", "torch.compile", None, "s",
-                                note=f"not measured: {e}"))
+                log(f"{name} {variant}: FAILED {e}")
+                rows.append(Row(f"training step {name}, {title}", variant, None, "s", note=f"not measured: {e}"))
                 continue
-            log(f"{name}: eager {r['eager_s']:.3f} s, compiled {r['compiled_s']:.3f} s a step, "
-                f"first compiled call {r['first_call_s']:.0f} s")
-            gain = r["eager_s"] - r["compiled_s"]
-            pays = (f"pays for its compilation after {r['first_call_s'] / gain:.0f} steps" if gain > 0
-                    else "never pays for its compilation")
-            rows.append(compare(f"training step {name}, torch.compile vs eager (batch {r['batch']})",
-                                "torch.compile (inductor)", r["compiled_s"], "eager", r["eager_s"], "s",
-                                note=f"median of {r['steps']} steps, {threads} thread(s); first compiled call "
-                                     f"{r['first_call_s']:.0f} s, {pays}; first-step loss differs by "
-                                     f"{r['loss_diff']:.1e}"))
+            log(f"{name}: float32 eager {r['eager_s']:.3f} s, {variant} {r['variant_s']:.3f} s a step")
+            rows.append(row(name, r))
     return rows, ok
 
 
+def bench_compile(s: Sizes, threads: int, log: Callable[[str], None], names: list[str]) -> tuple[list[Row], bool]:
+    def row(name: str, r: dict) -> Row:
+        gain = r["eager_s"] - r["variant_s"]
+        pays = (f"pays for its compilation after {r['first_call_s'] / gain:.0f} steps" if gain > 0
+                else "never pays for its compilation")
+        return compare(f"training step {name}, torch.compile vs eager (batch {r['batch']})",
+                       "torch.compile (inductor)", r["variant_s"], "eager", r["eager_s"], "s",
+                       note=f"median of {r['steps']} steps, {threads} thread(s); first compiled call "
+                            f"{r['first_call_s']:.0f} s, {pays}; first-step loss differs by {r['loss_diff']:.1e}")
+
+    return _variant_rows(s, log, [n for n in names if n in COMPILE_MODELS], "compile", row)
+
+
+def bench_precision(s: Sizes, threads: int, log: Callable[[str], None], names: list[str]) -> tuple[list[Row], bool]:
+    """bf16-mixed vs float32 training steps: where it wins, the quick profile sets it (profile/quick/)."""
+    from models.ops.precision import native_bf16
+
+    if not native_bf16("cpu"):
+        return [Row("training step, bf16-mixed vs float32", "bf16-mixed", None, "s",
+                    note="not measured: this CPU has no native bfloat16 (AVX512-BF16 or AMX)")], True
+
+    def row(name: str, r: dict) -> Row:
+        return compare(f"training step {name}, bf16-mixed vs float32 (batch {r['batch']})", "bf16-mixed",
+                       r["variant_s"], "float32", r["eager_s"], "s",
+                       note=f"median of {r['steps']} steps, {threads} thread(s); first-step loss differs by "
+                            f"{r['loss_diff']:.1e}")
+
+    return _variant_rows(s, log, [n for n in names if n in PRECISION_MODELS], "bf16-mixed", row)
+
+
 def run_model(name: str, data_root: Path, quick: bool, threads: int, timeout: float = 900,
-              profile: str = PROFILE, compiled: bool = False) -> dict:
-    """:func:`model_worker` (``compiled``: :func:`compile_worker`) in a fresh interpreter, so that
+              profile: str = PROFILE, variant: str | None = None) -> dict:
+    """:func:`model_worker` (``variant``: :func:`variant_worker`) in a fresh interpreter, so that
     its RSS high-water mark is this model's alone."""
     with tempfile.NamedTemporaryFile(suffix=".json") as f:
         cmd = [sys.executable, "-m", "perf.bench", "--worker", name, "--data-root", str(data_root),
                "--threads", str(threads), "--worker-out", f.name, "--worker-profile", profile] + \
-              (["--quick"] if quick else []) + (["--worker-compile"] if compiled else [])
+              (["--quick"] if quick else []) + (["--worker-variant", variant] if variant else [])
         env = dict(os.environ, OMP_NUM_THREADS=str(threads))
         t = time.perf_counter()
         proc = subprocess.run(cmd, check=False, capture_output=True, text=True, timeout=timeout, env=env)
@@ -817,13 +851,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--data-root", type=Path, help=argparse.SUPPRESS)
     p.add_argument("--worker-out", type=Path, help=argparse.SUPPRESS)
     p.add_argument("--worker-profile", default=PROFILE, help=argparse.SUPPRESS)
-    p.add_argument("--worker-compile", action="store_true", help=argparse.SUPPRESS)
+    p.add_argument("--worker-variant", choices=("compile", "bf16-mixed"), help=argparse.SUPPRESS)
     a = p.parse_args(argv)
     s = QUICK if a.quick else FULL
     # --quick runs two model processes side by side: one thread each keeps the cores unshared
     a.threads = a.threads or (1 if a.quick else min(2, os.cpu_count() or 1))
     if a.worker:
-        out = (compile_worker(a.worker, a.data_root, s, a.threads) if a.worker_compile
+        out = (variant_worker(a.worker, a.data_root, s, a.threads, a.worker_variant) if a.worker_variant
                else model_worker(a.worker, a.data_root, s, a.threads, a.worker_profile))
         a.worker_out.write_text(json.dumps(out))
         return 0
@@ -867,6 +901,12 @@ def main(argv: list[str] | None = None) -> int:
         rows += compile_rows
         ok = ok and compile_ok
         log(f"compile done in {time.perf_counter() - t:.0f} s")
+    if "precision" in a.sections:
+        t = time.perf_counter()
+        precision_rows, precision_ok = bench_precision(s, 1, log, a.models)
+        rows += precision_rows
+        ok = ok and precision_ok
+        log(f"precision done in {time.perf_counter() - t:.0f} s")
     if "paper-inputs" in a.sections:
         t = time.perf_counter()
         paper_rows, paper_ok = bench_paper_inputs(s, a.quick, a.threads, log)

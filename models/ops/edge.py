@@ -84,6 +84,8 @@ def edge_norm_act_max(p: Tensor, q: Tensor, idx: Tensor, norm: nn.BatchNorm1d, a
     ``norm`` is used and updated exactly as ``norm(edges)`` would be (training: batch
     statistics over all B*N*k edges, running averages updated; eval: running statistics).
     """
+    if torch.is_autocast_enabled(p.device.type):  # statistics in float32, as autocast runs batch_norm
+        p, q = p.float(), q.float()
     b, n, c = p.shape
     k = idx.shape[-1]
     gamma = norm.weight if norm.affine else torch.ones(c, dtype=p.dtype, device=p.device)

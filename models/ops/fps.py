@@ -12,6 +12,8 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
+from models.ops.precision import full_precision
+
 try:
     import torch_quickfps as _quickfps
 except ImportError:  # optional: the pure-torch loop is the fallback everywhere
@@ -38,6 +40,7 @@ def farthest_point_sample_torch(xyz: Tensor, k: int, start_idx: int = 0) -> Tens
     return out
 
 
+@full_precision
 def farthest_point_sample(xyz: Tensor, k: int, start_idx: int = 0, backend: str = "auto") -> Tensor:
     """Farthest point sampling of ``k`` points per cloud.
 

@@ -14,6 +14,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from models.ops.precision import full_precision
+
 MAX_BLOCK_BYTES = 256 * 2**20
 
 try:
@@ -25,6 +27,7 @@ except ImportError:  # optional: brute force is the fallback
 KDTREE_MAX_DIM = 8
 
 
+@full_precision
 def pairwise_sqdist(a: Tensor, b: Tensor, exact: bool = False) -> Tensor:
     """Squared Euclidean distances (B, M, C) x (B, N, C) -> (B, M, N).
 
@@ -75,6 +78,7 @@ def _knn_kdtree(query: Tensor, ref: Tensor, k: int) -> tuple[Tensor, Tensor]:
             torch.from_numpy(idx).to(query.device))
 
 
+@full_precision
 def knn(x: Tensor, k: int, query: Tensor | None = None, backend: str = "auto", exact: bool = False,
         max_bytes: int = MAX_BLOCK_BYTES) -> tuple[Tensor, Tensor]:
     """The k nearest points of ``x`` (B, N, C) to each query (B, M, C; default: ``x`` itself).
@@ -116,6 +120,7 @@ def knn(x: Tensor, k: int, query: Tensor | None = None, backend: str = "auto", e
     return dist, idx
 
 
+@full_precision
 def multi_scale_ball_query(centres: Tensor, xyz: Tensor, radii: Sequence[float], nsamples: Sequence[int],
                            max_bytes: int = MAX_BLOCK_BYTES) -> list[Tensor]:
     """:func:`ball_query` for several (radius, nsample) pairs sharing one distance computation."""
@@ -145,6 +150,7 @@ def multi_scale_ball_query(centres: Tensor, xyz: Tensor, radii: Sequence[float],
     return outs
 
 
+@full_precision
 def ball_query(centres: Tensor, xyz: Tensor, radius: float, nsample: int,
                max_bytes: int = MAX_BLOCK_BYTES) -> Tensor:
     """PointNet++ grouping: for each centre (B, M, 3), the first ``nsample`` points of ``xyz``

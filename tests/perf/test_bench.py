@@ -63,7 +63,7 @@ def test_peak_extra_mib_sees_a_fresh_allocation():
 def test_quick_bench_writes_complete_finite_results(tmp_path):
     out = tmp_path / "bench"
     env = dict(os.environ, OMP_NUM_THREADS="1")
-    sections = [x for x in SECTIONS if x != "compile"]  # compiling every model takes minutes: below
+    sections = [x for x in SECTIONS if x not in ("compile", "precision")]  # minutes per model: below
     proc = subprocess.run([sys.executable, "-m", "perf.bench", "--quick", "--out", str(out),
                            "--table1-wall", str(tmp_path / "absent.txt"), "--sections", *sections],
                           check=False, capture_output=True, text=True, timeout=600, env=env,
@@ -123,3 +123,26 @@ def test_compile_rows_compare_compiled_and_eager_steps_of_the_same_model(tmp_pat
     assert float(r["ours_value"]) > 0 and float(r["alternative_value"]) > 0
     loss_diff = float(r["note"].rsplit("differs by ", 1)[1])
     assert loss_diff < 1e-3, "same weights, same batch: the compiled loss equals the eager one"
+
+
+@pytest.mark.slow
+def test_precision_rows_compare_bf16_mixed_and_float32_steps_of_the_same_model(tmp_path):
+    from models.ops.precision import native_bf16
+
+    out = tmp_path / "bench"
+    proc = subprocess.run([sys.executable, "-m", "perf.bench", "--quick", "--out", str(out), "--sections",
+                           "precision", "--models", "PointNet"], check=False, capture_output=True, text=True,
+                          timeout=600, env=dict(os.environ, OMP_NUM_THREADS="1"),
+                          cwd=Path(__file__).resolve().parents[2])
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-3000:]
+    with open(out / "bench.csv", newline="") as f:
+        rows = [r for r in csv.DictReader(f) if "bf16-mixed" in r["benchmark"]]
+    if not native_bf16("cpu"):
+        assert len(rows) == 1 and "not measured: this CPU has no native bfloat16" in rows[0]["note"]
+        return
+    assert [r["benchmark"].split(" (")[0] for r in rows] == ["training step PointNet, bf16-mixed vs float32"]
+    r = rows[0]
+    assert r["ours"] == "bf16-mixed" and r["alternative"] == "float32"
+    assert float(r["ours_value"]) > 0 and float(r["alternative_value"]) > 0
+    loss_diff = float(r["note"].rsplit("differs by ", 1)[1])
+    assert 0 < loss_diff < 0.05, "same weights, same batch: the losses differ by bfloat16 rounding only"

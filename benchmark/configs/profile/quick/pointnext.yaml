@@ -3,5 +3,10 @@
 # 37.5 / 41.8 % (colour) against 37.0 / 34.8 and 41.3 / 38.6 at 10, the same within the seeds'
 # spread, so 10 stayed. At 1200 scans (quick since session 13): 5 epochs, 10's steps at 600 (38.3 /
 # 44.0 % xyz / colour, seed 0, against 35.9 / 39.9 at 600).
+# bfloat16 autocast (models/ops/precision.py): the training step is faster where the CPU multiplies
+# bfloat16 natively (`make bench`, section precision; results/README.md).
+model:
+  init_args:
+    precision: bf16-mixed
 trainer:
   max_epochs: 5
