@@ -43,10 +43,15 @@ def native_bf16(device_type: str) -> bool:
 def effective_precision(precision: str, device_type: str) -> str:
     """What a forward on ``device_type`` runs at: ``precision``, or 32 where bf16 is emulated."""
     if check_precision(precision) == "bf16-mixed" and not native_bf16(device_type):
-        warnings.warn(f"precision bf16-mixed: this {device_type} has no native bfloat16, running in float32",
-                      stacklevel=2)
+        _say_float32(device_type)
         return "32"
     return precision
+
+
+@functools.cache
+def _say_float32(device_type: str) -> None:  # once a process, not once a forward
+    warnings.warn(f"precision bf16-mixed: this {device_type} has no native bfloat16, running in float32",
+                  stacklevel=3)
 
 
 def autocast(precision: str, device_type: str):

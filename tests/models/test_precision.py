@@ -71,6 +71,7 @@ def test_neighbour_searches_under_autocast_are_the_float32_ones():
 
 def test_without_native_bf16_the_forward_runs_in_float32_and_says_so(monkeypatch):
     monkeypatch.setattr(precision, "native_bf16", lambda device_type: False)
+    precision._say_float32.cache_clear()
     full, mixed = _pair(lambda: PointNet2(3, **CHEAP))
     full.eval(), mixed.eval()
     batch = random_batch(2, 512, 3)
