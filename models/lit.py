@@ -162,7 +162,7 @@ class SceneClassifier(SceneModule):
     def forward(self, batch: SceneBatch) -> Tensor:
         with autocast(self.hparams.get("precision", "32"), batch.xyz.device.type):
             logits = self.head(self.backbone(batch))
-        return logits.float()
+        return logits.float() if logits.dtype == torch.bfloat16 else logits
 
     def effective_precision(self, device_type: str) -> str:
         return effective_precision(self.hparams.get("precision", "32"), device_type)
