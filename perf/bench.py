@@ -895,24 +895,16 @@ def main(argv: list[str] | None = None) -> int:
         jobs = a.jobs or (2 if a.quick else 1)
         model_rows, ok = bench_models(s, a.quick, a.threads, log, a.models, jobs)
         rows += model_rows
-    if "compile" in a.sections:
-        t = time.perf_counter()
-        compile_rows, compile_ok = bench_compile(s, 1, log, a.models)
-        rows += compile_rows
-        ok = ok and compile_ok
-        log(f"compile done in {time.perf_counter() - t:.0f} s")
-    if "precision" in a.sections:
-        t = time.perf_counter()
-        precision_rows, precision_ok = bench_precision(s, 1, log, a.models)
-        rows += precision_rows
-        ok = ok and precision_ok
-        log(f"precision done in {time.perf_counter() - t:.0f} s")
-    if "paper-inputs" in a.sections:
-        t = time.perf_counter()
-        paper_rows, paper_ok = bench_paper_inputs(s, a.quick, a.threads, log)
-        rows += paper_rows
-        ok = ok and paper_ok
-        log(f"paper-inputs done in {time.perf_counter() - t:.0f} s")
+    checked = [("compile", lambda: bench_compile(s, 1, log, a.models)),  # sections that can fail
+               ("precision", lambda: bench_precision(s, 1, log, a.models)),
+               ("paper-inputs", lambda: bench_paper_inputs(s, a.quick, a.threads, log))]
+    for name, fn in checked:
+        if name in a.sections:
+            t = time.perf_counter()
+            section_rows, section_ok = fn()
+            rows += section_rows
+            ok = ok and section_ok
+            log(f"{name} done in {time.perf_counter() - t:.0f} s")
     if "table1" in a.sections:
         rows.append(table1_row(a.table1_wall))
     load_after = os.getloadavg()
