@@ -150,7 +150,6 @@ def multi_scale_ball_query(centres: Tensor, xyz: Tensor, radii: Sequence[float],
     return outs
 
 
-@full_precision
 def ball_query(centres: Tensor, xyz: Tensor, radius: float, nsample: int,
                max_bytes: int = MAX_BLOCK_BYTES) -> Tensor:
     """PointNet++ grouping: for each centre (B, M, 3), the first ``nsample`` points of ``xyz``
