@@ -6,7 +6,7 @@ bfloat16, reductions and BatchNorm in float32, weights and optimiser state in fl
 it pays only where the CPU multiplies bfloat16 natively (AVX512-BF16 or AMX); elsewhere oneDNN
 emulates it, slower than float32, so the forward runs in float32 there and says so once.
 
-Geometry stays in float32: a bfloat16 coordinate of a 5 m room has a resolution of about 2 cm,
+Geometry stays in float32: a bfloat16 coordinate of a 5 m room has a resolution of 2-3 cm,
 the size of the radii and neighbourhoods the point networks test, so neighbour searches and
 farthest-point sampling run with autocast off (:func:`full_precision`).
 """
