@@ -566,7 +566,7 @@ def variant_worker(name: str, data_root: Path, s: Sizes, threads: int, variant: 
             "loss_diff": abs(other_loss - eager_loss), "steps": len(batches) - 1, "batch": batches[0].batch_size}
 
 
-def _variant_rows(s: Sizes, log: Callable[[str], None], names: list[str], variant: str,
+def _variant_rows(s: Sizes, threads: int, log: Callable[[str], None], names: list[str], variant: str,
                   row: Callable[[str, dict], Row]) -> tuple[list[Row], bool]:
     title = {"compile": "torch.compile vs eager", "bf16-mixed": "bf16-mixed vs float32"}[variant]
     rows: list[Row] = []
@@ -575,7 +575,7 @@ def _variant_rows(s: Sizes, log: Callable[[str], None], names: list[str], varian
         data_root = make_dataset(Path(tmp), s)
         for name in names:
             try:
-                r = run_model(name, data_root, s is QUICK, 1, timeout=1200, variant=variant)
+                r = run_model(name, data_root, s is QUICK, threads, timeout=1200, variant=variant)
             except (RuntimeError, subprocess.TimeoutExpired) as e:
                 ok = False
                 log(f"{name} {variant}: FAILED {e}")
@@ -596,7 +596,7 @@ def bench_compile(s: Sizes, threads: int, log: Callable[[str], None], names: lis
                        note=f"median of {r['steps']} steps, {threads} thread(s); first compiled call "
                             f"{r['first_call_s']:.0f} s, {pays}; first-step loss differs by {r['loss_diff']:.1e}")
 
-    return _variant_rows(s, log, [n for n in names if n in COMPILE_MODELS], "compile", row)
+    return _variant_rows(s, threads, log, [n for n in names if n in COMPILE_MODELS], "compile", row)
 
 
 def bench_precision(s: Sizes, threads: int, log: Callable[[str], None], names: list[str]) -> tuple[list[Row], bool]:
@@ -613,7 +613,7 @@ def bench_precision(s: Sizes, threads: int, log: Callable[[str], None], names: l
                        note=f"median of {r['steps']} steps, {threads} thread(s); first-step loss differs by "
                             f"{r['loss_diff']:.1e}")
 
-    return _variant_rows(s, log, [n for n in names if n in PRECISION_MODELS], "bf16-mixed", row)
+    return _variant_rows(s, threads, log, [n for n in names if n in PRECISION_MODELS], "bf16-mixed", row)
 
 
 def run_model(name: str, data_root: Path, quick: bool, threads: int, timeout: float = 900,
