@@ -9,8 +9,8 @@
 # (colour) at epochs 8 / 10 / 12, seed 0: flat from epoch 10, yet 9f7f837's Table 1 has it at a
 # late gain of 5.4 / 3.8 pp (xyz / colour, two seeds): not converged by the 1 pp rule.
 # bfloat16 autocast (models/ops/precision.py; float32 where the CPU lacks native bfloat16): the
-# training step 2.1x faster on the AMD EPYC machine (`make bench`, section precision); xyz 60.9 /
-# 57.6 % over two seeds against float32's 59.0 / 56.8 (results/README.md).
+# training step 2.28x faster on the AMD EPYC machine (`make bench`, section precision); xyz 60.9 /
+# 59.2 % over two seeds in Table 1 against float32's 59.0 / 56.8 (results/README.md).
 trainer:
   max_epochs: 12
 model:
