@@ -10,9 +10,11 @@
 # late gain of 5.4 / 3.8 pp (xyz / colour, two seeds): not converged by the 1 pp rule.
 # bfloat16 autocast (models/ops/precision.py; float32 where the CPU lacks native bfloat16): the
 # training step 2.28x faster on the AMD EPYC machine (`make bench`, section precision); xyz 60.9 /
-# 59.2 % over two seeds in Table 1 against float32's 59.0 / 56.8 (results/README.md).
+# 59.2 % over two seeds in Table 1 against float32's 59.0 / 56.8 (results/README.md), a late gain
+# of 5.2 / 4.0 pp (xyz / colour). bfloat16 pays for 20 epochs in about 12 float32 epochs' time:
+# a session-19 pilot at 20 (two seeds, xyz) reached 67.6 / 65.1 %, 507 s a run on one core.
 trainer:
-  max_epochs: 12
+  max_epochs: 20
 model:
   init_args:
     scheduler: cosine

@@ -4,9 +4,11 @@
 # spread, so 10 stayed. At 1200 scans (quick since session 13): 5 epochs, 10's steps at 600 (38.3 /
 # 44.0 % xyz / colour, seed 0, against 35.9 / 39.9 at 600).
 # bfloat16 autocast (models/ops/precision.py): the training step is faster where the CPU multiplies
-# bfloat16 natively (`make bench`, section precision; results/README.md).
+# bfloat16 natively (`make bench`, section precision; results/README.md). It pays for 10 epochs
+# again: at 5 Table 1 had 41.0 / 38.9 % (xyz, two seeds) at a late gain of 5.9 pp; a session-19
+# pilot at 10 reached 42.1 / 47.7 %.
 model:
   init_args:
     precision: bf16-mixed
 trainer:
-  max_epochs: 5
+  max_epochs: 10
