@@ -34,6 +34,7 @@ from __future__ import annotations
 import json
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -41,6 +42,7 @@ import numpy as np
 import torch
 import yaml
 
+from benchmark.errors import RunTakenOver
 from datamodules.scannet import IGNORE, NUM_SCENE_TYPES, NUM_SEMANTIC_CLASSES
 
 COLOUR_BINS_PER_CHANNEL = 10
@@ -467,12 +469,14 @@ def _source(spec) -> tuple[Path, dict, dict, bool]:
     return ckpt, kw, tags, trusted
 
 
-def run_baseline(spec, data_root: Path) -> str:
+def run_baseline(spec, data_root: Path, lost: Callable[[], bool] | None = None) -> str:
     """Compute the baseline of ``spec`` (a benchmark.experiments.RunSpec) and record it in MLflow.
 
     The run carries the deep rows' tags (run_key among them: ``scenebench run`` finds it by
     that), metrics and ``predictions.csv``; it ends FINISHED, or FAILED when anything raises
-    (the error is re-raised). Returns the MLflow run id.
+    (the error is re-raised). ``lost()`` true once the result is computed (the runner's claim on
+    the run expired meanwhile): the run ends FAILED with RunTakenOver, and the taker's result
+    stands alone. Returns the MLflow run id.
     """
     from benchmark.provenance import config_hash, run_tags
     from benchmark.tracking import recorded_run
@@ -495,6 +499,8 @@ def run_baseline(spec, data_root: Path) -> str:
         t0 = time.time()
         result = evaluate_baseline(spec.baseline, data, spec.seed, params, checkpoint=checkpoint,
                                    predict_kwargs=predict_kwargs, trusted=trusted)
+        if lost is not None and lost():
+            raise RunTakenOver(f"{spec.row} seed {spec.seed}: another runner took the run over")
         log_result(client, run_id, result)
         m = result.main.metrics
         extra = "".join(f", {k} acc {v.metrics['acc']:.3f}" for k, v in result.others.items())

@@ -18,8 +18,8 @@ marking the dead claim and the training run it had started FAILED. On the claime
 dead process is seen at once (its pid is gone), without waiting for the expiry. A claimer that is the same
 SLURM job again (requeued after preemption) takes over its own claim at once. A claimer that was
 only stopped past the expiry (SIGSTOP, a suspended job or VM), or cut off from the store that long,
-finds its claim expired at its next heartbeat and stops its training process (``Held.lost``): the
-taker resumes the run.
+finds its claim expired at its next heartbeat and stops its training process (``Held.lost``), or
+records no result of an evaluation or a baseline: the taker resumes the run.
 
 File locks under ``runs/`` stay as a fast path between runners of one checkout; this is the guard.
 """

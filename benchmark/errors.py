@@ -4,3 +4,8 @@
 
 class UsageError(ValueError):
     """A fault in what the user asked for; printed as one line."""
+
+
+class RunTakenOver(RuntimeError):
+    """This runner's claim on a run expired while it worked and another runner took the run over
+    (benchmark/claims.py): its result is not recorded, the taker's is."""

@@ -28,7 +28,7 @@ import yaml
 
 from benchmark import tracking
 from benchmark.config import config_layers, configs_dir, dry_run, dry_run_layers, packaged, resolve
-from benchmark.errors import UsageError
+from benchmark.errors import RunTakenOver, UsageError
 from benchmark.fit_process import FitProcess, forkable
 
 
@@ -303,9 +303,7 @@ def _train(spec: RunSpec, data_root: Path, devices: str | None, label: str = "",
         last = line.strip() or last
     ok = proc.wait() == 0
     if held is not None and held.lost.is_set():
-        print(f"[{spec.experiment}] {spec.row} seed {spec.seed}: stopped after {time.time() - t0:.0f} s: another "
-              f"runner took the run over (this runner's claim expired: it was suspended, or could not reach the store)",
-              flush=True)
+        _taken_over(spec, t0)
         return False
     print(f"[{spec.experiment}] {spec.row} seed {spec.seed}: {'done' if ok else 'FAILED'} "
           f"in {time.time() - t0:.0f} s" + (_accuracy(spec) if ok else ""), flush=True)
@@ -317,13 +315,20 @@ def _train(spec: RunSpec, data_root: Path, devices: str | None, label: str = "",
 _LAST_ERROR: dict[str, str] = {}  # run key -> the last stderr line of its failed fit
 
 
+def _taken_over(spec: RunSpec, t0: float) -> None:
+    print(f"[{spec.experiment}] {spec.row} seed {spec.seed}: stopped after {time.time() - t0:.0f} s: another "
+          f"runner took the run over (this runner's claim expired: it was suspended, or could not reach the store)",
+          flush=True)
+
+
 def _kill(pid: int) -> None:
     with contextlib.suppress(ProcessLookupError):  # it has just ended by itself
         os.kill(pid, signal.SIGKILL)
 
 
-def _evaluate(spec: RunSpec, data_root: Path, label: str = "") -> bool:
-    """Evaluation-only run: the finished source run's best checkpoint on edited evaluation scenes."""
+def _evaluate(spec: RunSpec, data_root: Path, label: str = "", held=None) -> bool:
+    """Evaluation-only run: the finished source run's best checkpoint on edited evaluation scenes.
+    Nothing is recorded when ``held`` (its claim) was lost meanwhile: the taker records it."""
     from benchmark.baselines import data_settings
     from benchmark.evaluate import evaluate_checkpoint, log_evaluation_run
 
@@ -335,9 +340,13 @@ def _evaluate(spec: RunSpec, data_root: Path, label: str = "") -> bool:
     data.pop("synth", None)
     variant = {spec.params["key"].split(".", 1)[1]: spec.params["value"]}
     print(f"{_head(spec, label)} evaluating {spec.params['source_row']} with {variant} seed {spec.seed}", flush=True)
+    t0 = time.time()
     try:
         test = bool(load_experiment(spec.experiment).get("submission", False))
         [(metrics, rows, test_rows)] = evaluate_checkpoint(ckpt, data, [variant], test=test)
+        if held is not None and held.lost.is_set():
+            _taken_over(spec, t0)
+            return False
         log_evaluation_run(spec, variant, metrics, rows, src, data_root, test_rows)
     except Exception as e:  # noqa: BLE001 - one failed run must not stop the others
         print(f"[{spec.experiment}] {spec.row} seed {spec.seed}: FAILED: {type(e).__name__}: {e}", file=sys.stderr)
@@ -346,12 +355,17 @@ def _evaluate(spec: RunSpec, data_root: Path, label: str = "") -> bool:
     return True
 
 
-def _baseline(spec: RunSpec, data_root: Path, label: str = "") -> bool:
+def _baseline(spec: RunSpec, data_root: Path, label: str = "", held=None) -> bool:
+    """A baseline row's run; recorded FAILED when ``held`` (its claim) was lost meanwhile."""
     from benchmark.baselines import run_baseline
 
     print(f"{_head(spec, label)} baseline {spec.row} seed {spec.seed}", flush=True)
-    try:
-        run_baseline(spec, data_root)  # marks its MLflow run FAILED itself before re-raising
+    t0 = time.time()
+    try:  # run_baseline marks its MLflow run FAILED itself before re-raising
+        run_baseline(spec, data_root, lost=None if held is None else held.lost.is_set)
+    except RunTakenOver:
+        _taken_over(spec, t0)
+        return False
     except Exception as e:  # noqa: BLE001 - one failed row must not stop the others
         print(f"[{spec.experiment}] {spec.row} seed {spec.seed}: FAILED: {type(e).__name__}: {e}", file=sys.stderr)
         _LAST_ERROR[spec.run_key] = f"{type(e).__name__}: {e}"
@@ -403,9 +417,9 @@ def run_experiment(name: str, profile: str, data: str = "synthetic", scannet_roo
                     continue  # another runner trains it: look again on the next pass
                 label, t0 = progress.label(), time.time()
                 if spec.is_evaluation:
-                    ok = _evaluate(spec, data_root, label)
+                    ok = _evaluate(spec, data_root, label, held=mine)
                 elif spec.baseline:
-                    ok = _baseline(spec, data_root, label)
+                    ok = _baseline(spec, data_root, label, held=mine)
                 else:
                     ok = _train(spec, data_root, devices, label, held=mine)
                 progress.finished(time.time() - t0)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import importlib
 import json
 import os
+import sys
 from pathlib import Path
 
 import torch
@@ -234,10 +235,30 @@ def _is_main_process() -> bool:
     return int(os.environ.get("LOCAL_RANK", "0")) == 0 and int(os.environ.get("NODE_RANK", "0")) == 0
 
 
+def die_with_launcher() -> None:
+    """In a rank that a launcher started (``LOCAL_RANK`` > 0: Lightning's DDP launcher re-runs the
+    command line of rank 0, torchrun its agent's), ask the kernel for SIGKILL when that parent
+    dies (Linux). Rank 0 is the runner's training child and is killed when the runner dies or
+    loses the run's claim (benchmark/experiments.py); without this its other ranks would live on,
+    blocked in a collective or training beside the run's taker."""
+    if int(os.environ.get("LOCAL_RANK", "0")) == 0 or not sys.platform.startswith("linux"):
+        return
+    import ctypes
+    import signal
+
+    parent = os.getppid()
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL, 0, 0, 0)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        return
+    if os.getppid() != parent:  # the launcher died before prctl: nobody will send the signal
+        os._exit(1)
+
+
 def run_lightning_cli(args: list[str]) -> SceneCLI:
-    import sys
     import warnings
 
+    die_with_launcher()
     torch.set_float32_matmul_precision("high")
     warnings.filterwarnings("ignore", message=".*Checkpoint directory.*exists and is not empty.*")
     warnings.filterwarnings("ignore", message=".*isinstance.treespec, LeafSpec.*")

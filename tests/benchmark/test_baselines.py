@@ -335,3 +335,23 @@ def test_predicted_baseline_uses_the_finished_multitask_run(dataset, store, chec
     assert run128.info.status == "FINISHED"
     assert run128.data.params["baseline.num_points"] == "128"
     assert run128.data.metrics["val_best/acc"] >= 2 * CHANCE
+
+
+def test_a_baseline_whose_claim_was_lost_meanwhile_ends_failed_and_leaves_the_run_to_the_taker(dataset, store):
+    from benchmark import claims
+    from benchmark.experiments import _baseline
+    from benchmark.tracking import find_runs
+
+    root, _ = dataset
+    spec = _spec("colour_hist", "colour_histogram", experiment="lost_claim")
+    held = claims.try_claim(spec.run_key)
+    held.lost.set()  # as its heartbeat sets it on finding the claim expired and taken over
+    assert not _baseline(spec, root, held=held)
+    held.release(False)
+    [run] = find_runs("lost_claim", run_key=spec.run_key)
+    assert run.info.status == "FAILED" and finished_run(spec) is None
+    taker = claims.try_claim(spec.run_key)
+    assert _baseline(spec, root, held=taker)
+    taker.release(True)
+    assert finished_run(spec) is not None
+    assert sorted(r.info.status for r in find_runs("lost_claim", run_key=spec.run_key)) == ["FAILED", "FINISHED"]

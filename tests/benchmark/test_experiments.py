@@ -154,3 +154,33 @@ def test_a_store_never_mixes_datasets_and_knows_the_same_data_elsewhere(tmp_path
             mine = r[(r["tags.row"] == row) & (r["tags.data_root"] == str(roots[fp_root]))]
             assert len(mine) == 1 and t.loc[row, "seeds"] == 1
             assert t.loc[row, "run_ids"] == mine.iloc[0]["run_id"]
+
+
+def test_an_evaluation_whose_claim_was_lost_meanwhile_records_nothing(pointnet_checkpoint, train_dataset, tmp_path,
+                                                                      monkeypatch):
+    """The taker evaluates the run again and records it: the runner that lost its claim (stopped
+    past the expiry) must not record a second result beside the taker's."""
+    from mlflow.tracking import MlflowClient
+
+    from benchmark import claims, tracking
+    from benchmark.experiments import _evaluate, finished_run, source_spec
+
+    ckpt, _ = pointnet_checkpoint
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'm.db'}")
+    spec = next(s for s in run_specs("crop-curve", "smoke") if s.is_evaluation)
+    source = source_spec(spec)
+    client = MlflowClient(f"sqlite:///{tmp_path / 'm.db'}")
+    run = client.create_run(client.create_experiment(source.experiment), run_name=source.row,
+                            tags={"run_key": source.run_key, "row": source.row, "run_dir": str(ckpt.parent)})
+    client.set_terminated(run.info.run_id, "FINISHED")  # the finished training run it evaluates
+
+    held = claims.try_claim(spec.run_key)
+    held.lost.set()  # as its heartbeat sets it on finding the claim expired and taken over
+    assert not _evaluate(spec, train_dataset, held=held)
+    held.release(False)
+    assert tracking.find_runs(spec.experiment, run_key=spec.run_key) == []
+    taker = claims.try_claim(spec.run_key)
+    assert _evaluate(spec, train_dataset, held=taker)
+    taker.release(True)
+    assert finished_run(spec) is not None and len(tracking.find_runs(spec.experiment, run_key=spec.run_key)) == 1

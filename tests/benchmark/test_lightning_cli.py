@@ -1,5 +1,11 @@
-"""The run folder of a plain ``scenebench fit``: what names it and what does not."""
+"""The run folder of a plain ``scenebench fit``: what names it and what does not; its DDP ranks' lifeline."""
 import copy
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
 
 from benchmark.lightning_cli import fit_config_hash
 
@@ -45,3 +51,39 @@ def test_where_and_how_a_run_executes_does_not_name_it():
     assert fit_config_hash(a) == fit_config_hash(b)
     b["data"]["batch_size"] = 8
     assert fit_config_hash(a) != fit_config_hash(b)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
+def test_a_ddp_rank_dies_with_the_rank_that_launched_it(tmp_path):
+    """Lightning's DDP launcher starts rank 1 by re-running rank 0's command line with LOCAL_RANK=1.
+    The runner kills rank 0 when it loses the run's claim: rank 1 must go with it, not live on
+    (with gloo it died at its next all-reduce, with a traceback; NCCL can block until its timeout)."""
+    pid_file = tmp_path / "rank1.pid"
+    rank1 = ("import os, sys, time; from benchmark.lightning_cli import die_with_launcher; die_with_launcher(); "
+             f"open({str(pid_file)!r}, 'w').write(str(os.getpid())); time.sleep(120)")
+    launcher = ("import os, subprocess, sys, time; "
+                f"subprocess.Popen([sys.executable, '-c', {rank1!r}], env=dict(os.environ, LOCAL_RANK='1')); "
+                "time.sleep(120)")
+    rank0 = subprocess.Popen([sys.executable, "-c", launcher], cwd=Path(__file__).resolve().parents[2])
+    try:
+        deadline = time.time() + 60
+        while not pid_file.exists() or not pid_file.read_text():
+            assert time.time() < deadline and rank0.poll() is None, "rank 1 never started"
+            time.sleep(0.2)
+        pid = int(pid_file.read_text())
+        rank0.kill()
+        rank0.wait()
+        deadline = time.time() + 10
+        while _alive(pid):
+            assert time.time() < deadline, "rank 1 outlived rank 0"
+            time.sleep(0.1)
+    finally:
+        rank0.kill()
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except FileNotFoundError:
+        return False
+    return state != "Z"  # a zombie has died; only its parent (init, here) has yet to reap it
