@@ -25,8 +25,8 @@ KILL_AFTER_FIRST_RUN = """
 import os, signal
 import benchmark.experiments as E
 _baseline = E._baseline
-def _baseline_then_die(spec, data_root, *rest):
-    ok = _baseline(spec, data_root, *rest)
+def _baseline_then_die(spec, data_root, *rest, **kw):
+    ok = _baseline(spec, data_root, *rest, **kw)
     os.kill(os.getpid(), signal.SIGKILL)
 E._baseline = _baseline_then_die
 """
