@@ -4,6 +4,7 @@ model, in models/multitask.py).
 - BestLastTracker: the paper protocol (best validation accuracy over epochs) beside the held-out
   protocol (last epoch), with the predictions of both.
 - StepSeeder: model-side randomness of a step fixed by (seed, epoch, step, rank).
+- ValidateLastEpoch: the last epoch is validated (and so checkpointed) whatever the validation interval.
 - CostMeter: what the run costs on its machine (seconds per batch, inputs per scene, peak memory),
   the numbers the dry run projects a full run from.
 """
@@ -77,6 +78,17 @@ class BestLastTracker(Callback):
         cm = getattr(pl_module, "last_confusion", None)
         write_predictions(logger, pl_module.last_predictions.get("val", []),
                           cm.tolist() if cm is not None else None, "predictions_last.csv", "confusion_last.png")
+
+
+class ValidateLastEpoch(Callback):
+    """Validation after the last epoch, whatever ``check_val_every_n_epoch`` says. Lightning
+    validates only at its multiples: 11 epochs validated every second one end with epoch 11 trained
+    but never validated, its weights in no checkpoint (last.ckpt is written at validation end) and
+    the run's "last" numbers epoch 10's."""
+
+    def on_train_epoch_start(self, trainer, pl_module) -> None:
+        if trainer.max_epochs is not None and trainer.current_epoch + 1 == trainer.max_epochs:
+            trainer.check_val_every_n_epoch = 1
 
 
 class StepSeeder(Callback):

@@ -19,7 +19,7 @@ from lightning.pytorch.cli import LightningCLI
 from lightning.pytorch.plugins.io import CheckpointIO
 
 from benchmark import tracking
-from benchmark.callbacks import BestLastTracker, CostMeter, ProgressLines, StepSeeder
+from benchmark.callbacks import BestLastTracker, CostMeter, ProgressLines, StepSeeder, ValidateLastEpoch
 from benchmark.checkpoints import AtomicCheckpointIO, check_checkpoint
 from benchmark.provenance import ScenebenchLogger, config_hash, flatten, run_tags
 from datamodules.datamodule import ScanNetDataModule
@@ -165,7 +165,7 @@ class SceneCLI(LightningCLI):
         config["callbacks"] += [
             ModelCheckpoint(dirpath=run_dir, filename="best", monitor="val/acc", mode="max", save_last=True,
                             auto_insert_metric_name=False, enable_version_counter=False),
-            BestLastTracker(), StepSeeder(seed), CostMeter()]
+            BestLastTracker(), StepSeeder(seed), CostMeter(), ValidateLastEpoch()]
         if not config.get("enable_progress_bar", True):  # logs and shared terminals: plain lines instead
             where = cfg.get("experiment") or "fit"
             config["callbacks"].append(ProgressLines(f"[{where} {cfg.get('row') or 'run'} s{seed}]"))
