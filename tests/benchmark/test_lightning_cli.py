@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 
 from benchmark.lightning_cli import fit_config_hash
+from tests.helpers.processes import alive
 
 SCHEDULE = "models.multitask.StagedMultiTaskSchedule"
 STAGES = [{"name": "segmentation", "epochs": 3, "alpha": 0.0, "freeze": [],
@@ -74,16 +75,9 @@ def test_a_ddp_rank_dies_with_the_rank_that_launched_it(tmp_path):
         rank0.kill()
         rank0.wait()
         deadline = time.time() + 10
-        while _alive(pid):
+        while alive(pid):
             assert time.time() < deadline, "rank 1 outlived rank 0"
             time.sleep(0.1)
     finally:
         rank0.kill()
 
-
-def _alive(pid: int) -> bool:
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except FileNotFoundError:
-        return False
-    return state != "Z"  # a zombie has died; only its parent (init, here) has yet to reap it

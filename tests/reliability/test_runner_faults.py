@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 
 from benchmark import fit_process
+from tests.helpers.processes import alive
 from tests.reliability.conftest import runs_in_store, start_runner, write_experiment
 
 pytestmark = pytest.mark.slow
@@ -60,14 +61,6 @@ def _children_or_none(pid: int) -> list[int]:
         return []
 
 
-def _alive(pid: int) -> bool:
-    try:
-        state = next(ln for ln in Path(f"/proc/{pid}/status").read_text().splitlines() if ln.startswith("State:"))
-    except (FileNotFoundError, ProcessLookupError):
-        return False
-    return "Z" not in state.split()[1]
-
-
 def _wait_for(cond, timeout: float, what: str, proc=None) -> None:
     deadline = time.monotonic() + timeout
     while not cond():
@@ -99,12 +92,12 @@ def test_killed_runner_resumes_and_leaves_no_orphan(smoke_cwd):
         time.sleep(1)
         second.send_signal(signal.SIGKILL)
         second.wait(timeout=30)
-        _wait_for(lambda: not any(_alive(p) for p in trainers), 5, "the orphaned trainer to die with its runner")
+        _wait_for(lambda: not any(alive(p) for p in trainers), 5, "the orphaned trainer to die with its runner")
     finally:
         second.kill()
         out, _ = second.communicate()
         for pid in trainers:  # an orphan this test made must not outlive it
-            if _alive(pid):
+            if alive(pid):
                 os.kill(pid, signal.SIGKILL)
     assert "baseline oracle" not in out and "training pn" in out, out
 
