@@ -11,10 +11,11 @@
 # bfloat16 autocast (models/ops/precision.py; float32 where the CPU lacks native bfloat16): the
 # training step 2.28x faster on the AMD EPYC machine (`make bench`, section precision); xyz 60.9 /
 # 59.2 % over two seeds in Table 1 against float32's 59.0 / 56.8 (results/README.md), a late gain
-# of 5.2 / 4.0 pp (xyz / colour). bfloat16 pays for 20 epochs in about 12 float32 epochs' time:
-# a session-19 pilot at 20 (two seeds, xyz) reached 67.6 / 65.1 %, 507 s a run on one core.
+# of 5.2 / 4.0 pp (xyz / colour). At 20 epochs (260c746's Table 1) 66.4 / 56.0 %, late gains
+# still 5.4 / 5.9 pp. At 40 (a pilot, seeds 0 and 1, two runs side by side, 782-791 s a run):
+# xyz 73.5 / 73.5 %, colour 54.7 / 56.3, late gains 1.4 / 0.3 pp on average over the seeds.
 trainer:
-  max_epochs: 20
+  max_epochs: 40
 model:
   init_args:
     scheduler: cosine
