@@ -25,7 +25,7 @@ import numpy as np
 import pandas as pd
 
 from benchmark.dataset import DataRef
-from benchmark.report.frames import finished_runs_by_spec, identity, is_missing, run_predictions, study_frame
+from benchmark.report.frames import finished_runs_by_spec, identity, is_missing, run_predictions
 
 BOOTSTRAP = 2000
 LEVEL = 0.95
@@ -82,14 +82,24 @@ CLAIMS = [
 
 
 # --- per-scan correctness and the paired bootstrap ---------------------------------------------
+def _scored(run) -> pd.DataFrame:
+    p = run_predictions(run.info.run_id)
+    return p[p["target"] > 0]
+
+
 def correctness(runs: list) -> pd.Series:
     """scene id -> mean over the runs (seeds) of 1 if the run's best-epoch prediction is right."""
     cols = []
     for run in runs:
-        p = run_predictions(run.info.run_id)
-        p = p[p["target"] > 0]
+        p = _scored(run)
         cols.append(pd.Series((p["prediction"] == p["target"]).astype(float).values, index=p["scene_id"]))
     return pd.concat(cols, axis=1).mean(axis=1)
+
+
+def scan_types(runs: list) -> pd.Series:
+    """scene id -> its ground-truth scene type id (1..21), from the first run's predictions."""
+    p = _scored(runs[0])
+    return pd.Series(p["target"].values, index=p["scene_id"])
 
 
 def _draws(n: int, seed: int = 0) -> np.ndarray:
@@ -217,25 +227,40 @@ def _crop(c: Claim, profile: str, seeds, data) -> None:
 
 
 def _class_removal(c: Claim, profile: str, seeds, data) -> None:
-    from benchmark.report.frames import class_removal_frame
+    from datamodules.scannet import BENCHMARK_SCENE_TYPES
 
-    df = study_frame("class-removal", profile, seeds, data=data)
-    if df.empty:
+    runs = _by_value("class-removal", profile, seeds, data)
+    pairs = [(m, v) for m, v in runs if v is not None and (m, None) in runs]
+    if not pairs:
         return
-    res = class_removal_frame(df)
-    types = [k for k in res.columns if k not in ("model", "removed_class", "acc_change")]
-    if res.empty or not types:
-        return
-    changes = np.abs(res[types].to_numpy(dtype=float))
-    # bootstrap over the (model, removed class) evaluations: the recall changes are per-class means
-    # over scans, so their spread is what the data gives here
-    rows = changes[np.isfinite(changes).any(1)]
-    means = np.array([np.nanmean(rows[i]) for i in _draws(len(rows))])
-    c.estimate = float(np.nanmean(rows))
-    c.low, c.high = (float(x) for x in np.quantile(means, [(1 - LEVEL) / 2, (1 + LEVEL) / 2]))
+    models = sorted({m for m, _ in pairs})
+    cols = [(m, None) for m in models] + pairs
+    table = pd.DataFrame({k: correctness(runs[k]) for k in cols}).dropna()
+    x = table.to_numpy(dtype=float)  # scans x evaluations: correctness, mean over seeds
+    types = scan_types(runs[cols[0]]).reindex(table.index).to_numpy()
+    onehot = (types[:, None] == np.array(BENCHMARK_SCENE_TYPES)[None]).astype(float)  # recall's 13 types
+    base = [cols.index((m, None)) for m, _ in pairs]
+    removed = [cols.index(p) for p in pairs]
+    per_type = (onehot[:, :, None] * x[:, None, :]).reshape(len(x), -1)
+
+    def mean_abs_change(weights: np.ndarray) -> np.ndarray:
+        """(B, scans) scan multiplicities -> (B,) mean |recall change| in pp over types and pairs."""
+        with np.errstate(invalid="ignore", divide="ignore"):
+            recall = (weights @ per_type).reshape(len(weights), onehot.shape[1], -1) / (weights @ onehot)[..., None]
+        change = np.abs(recall[..., removed] - recall[..., base])
+        return 100 * np.nanmean(change.reshape(len(weights), -1), axis=1)
+
+    # The paired bootstrap over evaluation scans, as for the other claims: the models and the
+    # removed classes are the study's fixed design (every class, the chosen models), not a sample,
+    # so it is the finite set of scans behind each recall that makes the mean uncertain.
+    draws = _draws(len(x))
+    weights = np.stack([np.bincount(d, minlength=len(x)) for d in draws]).astype(float)
+    c.estimate = float(mean_abs_change(np.ones((1, len(x))))[0])
+    c.low, c.high = (float(q) for q in np.quantile(mean_abs_change(weights), [(1 - LEVEL) / 2, (1 + LEVEL) / 2]))
     c.verdict = verdict(c.low, c.high, 5, False)
-    c.ours = (f"{len(res)} evaluations ({res['model'].nunique()} models x {res['removed_class'].nunique()} classes); "
-              f"mean |acc change| {res['acc_change'].abs().mean():.2f} pp")
+    acc = 100 * x.mean(0)
+    c.ours = (f"{len(pairs)} evaluations ({len(models)} models x {len({v for _, v in pairs})} classes); "
+              f"mean |acc change| {np.mean(np.abs(acc[removed] - acc[base])):.2f} pp")
 
 
 def _histograms_128(c: Claim, profile: str, seeds, data) -> None:

@@ -383,3 +383,31 @@ def test_c1_ranks_the_multitask_net_among_the_networks_not_the_baselines(store, 
     assert df.loc["C2", "d"] == pytest.approx(50.0) and df.loc["C2", "verdict"] == "holds"
     assert df.loc["C7", "verdict"] == "not run", "no colour histogram run"
     assert df.loc["C8", "verdict"] == "not run"
+
+
+def test_c11_is_the_paired_bootstrap_over_scans_of_the_benchmark_types_recall_change(store, tmp_path):
+    """C11 from the per-scan predictions of the class-removal evaluations: recall per benchmark scene
+    type on the same resample of scans for a model with and without a class, |change| averaged."""
+    from benchmark.report.findings import findings
+    from datamodules.scannet import BENCHMARK_SCENE_TYPES
+
+    ref = DataRef("synthetic", tmp_path / "data")
+    specs = {(s.params["base_row"], s.params["value"], s.seed): s
+             for s in run_specs("class-removal", "quick", data=ref.identity())}
+    targets = [t for t in BENCHMARK_SCENE_TYPES for _ in range(2)] + [5, 5]  # type 5: not a benchmark type
+    scans = [f"scene{i:04d}_00" for i in range(len(targets))]
+    bath, kitchen, closet = targets.index(1), targets.index(8), targets.index(5)
+    wrong = {None: {0: [], 1: []},
+             0: {0: [bath, bath + 1, closet], 1: [bath, bath + 1, closet]},  # bathroom recall 100 -> 0
+             1: {0: [kitchen], 1: []}}  # one kitchen scan wrong in one seed: kitchen recall 100 -> 75
+    for value, by_seed in wrong.items():
+        for seed, bad in by_seed.items():
+            pred = predictions(scans, targets).assign(prediction=[21 if i in bad else t for i, t in enumerate(targets)])
+            log_run(store, specs[("pointnet2_xyz", value, seed)], {"val/acc": 1 - len(bad) / len(targets)},
+                    predictions=pred, tmp=tmp_path / "a")
+    c11 = findings("quick", data=ref).set_index("claim").loc["C11"]
+    # 13 types x 2 removed classes; the closet scans change acc, not the benchmark recall
+    assert c11["d"] == pytest.approx((100 + 25) / 26)
+    assert c11["ci_low"] < c11["d"] < c11["ci_high"], "resampling the scans moves each recall"
+    assert c11["ours"].startswith("2 evaluations (1 models x 2 classes)")
+    assert c11["ci_high"] > 5 and c11["verdict"] == "inconclusive", "two scans a type: too few to tell"
