@@ -15,6 +15,7 @@ from :func:`config_layers`, so a model resolves the same way whichever verb buil
 from __future__ import annotations
 
 import copy
+import functools
 from importlib.resources import files
 from pathlib import Path
 
@@ -38,9 +39,21 @@ def profile_config(name: str) -> Path:
     return path
 
 
+@functools.lru_cache(maxsize=512)
+def _parsed(text: str):
+    return yaml.safe_load(text)
+
+
+def parse_yaml_file(path: Path):
+    """A YAML file's content, parsed once per distinct text: every run key resolves its run's
+    config layers, and a report computes hundreds of keys from the same few files (reading them
+    is cheap, parsing is not). The caller gets its own copy."""
+    return copy.deepcopy(_parsed(Path(path).read_text()))
+
+
 def load_yaml(path: Path) -> dict:
     try:
-        data = yaml.safe_load(Path(path).read_text())
+        data = parse_yaml_file(path)
     except yaml.YAMLError as e:
         raise UsageError(f"{path}: not valid YAML ({str(e).splitlines()[0]})") from None
     return data or {}

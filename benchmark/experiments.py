@@ -24,10 +24,8 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import yaml
-
 from benchmark import tracking
-from benchmark.config import config_layers, configs_dir, dry_run, dry_run_layers, packaged, resolve
+from benchmark.config import config_layers, configs_dir, dry_run, dry_run_layers, packaged, parse_yaml_file, resolve
 from benchmark.errors import RunTakenOver, UsageError
 from benchmark.fit_process import FitProcess, forkable
 
@@ -88,7 +86,7 @@ def load_experiment(name: str) -> dict:
     if not path.is_file():
         known = sorted(p.stem for p in (configs_dir() / "experiment").glob("*.yaml"))
         raise UsageError(f"unknown experiment {name!r}; choose one of {', '.join(known)}")
-    exp = yaml.safe_load(path.read_text())
+    exp = parse_yaml_file(path)
     extra = os.environ.get(EXTRA_ROWS_ENV)
     if extra and exp.get("extra_rows"):
         from benchmark.user_rows import load_user_rows

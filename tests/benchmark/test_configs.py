@@ -102,3 +102,15 @@ def test_every_model_builds_in_every_profile(model, profile, tmp_path):
     data = {k: v for k, v in cfg["data"].items()}
     data["data_root"] = str(tmp_path)
     ScanNetDataModule(**data)  # every data argument of the profile and model is accepted
+
+
+def test_a_parsed_yaml_file_is_the_callers_own_copy_of_the_files_current_text(tmp_path):
+    from benchmark.config import load_yaml
+
+    path = tmp_path / "layer.yaml"
+    path.write_text("trainer: {max_epochs: 3}\n")
+    first = load_yaml(path)
+    first["trainer"]["max_epochs"] = 99  # a caller's merge must not reach the next caller
+    assert load_yaml(path) == {"trainer": {"max_epochs": 3}}
+    path.write_text("trainer: {max_epochs: 4}\n")  # same size, written within the same clock tick
+    assert load_yaml(path) == {"trainer": {"max_epochs": 4}}
