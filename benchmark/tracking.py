@@ -53,11 +53,18 @@ def _create_sqlite_store(uri: str) -> None:
         MlflowClient(uri)  # opening the store creates and migrates it when needed
 
 
+_CLIENTS: dict[tuple[int, str], object] = {}
+
+
 def client():
-    """An ``MlflowClient`` of the store."""
+    """The ``MlflowClient`` of the store, one per process and URI: opening one checks the store's
+    schema, which a report would otherwise do for each of its hundreds of look-ups."""
     from mlflow.tracking import MlflowClient
 
-    return MlflowClient(tracking_uri())
+    key = (os.getpid(), tracking_uri())  # a forked child opens its own
+    if key not in _CLIENTS:
+        _CLIENTS[key] = MlflowClient(key[1])
+    return _CLIENTS[key]
 
 
 # MLflow 3's UI opens an experiment without this tag in its GenAI mode ("Evaluations", traces);

@@ -83,7 +83,7 @@ CLAIMS = [
 
 # --- per-scan correctness and the paired bootstrap ---------------------------------------------
 def _scored(run) -> pd.DataFrame:
-    p = run_predictions(run.info.run_id)
+    p = run_predictions(run)
     return p[p["target"] > 0]
 
 

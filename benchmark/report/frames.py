@@ -172,9 +172,16 @@ def table2_frame(best: pd.Series) -> pd.DataFrame:
         {"": "recall (paper, test set)", **TABLE2_RECALL, "avg recall": TABLE2_AVG_RECALL, "mIoU": TABLE2_MIOU}])
 
 
-def run_predictions(run_id: str, name: str = "predictions.csv") -> pd.DataFrame:
-    """A run's predictions file as a frame (scene_id, target, prediction, prob_1 .. prob_21)."""
+def run_predictions(run, name: str = "predictions.csv") -> pd.DataFrame:
+    """A run's (an MLflow run or its id) predictions file as a frame (scene_id, target, prediction,
+    prob_1 .. prob_21)."""
     import tempfile
 
+    from mlflow.artifacts import download_artifacts
+
+    if isinstance(run, str):
+        run = tracking.client().get_run(run)
+    # From the run's artifact URI: a ``runs:/`` URI would look the run up again (5x slower here)
     with tempfile.TemporaryDirectory() as tmp:
-        return pd.read_csv(tracking.client().download_artifacts(run_id, name, tmp))
+        return pd.read_csv(download_artifacts(artifact_uri=f"{run.info.artifact_uri}/{name}", dst_path=tmp,
+                                              tracking_uri=tracking.tracking_uri()))
