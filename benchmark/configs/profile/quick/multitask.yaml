@@ -1,6 +1,6 @@
 # quick: the multi-task U-Net is by far the costliest row (4.4 s a step at batch 16 on one core;
 # ResNet14 0.22 s). It sees 10 cm voxels of the first 2048 FPS points, as ResNet14 (at 15 cm its
-# stride-64 classification head saw about one site per room). Its stages, 3 + 4 + 7 epochs (the
+# stride-64 classification head saw about one site per room). Its stages, 3 + 4 + 14 epochs (the
 # paper profile: 100 each; results/README.md has the pilots behind them):
 # - segmentation at Adam 1e-3 (the paper's text; the authors' code: SGD 0.1) with poly decay, in
 #   batches of 4: an epoch costs about the same at batch 4 as at 16 (1.6 vs 6.4 s a step beside
@@ -12,8 +12,9 @@
 # - end to end at Adam 1e-3 with poly decay to zero, in batches of 16. The paper says only "a small
 #   learning rate"; the authors' code uses 1e-5, which over this profile's few steps barely moves
 #   the network: one epoch at a constant 1e-4 left the row at 39.7 % (f602c34); 7 epochs at 1e-3
-#   reach 69.2 / 69.2 % over two seeds, most of it in the last epochs as the rate decays (session
-#   16's pilot: 56.0 / 59.8 % after epoch 5 of the 7).
+#   reached 69.2 / 69.2 % over two seeds with the train loss still falling fast (late gain 12.1
+#   pp); 14 epochs reach 76.9 / 76.4 % (seg mIoU 0.60, late gain 7.2: still not converged by the
+#   1 pp rule) at 97 min a run instead of 57 (results/README.md, "Cost against the targets").
 data:
   batch_size: 4
 trainer:
@@ -25,5 +26,5 @@ trainer:
              optimizer: {name: adam, lr: 0.001}, scheduler: poly}
           - {name: classifier, epochs: 4, alpha: 1.0, freeze: [encoder, decoder, seg_head],
              optimizer: {name: adam, lr: 0.001}, scheduler: none, batch_size: 16}
-          - {name: finetune, epochs: 7, alpha: 0.5, freeze: [],
+          - {name: finetune, epochs: 14, alpha: 0.5, freeze: [],
              optimizer: {name: adam, lr: 0.001}, scheduler: poly, batch_size: 16}
