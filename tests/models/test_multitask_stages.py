@@ -30,7 +30,7 @@ def test_packaged_stages_are_the_papers_three_stages_in_every_profile():
     model = _config_stages(CONFIGS / "model" / "multitask_color.yaml")
     profiles = {p.parent.name: _config_stages(p) for p in sorted(CONFIGS.glob("profile/*/multitask.yaml"))}
     assert set(profiles) == {"smoke", "quick"}
-    epochs = {"paper": [100, 100, 100], "smoke": [1, 1, 1], "quick": [3, 4, 7]}
+    epochs = {"paper": [100, 100, 100], "smoke": [1, 1, 1], "quick": [3, 4, 14]}
     # quick fine-tunes at Adam 1e-3 decayed to zero: 1e-5 (the authors') and 1e-4 barely move the
     # net in its few steps (profile/quick/multitask.yaml has the pilots)
     stage3_lr = {"paper": 0.00001, "smoke": 0.00001, "quick": 0.001}
