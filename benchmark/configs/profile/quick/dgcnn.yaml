@@ -10,8 +10,8 @@
 # epochs 8 / 10 / 12 (seed 0), 13-14 min a run beside another; in 9f7f837's Table 1 (two DGCNN
 # runs side by side) 24.5-25.3 min a run on session 13's machine, 15.0-15.4 on session 14's (the
 # same numbers): 62.1 / 64.5 %, late gain 5.0 / 5.9 pp: not converged.
-# A session-21 pilot at 24 epochs (seed 0, xyz and colour side by side, 2116 / 2121 s a run):
-# 75.3 / 73.7 %, both best at epoch 18, late gain 0.0 / 0.0 pp (results/README.md); not adopted
-# yet: Table 1's DGCNN runs at 12 epochs have late gains of 5.5 / 9.7 pp.
+# A pilot at 24 epochs (seed 0, xyz and colour side by side, 2116 / 2121 s a run): 75.3 / 73.7 %,
+# both best at epoch 18, late gain 0.0 / 0.0 pp, against 5.5 / 9.7 pp for Table 1's two seeds at
+# 12 (results/README.md, "What DGCNN needs to converge"). So 24 epochs: about 35 min a run.
 trainer:
-  max_epochs: 12
+  max_epochs: 24
