@@ -55,7 +55,11 @@ class SceneModule(LightningModule):
 
     def effective_precision(self, device_type: str) -> str:
         """The precision a forward on ``device_type`` runs at (a run's ``precision`` tag)."""
-        return "32"
+        return effective_precision(self.hparams.get("precision", "32"), device_type)
+
+    def autocast(self, batch: SceneBatch):
+        """The context of a forward at the model's ``precision`` setting (models/ops/precision.py)."""
+        return autocast(self.hparams.get("precision", "32"), batch.xyz.device.type)
 
     def reported_parameters(self) -> int:
         """The parameter count Table 1 reports for this model (all of them by default)."""
@@ -160,12 +164,9 @@ class SceneClassifier(SceneModule):
         self.head = MLPHead(backbone.out_dim, num_classes=NUM_SCENE_TYPES, **(head or {}))
 
     def forward(self, batch: SceneBatch) -> Tensor:
-        with autocast(self.hparams.get("precision", "32"), batch.xyz.device.type):
+        with self.autocast(batch):
             logits = self.head(self.backbone(batch))
-        return logits.float() if logits.dtype == torch.bfloat16 else logits
-
-    def effective_precision(self, device_type: str) -> str:
-        return effective_precision(self.hparams.get("precision", "32"), device_type)
+        return logits.float()
 
     def training_step(self, batch: SceneBatch, batch_idx: int) -> Tensor:
         loss = self._loss(self(batch), batch)

@@ -27,6 +27,7 @@ from torchmetrics.classification import MulticlassJaccardIndex
 from datamodules.batch import SceneBatch
 from datamodules.scannet import IGNORE, NUM_SEMANTIC_CLASSES, SEMANTIC_CLASSES
 from models.lit import SceneModule
+from models.ops.precision import check_precision
 from models.optim import make_optimizer
 
 DEFAULT_STAGES = [
@@ -48,11 +49,14 @@ class MultiTaskSceneNet(SceneModule):
             ``encoder``, ``decoder``, ``seg_head``, ``cls_head`` (models.unet.Res16UNet34C).
         alpha: the loss weight when no schedule sets it (StagedMultiTaskSchedule sets it per stage).
         lr, weight_decay, scheduler: the optimiser when no schedule gives one (Adam).
+        precision: ``32`` or ``bf16-mixed``: the forward under bfloat16 autocast, where the sparse
+            convs multiply in bfloat16 and sum in float32 (models/sparse/functional.py).
     """
 
     def __init__(self, network: nn.Module, alpha: float = 0.5, lr: float = 1e-3, weight_decay: float = 0.0,
-                 scheduler: str = "none", label_smoothing: float = 0.0):
+                 scheduler: str = "none", label_smoothing: float = 0.0, precision: str = "32"):
         super().__init__()
+        check_precision(precision)
         self.save_hyperparameters(ignore=["network"])
         self.network = network
         self.alpha = alpha
@@ -68,7 +72,9 @@ class MultiTaskSceneNet(SceneModule):
 
     def forward(self, batch: SceneBatch) -> tuple[Tensor, Tensor | None]:
         # Stage 2 (alpha = 1, decoder frozen) needs no segmentation: skip the decoder's cost.
-        return self.network(batch, segment=self.alpha < 1.0 or not self.training)
+        with self.autocast(batch):
+            scene, sem = self.network(batch, segment=self.alpha < 1.0 or not self.training)
+        return scene.float(), None if sem is None else sem.float()
 
     def training_step(self, batch: SceneBatch, batch_idx: int) -> Tensor:
         scene, sem = self(batch)

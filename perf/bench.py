@@ -93,7 +93,7 @@ PAPER_VOXEL_MODELS = ("ResNet14", "multi-task")
 COMPILE_MODELS = ("PointNet", "DGCNN", "PointNet++", "PointNeXt-S", "ResNet14")
 # ``precision`` is a SceneClassifier setting; the multi-task net's step did not gain from bfloat16
 # (its many thin sparse matmuls and bfloat16 index_add_; results/README.md).
-PRECISION_MODELS = COMPILE_MODELS
+PRECISION_MODELS = (*COMPILE_MODELS, "multi-task")
 MIN_MFU = {"PointNet": 0.20, "DGCNN": 0.20, "PointNet++": 0.20, "PointNeXt-S": 0.20, "ResNet14": 0.10,
            "multi-task": 0.10}
 LATENCY_TARGET_MS = {("PointNet++", 1024): 30.0}

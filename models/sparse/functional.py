@@ -33,19 +33,31 @@ from models.sparse.backend import spconv_conv, use_spconv
 from models.sparse.coords import KernelMap
 
 
+def _mm_into(out: Tensor, a: Tensor, b: Tensor) -> None:
+    if out.dtype == a.dtype:
+        torch.mm(a, b, out=out)
+    else:
+        out.copy_(a @ b)
+
+
 class _GatherMatmulScatter(torch.autograd.Function):
+    """Per offset; ``dtype``: of the products (bfloat16 under autocast), while the sums, the
+    output and the gradients stay in the input's dtype (float32)."""
+
     @staticmethod
-    def forward(ctx, feats: Tensor, weight: Tensor, kmap: KernelMap) -> Tensor:
-        ctx.kmap = kmap
+    def forward(ctx, feats: Tensor, weight: Tensor, kmap: KernelMap, dtype: torch.dtype | None = None) -> Tensor:
+        ctx.kmap, ctx.dtypes = kmap, (feats.dtype, weight.dtype)
+        sums = feats.dtype
+        feats, weight = feats.to(dtype or sums), weight.to(dtype or sums)  # no-ops without a dtype
         ctx.save_for_backward(feats, weight)
         ins, outs = kmap.pairs()
         if kmap.identity is not None:  # starts the sum without a separate zero fill
-            out = feats @ weight[kmap.identity]
+            out = (feats @ weight[kmap.identity]).to(sums)
         else:
-            out = feats.new_zeros(kmap.n_out, weight.shape[2])
+            out = feats.new_zeros(kmap.n_out, weight.shape[2], dtype=sums)
         for k in range(kmap.volume):
             if k != kmap.identity and kmap.counts[k]:
-                out.index_add_(0, outs[k], feats.index_select(0, ins[k]) @ weight[k])
+                out.index_add_(0, outs[k], (feats.index_select(0, ins[k]) @ weight[k]).to(sums))
         return out
 
     @staticmethod
@@ -53,33 +65,37 @@ class _GatherMatmulScatter(torch.autograd.Function):
     def backward(ctx, grad_out: Tensor):
         feats, weight = ctx.saved_tensors
         kmap: KernelMap = ctx.kmap
+        feats_dtype, weight_dtype = ctx.dtypes
         need_feats, need_weight = ctx.needs_input_grad[:2]
-        grad_out = grad_out.contiguous()
+        grad_out = grad_out.contiguous().to(feats.dtype)
         ins, outs = kmap.pairs()
         grad_feats = grad_weight = None
         if need_feats:
             if kmap.identity is not None:
-                grad_feats = grad_out @ weight[kmap.identity].T
+                grad_feats = (grad_out @ weight[kmap.identity].T).to(feats_dtype)
             else:
-                grad_feats = feats.new_zeros(feats.shape)
+                grad_feats = grad_out.new_zeros(feats.shape, dtype=feats_dtype)
         if need_weight:
-            grad_weight = torch.empty_like(weight)  # every slice is written below
+            grad_weight = weight.new_empty(weight.shape, dtype=weight_dtype)  # every slice is written below
         for k in range(kmap.volume):
             if k == kmap.identity:
                 if need_weight:
-                    torch.mm(feats.T, grad_out, out=grad_weight[k])
+                    _mm_into(grad_weight[k], feats.T, grad_out)
             elif kmap.counts[k]:
                 g = grad_out.index_select(0, outs[k])
                 if need_feats:
-                    grad_feats.index_add_(0, ins[k], g @ weight[k].T)
+                    grad_feats.index_add_(0, ins[k], (g @ weight[k].T).to(feats_dtype))
                 if need_weight:
-                    torch.mm(feats.index_select(0, ins[k]).T, g, out=grad_weight[k])
+                    _mm_into(grad_weight[k], feats.index_select(0, ins[k]).T, g)
             elif need_weight:
                 grad_weight[k].zero_()
-        return grad_feats, grad_weight, None
+        return grad_feats, grad_weight, None, None
 
 
 _IM2COL = True
+# Convs with fewer input channels stay float32 under autocast: a stem's 1-3 x 32 products gain
+# nothing from bfloat16, and the casts cost more than they save (the colour stem ran 0.6x).
+MIXED_MIN_CHANNELS = 16
 
 
 @contextmanager
@@ -168,11 +184,15 @@ def sparse_conv(feats: Tensor, weight: Tensor, kmap: KernelMap) -> Tensor:
         raise ValueError(f"weight has {weight.shape[0]} offsets, the kernel map {kmap.volume}")
     device = feats.device.type
     if torch.is_autocast_enabled(device):
-        # Cast once here (autograd returns the weight's gradient in its own dtype) and run the
-        # functions in one dtype: autocast would make the matmuls bf16 but not the sums.
         dtype = torch.get_autocast_dtype(device)
         with torch.autocast(device, enabled=False):
-            return sparse_conv(feats.to(dtype), weight.to(dtype), kmap)
+            if use_spconv(feats):  # its fused kernel takes one dtype
+                return spconv_conv(feats.to(dtype), weight.to(dtype), kmap)
+            if feats.shape[1] >= MIXED_MIN_CHANNELS:
+                # Products in bfloat16, sums in float32: a bfloat16 index_add_ is slower than the
+                # float32 one on a CPU and rounds every partial sum (docs/architecture.md).
+                return _GatherMatmulScatter.apply(feats.float(), weight.float(), kmap, dtype)
+            return sparse_conv(feats.float(), weight.float(), kmap)
     if use_spconv(feats):
         return spconv_conv(feats, weight, kmap)
     if _IM2COL and feats.shape[1] == 1 and kmap.volume > 1:

@@ -85,3 +85,23 @@ def test_without_native_bf16_the_forward_runs_in_float32_and_says_so(monkeypatch
 def test_an_unknown_precision_is_refused():
     with pytest.raises(ValueError, match="unknown precision 'bf16'"):
         SceneClassifier(PointNet2(0, **CHEAP), head=HEAD, precision="bf16")
+
+
+def test_bf16_mixed_multitask_net_gives_the_float32_logits_within_rounding(native):
+    """The multi-task U-Net under autocast: its sparse convs multiply in bfloat16 and sum in float32
+    (models/sparse/functional.py), so both outputs are float32 and near the float32 net's."""
+    from models.multitask import MultiTaskSceneNet
+    from models.unet import Res16UNet34C
+
+    torch.manual_seed(0)
+    full = MultiTaskSceneNet(Res16UNet34C(in_channels=3, voxel_size=0.2)).eval()
+    mixed = MultiTaskSceneNet(Res16UNet34C(in_channels=3, voxel_size=0.2), precision="bf16-mixed").eval()
+    mixed.load_state_dict(full.state_dict())
+    batch = random_batch(2, 3000, 3)
+    with torch.no_grad():
+        refs, outs = full(batch), mixed(batch)
+    for ref, out in zip(refs, outs):
+        assert out.dtype == torch.float32
+        assert not torch.equal(out, ref)
+        torch.testing.assert_close(out, ref, rtol=0.05, atol=0.05 * float(ref.abs().max()))
+    assert mixed.effective_precision("cpu") == "bf16-mixed" and full.effective_precision("cpu") == "32"

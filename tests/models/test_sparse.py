@@ -234,9 +234,40 @@ def test_conv_under_bf16_autocast_trains_in_float32_weights(channels):
     conv = SparseConv3d(channels, 4, 3, stride=2)
     with torch.autocast("cpu", dtype=torch.bfloat16):
         out = SubmanifoldConv3d(4, 4, 3)(conv(x))
-    assert out.feats.dtype == torch.bfloat16
+    assert out.feats.dtype == torch.float32
     out.feats.float().sum().backward()
     assert conv.weight.grad.dtype == torch.float32 and torch.isfinite(conv.weight.grad).all()
+
+
+def _conv_and_grads(conv, x, grad):
+    conv.zero_grad()
+    leaf = x.feats.detach().clone().requires_grad_(True)
+    out = conv(x.replace(leaf)).feats
+    out.backward(grad)
+    return out.detach(), leaf.grad, conv.weight.grad.clone()
+
+
+@pytest.mark.parametrize("make_conv", [lambda: SubmanifoldConv3d(32, 24, 3), lambda: SparseConv3d(32, 24, 2, stride=2)],
+                         ids=["submanifold", "strided"])
+def test_wide_conv_under_bf16_autocast_multiplies_in_bf16_and_sums_in_float32(make_conv):
+    """Wide convs: products in bfloat16, sums, output and gradients in float32, within bfloat16's
+    rounding of the float32 conv; narrow ones (the stems) stay float32 to the bit."""
+    x, _ = sparse_leaf(random_sites(density=0.3), 32)
+    x = x.replace(x.feats.detach().float())
+    torch.manual_seed(0)
+    conv = make_conv()
+    ref = _conv_and_grads(conv, x, grad := torch.randn(len(conv(x).feats), 24))
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        mixed = _conv_and_grads(conv, x, grad)
+    for r, m in zip(ref, mixed):
+        assert m.dtype == torch.float32
+        assert not torch.equal(m, r)  # the products did run in bfloat16
+        assert float((m - r).norm() / r.norm()) < 0.01  # bfloat16 keeps 8 bits: about 0.3 % here
+    narrow = SubmanifoldConv3d(3, 8, 3)
+    small = x.replace(x.feats[:, :3].contiguous())
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        under = narrow(small).feats
+    assert torch.equal(under, narrow(small).feats)
 
 
 def test_empty_batch_passes_through():
