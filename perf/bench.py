@@ -91,8 +91,7 @@ PAPER_VOXEL_MODELS = ("ResNet14", "multi-task")
 # The multi-task U-Net is left out of the compile rows: its sparse convolutions change shape with
 # every batch as ResNet14's do (whose first compiled call takes minutes), at 4x its step.
 COMPILE_MODELS = ("PointNet", "DGCNN", "PointNet++", "PointNeXt-S", "ResNet14")
-# ``precision`` is a SceneClassifier setting; the multi-task net's step did not gain from bfloat16
-# (its many thin sparse matmuls and bfloat16 index_add_; results/README.md).
+# The sparse nets' convs multiply in bfloat16 and sum in float32 under autocast (models/sparse/functional.py).
 PRECISION_MODELS = (*COMPILE_MODELS, "multi-task")
 MIN_MFU = {"PointNet": 0.20, "DGCNN": 0.20, "PointNet++": 0.20, "PointNeXt-S": 0.20, "ResNet14": 0.10,
            "multi-task": 0.10}

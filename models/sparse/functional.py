@@ -33,31 +33,19 @@ from models.sparse.backend import spconv_conv, use_spconv
 from models.sparse.coords import KernelMap
 
 
-def _mm_into(out: Tensor, a: Tensor, b: Tensor) -> None:
-    if out.dtype == a.dtype:
-        torch.mm(a, b, out=out)
-    else:
-        out.copy_(a @ b)
-
-
 class _GatherMatmulScatter(torch.autograd.Function):
-    """Per offset; ``dtype``: of the products (bfloat16 under autocast), while the sums, the
-    output and the gradients stay in the input's dtype (float32)."""
-
     @staticmethod
-    def forward(ctx, feats: Tensor, weight: Tensor, kmap: KernelMap, dtype: torch.dtype | None = None) -> Tensor:
-        ctx.kmap, ctx.dtypes = kmap, (feats.dtype, weight.dtype)
-        sums = feats.dtype
-        feats, weight = feats.to(dtype or sums), weight.to(dtype or sums)  # no-ops without a dtype
+    def forward(ctx, feats: Tensor, weight: Tensor, kmap: KernelMap) -> Tensor:
+        ctx.kmap = kmap
         ctx.save_for_backward(feats, weight)
         ins, outs = kmap.pairs()
         if kmap.identity is not None:  # starts the sum without a separate zero fill
-            out = (feats @ weight[kmap.identity]).to(sums)
+            out = feats @ weight[kmap.identity]
         else:
-            out = feats.new_zeros(kmap.n_out, weight.shape[2], dtype=sums)
+            out = feats.new_zeros(kmap.n_out, weight.shape[2])
         for k in range(kmap.volume):
             if k != kmap.identity and kmap.counts[k]:
-                out.index_add_(0, outs[k], (feats.index_select(0, ins[k]) @ weight[k]).to(sums))
+                out.index_add_(0, outs[k], feats.index_select(0, ins[k]) @ weight[k])
         return out
 
     @staticmethod
@@ -65,28 +53,113 @@ class _GatherMatmulScatter(torch.autograd.Function):
     def backward(ctx, grad_out: Tensor):
         feats, weight = ctx.saved_tensors
         kmap: KernelMap = ctx.kmap
-        feats_dtype, weight_dtype = ctx.dtypes
         need_feats, need_weight = ctx.needs_input_grad[:2]
-        grad_out = grad_out.contiguous().to(feats.dtype)
+        grad_out = grad_out.contiguous()
         ins, outs = kmap.pairs()
         grad_feats = grad_weight = None
         if need_feats:
             if kmap.identity is not None:
-                grad_feats = (grad_out @ weight[kmap.identity].T).to(feats_dtype)
+                grad_feats = grad_out @ weight[kmap.identity].T
             else:
-                grad_feats = grad_out.new_zeros(feats.shape, dtype=feats_dtype)
+                grad_feats = feats.new_zeros(feats.shape)
         if need_weight:
-            grad_weight = weight.new_empty(weight.shape, dtype=weight_dtype)  # every slice is written below
+            grad_weight = torch.empty_like(weight)  # every slice is written below
         for k in range(kmap.volume):
             if k == kmap.identity:
                 if need_weight:
-                    _mm_into(grad_weight[k], feats.T, grad_out)
+                    torch.mm(feats.T, grad_out, out=grad_weight[k])
             elif kmap.counts[k]:
                 g = grad_out.index_select(0, outs[k])
                 if need_feats:
-                    grad_feats.index_add_(0, ins[k], (g @ weight[k].T).to(feats_dtype))
+                    grad_feats.index_add_(0, ins[k], g @ weight[k].T)
                 if need_weight:
-                    _mm_into(grad_weight[k], feats.index_select(0, ins[k]).T, g)
+                    torch.mm(feats.index_select(0, ins[k]).T, g, out=grad_weight[k])
+            elif need_weight:
+                grad_weight[k].zero_()
+        return grad_feats, grad_weight, None
+
+
+def _rows(n: int) -> int:
+    """``n`` rounded up to 64, 96, 128, 192, 256, ...: at most half as many rows again, a fifth on average."""
+    if n <= 64:
+        return 64
+    top = 1 << (n - 1).bit_length()
+    return top * 3 // 4 if n <= top * 3 // 4 else top
+
+
+def _padded(kmap: KernelMap) -> tuple[list[Tensor], list[Tensor]]:
+    """Per offset, the input and output rows padded to :func:`_rows` with the zero row past the end."""
+    if "padded" not in kmap.cache:
+        def pad(index: Tensor, n: int, fill: int) -> Tensor:
+            return torch.cat([index, index.new_full((_rows(n) - n,), fill)])
+
+        ins, outs = kmap.pairs()
+        kmap.cache["padded"] = ([pad(i, n, kmap.n_in) for i, n in zip(ins, kmap.counts)],
+                                [pad(o, n, kmap.n_out) for o, n in zip(outs, kmap.counts)])
+    return kmap.cache["padded"]
+
+
+class _MixedGatherMatmulScatter(torch.autograd.Function):
+    """Per offset, products in ``dtype`` (bfloat16), sums, output and gradients in float32.
+
+    oneDNN, which multiplies bfloat16 on a CPU, builds a kernel for every new matrix shape (about
+    1.5 ms each), and every offset of every batch has its own number of pairs. So each product
+    runs on rows padded with zeros to one of a few sizes (:func:`_rows`), whose kernels are built
+    once: at most a third more work instead of a kernel build per product.
+    """
+
+    @staticmethod
+    def forward(ctx, feats: Tensor, weight: Tensor, kmap: KernelMap, dtype: torch.dtype) -> Tensor:
+        ctx.kmap, ctx.dtypes = kmap, (feats.dtype, weight.dtype)
+        n_in = kmap.n_in
+        low = feats.new_zeros(max(_rows(n_in), n_in + 1), feats.shape[1], dtype=dtype)  # row n_in: zeros
+        low[:n_in] = feats
+        weight = weight.to(dtype)
+        ctx.save_for_backward(low, weight)
+        outs, padded_ins = kmap.pairs()[1], _padded(kmap)[0]
+        if kmap.identity is not None:
+            out = (low[:_rows(n_in)] @ weight[kmap.identity])[:n_in].to(feats.dtype)
+        else:
+            out = feats.new_zeros(kmap.n_out, weight.shape[2])
+        for k in range(kmap.volume):
+            n = kmap.counts[k]
+            if k != kmap.identity and n:
+                rows = low.index_select(0, padded_ins[k])
+                out.index_add_(0, outs[k], (rows @ weight[k])[:n].to(feats.dtype))
+        return out
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx, grad_out: Tensor):
+        low, weight = ctx.saved_tensors
+        kmap: KernelMap = ctx.kmap
+        feats_dtype, weight_dtype = ctx.dtypes
+        n_in, n_out = kmap.n_in, kmap.n_out
+        need_feats, need_weight = ctx.needs_input_grad[:2]
+        grad = grad_out.new_zeros(max(_rows(n_out), n_out + 1), grad_out.shape[1], dtype=low.dtype)
+        grad[:n_out] = grad_out
+        ins = kmap.pairs()[0]
+        padded_ins, padded_outs = _padded(kmap)
+        grad_feats = grad_weight = None
+        if need_feats:
+            if kmap.identity is not None:
+                grad_feats = (grad[:_rows(n_out)] @ weight[kmap.identity].T)[:n_in].to(feats_dtype)
+            else:
+                grad_feats = grad_out.new_zeros(n_in, low.shape[1], dtype=feats_dtype)
+        if need_weight:
+            grad_weight = grad_out.new_empty(weight.shape, dtype=weight_dtype)  # every slice is written below
+        for k in range(kmap.volume):
+            n = kmap.counts[k]
+            if k == kmap.identity:
+                if need_weight:
+                    m = _rows(n_in)
+                    grad_weight[k] = low[:m].T @ grad[:m]
+            elif n:
+                g = grad.index_select(0, padded_outs[k])
+                if need_feats:
+                    grad_feats.index_add_(0, ins[k], (g @ weight[k].T)[:n].to(feats_dtype))
+                if need_weight:
+                    grad_weight[k] = low.index_select(0, padded_ins[k]).T @ g
             elif need_weight:
                 grad_weight[k].zero_()
         return grad_feats, grad_weight, None, None
@@ -191,7 +264,7 @@ def sparse_conv(feats: Tensor, weight: Tensor, kmap: KernelMap) -> Tensor:
             if feats.shape[1] >= MIXED_MIN_CHANNELS:
                 # Products in bfloat16, sums in float32: a bfloat16 index_add_ is slower than the
                 # float32 one on a CPU and rounds every partial sum (docs/architecture.md).
-                return _GatherMatmulScatter.apply(feats.float(), weight.float(), kmap, dtype)
+                return _MixedGatherMatmulScatter.apply(feats.float(), weight.float(), kmap, dtype)
             return sparse_conv(feats.float(), weight.float(), kmap)
     if use_spconv(feats):
         return spconv_conv(feats, weight, kmap)

@@ -306,3 +306,13 @@ def test_per_offset_only_gives_the_same_conv_with_exact_flops():
     torch.testing.assert_close(out, ref)
     pairs = sum(x.manager.kernel_map(1, 2, 5).counts)
     assert exact.get_total_flops() == 2 * pairs * 1 * 8 < blocks.get_total_flops()
+
+
+def test_bf16_products_run_on_few_row_counts():
+    """oneDNN builds a kernel per matrix shape: the mixed conv pads every product's rows to one of
+    a few sizes (64, 96, 128, 192, ...), never more than half as many rows again."""
+    from models.sparse.functional import _rows
+
+    sizes = {_rows(n) for n in range(1, 100_001)}
+    assert len(sizes) <= 2 * 11 + 1
+    assert all(n <= _rows(n) <= max(64, 1.5 * n) for n in range(1, 20_000))
