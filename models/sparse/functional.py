@@ -8,7 +8,9 @@ offset (27 copies for a 3x3x3 kernel).
 Schedules of the same sum:
 - per offset (the default): gather the offset's input rows, one matmul with W[k], index_add
   into the output rows; the centre of a submanifold kernel is a plain matmul. It multiplies
-  exactly the existing pairs.
+  exactly the existing pairs. Under bfloat16 autocast, convs with 16 or more input channels
+  multiply in bfloat16 and sum in float32 (1.9x on the multi-task net's convs, forward and
+  backward, one thread); the narrower stems stay float32.
 - im2col, for a single input channel (the xyz-only stem, conv0 of an xyz-only U-Net): one
   (N_out, K) matrix of each output's inputs (zero where a neighbour is missing) and one
   matmul, because K rank-1 products and K scatters of C_out-wide rows cost more than one
@@ -33,52 +35,6 @@ from models.sparse.backend import spconv_conv, use_spconv
 from models.sparse.coords import KernelMap
 
 
-class _GatherMatmulScatter(torch.autograd.Function):
-    @staticmethod
-    def forward(ctx, feats: Tensor, weight: Tensor, kmap: KernelMap) -> Tensor:
-        ctx.kmap = kmap
-        ctx.save_for_backward(feats, weight)
-        ins, outs = kmap.pairs()
-        if kmap.identity is not None:  # starts the sum without a separate zero fill
-            out = feats @ weight[kmap.identity]
-        else:
-            out = feats.new_zeros(kmap.n_out, weight.shape[2])
-        for k in range(kmap.volume):
-            if k != kmap.identity and kmap.counts[k]:
-                out.index_add_(0, outs[k], feats.index_select(0, ins[k]) @ weight[k])
-        return out
-
-    @staticmethod
-    @once_differentiable
-    def backward(ctx, grad_out: Tensor):
-        feats, weight = ctx.saved_tensors
-        kmap: KernelMap = ctx.kmap
-        need_feats, need_weight = ctx.needs_input_grad[:2]
-        grad_out = grad_out.contiguous()
-        ins, outs = kmap.pairs()
-        grad_feats = grad_weight = None
-        if need_feats:
-            if kmap.identity is not None:
-                grad_feats = grad_out @ weight[kmap.identity].T
-            else:
-                grad_feats = feats.new_zeros(feats.shape)
-        if need_weight:
-            grad_weight = torch.empty_like(weight)  # every slice is written below
-        for k in range(kmap.volume):
-            if k == kmap.identity:
-                if need_weight:
-                    torch.mm(feats.T, grad_out, out=grad_weight[k])
-            elif kmap.counts[k]:
-                g = grad_out.index_select(0, outs[k])
-                if need_feats:
-                    grad_feats.index_add_(0, ins[k], g @ weight[k].T)
-                if need_weight:
-                    torch.mm(feats.index_select(0, ins[k]).T, g, out=grad_weight[k])
-            elif need_weight:
-                grad_weight[k].zero_()
-        return grad_feats, grad_weight, None
-
-
 def _rows(n: int) -> int:
     """``n`` rounded up to 64, 96, 128, 192, 256, ...: at most half as many rows again, a fifth on average."""
     if n <= 64:
@@ -99,67 +55,84 @@ def _padded(kmap: KernelMap) -> tuple[list[Tensor], list[Tensor]]:
     return kmap.cache["padded"]
 
 
-class _MixedGatherMatmulScatter(torch.autograd.Function):
-    """Per offset, products in ``dtype`` (bfloat16), sums, output and gradients in float32.
+def _low(x: Tensor, dtype: torch.dtype) -> Tensor:
+    """``x`` in ``dtype`` with zero rows after it: at least one, and up to :func:`_rows` of its length."""
+    out = x.new_zeros(max(_rows(len(x)), len(x) + 1), x.shape[1], dtype=dtype)
+    out[:len(x)] = x
+    return out
 
-    oneDNN, which multiplies bfloat16 on a CPU, builds a kernel for every new matrix shape (about
-    1.5 ms each), and every offset of every batch has its own number of pairs. So each product
-    runs on rows padded with zeros to one of a few sizes (:func:`_rows`), whose kernels are built
-    once: at most a third more work instead of a kernel build per product.
+
+def _mm_into(out: Tensor, a: Tensor, b: Tensor) -> None:
+    if out.dtype == a.dtype:
+        torch.mm(a, b, out=out)
+    else:
+        out.copy_(a @ b)
+
+
+def _same(n: int) -> int:
+    return n
+
+
+class _GatherMatmulScatter(torch.autograd.Function):
+    """Per offset: gather the input rows, one matmul with W[k], index_add into the output rows.
+
+    ``dtype`` (bfloat16 under autocast): the products in it, while the sums, the output and the
+    gradients stay in float32. oneDNN, which multiplies bfloat16 on a CPU, builds a kernel for
+    every new matrix shape (about 1.5 ms each), and every offset of every batch has its own
+    number of pairs; so those products run on rows padded with zeros to one of a few sizes
+    (:func:`_rows`), whose kernels are built once. float32 (MKL) needs no padding.
     """
 
     @staticmethod
-    def forward(ctx, feats: Tensor, weight: Tensor, kmap: KernelMap, dtype: torch.dtype) -> Tensor:
+    def forward(ctx, feats: Tensor, weight: Tensor, kmap: KernelMap, dtype: torch.dtype | None = None) -> Tensor:
         ctx.kmap, ctx.dtypes = kmap, (feats.dtype, weight.dtype)
-        n_in = kmap.n_in
-        low = feats.new_zeros(max(_rows(n_in), n_in + 1), feats.shape[1], dtype=dtype)  # row n_in: zeros
-        low[:n_in] = feats
-        weight = weight.to(dtype)
-        ctx.save_for_backward(low, weight)
-        outs, padded_ins = kmap.pairs()[1], _padded(kmap)[0]
-        if kmap.identity is not None:
-            out = (low[:_rows(n_in)] @ weight[kmap.identity])[:n_in].to(feats.dtype)
+        sums, n_in = feats.dtype, kmap.n_in
+        rows, (gather, _) = (_rows, _padded(kmap)) if dtype else (_same, kmap.pairs())
+        x, w = (_low(feats, dtype), weight.to(dtype)) if dtype else (feats, weight)
+        ctx.save_for_backward(x, w)
+        outs = kmap.pairs()[1]
+        if kmap.identity is not None:  # starts the sum without a separate zero fill
+            out = (x[:rows(n_in)] @ w[kmap.identity])[:n_in].to(sums)
         else:
             out = feats.new_zeros(kmap.n_out, weight.shape[2])
         for k in range(kmap.volume):
             n = kmap.counts[k]
             if k != kmap.identity and n:
-                rows = low.index_select(0, padded_ins[k])
-                out.index_add_(0, outs[k], (rows @ weight[k])[:n].to(feats.dtype))
+                out.index_add_(0, outs[k], (x.index_select(0, gather[k]) @ w[k])[:n].to(sums))
         return out
 
     @staticmethod
     @once_differentiable
     def backward(ctx, grad_out: Tensor):
-        low, weight = ctx.saved_tensors
+        x, w = ctx.saved_tensors
         kmap: KernelMap = ctx.kmap
         feats_dtype, weight_dtype = ctx.dtypes
         n_in, n_out = kmap.n_in, kmap.n_out
+        mixed = x.dtype != feats_dtype
         need_feats, need_weight = ctx.needs_input_grad[:2]
-        grad = grad_out.new_zeros(max(_rows(n_out), n_out + 1), grad_out.shape[1], dtype=low.dtype)
-        grad[:n_out] = grad_out
+        rows, (gather_in, gather_out) = (_rows, _padded(kmap)) if mixed else (_same, kmap.pairs())
+        g = _low(grad_out, x.dtype) if mixed else grad_out.contiguous()
         ins = kmap.pairs()[0]
-        padded_ins, padded_outs = _padded(kmap)
         grad_feats = grad_weight = None
         if need_feats:
             if kmap.identity is not None:
-                grad_feats = (grad[:_rows(n_out)] @ weight[kmap.identity].T)[:n_in].to(feats_dtype)
+                grad_feats = (g[:rows(n_out)] @ w[kmap.identity].T)[:n_in].to(feats_dtype)
             else:
-                grad_feats = grad_out.new_zeros(n_in, low.shape[1], dtype=feats_dtype)
+                grad_feats = grad_out.new_zeros(n_in, x.shape[1], dtype=feats_dtype)
         if need_weight:
-            grad_weight = grad_out.new_empty(weight.shape, dtype=weight_dtype)  # every slice is written below
+            grad_weight = grad_out.new_empty(w.shape, dtype=weight_dtype)  # every slice is written below
         for k in range(kmap.volume):
             n = kmap.counts[k]
             if k == kmap.identity:
                 if need_weight:
-                    m = _rows(n_in)
-                    grad_weight[k] = low[:m].T @ grad[:m]
+                    m = rows(n_in)
+                    _mm_into(grad_weight[k], x[:m].T, g[:m])
             elif n:
-                g = grad.index_select(0, padded_outs[k])
+                gk = g.index_select(0, gather_out[k])
                 if need_feats:
-                    grad_feats.index_add_(0, ins[k], (g @ weight[k].T)[:n].to(feats_dtype))
+                    grad_feats.index_add_(0, ins[k], (gk @ w[k].T)[:n].to(feats_dtype))
                 if need_weight:
-                    grad_weight[k] = low.index_select(0, padded_ins[k]).T @ g
+                    _mm_into(grad_weight[k], x.index_select(0, gather_in[k]).T, gk)
             elif need_weight:
                 grad_weight[k].zero_()
         return grad_feats, grad_weight, None, None
@@ -264,7 +237,7 @@ def sparse_conv(feats: Tensor, weight: Tensor, kmap: KernelMap) -> Tensor:
             if feats.shape[1] >= MIXED_MIN_CHANNELS:
                 # Products in bfloat16, sums in float32: a bfloat16 index_add_ is slower than the
                 # float32 one on a CPU and rounds every partial sum (docs/architecture.md).
-                return _MixedGatherMatmulScatter.apply(feats.float(), weight.float(), kmap, dtype)
+                return _GatherMatmulScatter.apply(feats.float(), weight.float(), kmap, dtype)
             return sparse_conv(feats.float(), weight.float(), kmap)
     if use_spconv(feats):
         return spconv_conv(feats, weight, kmap)
