@@ -273,7 +273,37 @@ def bench_neighbours(s: Sizes) -> list[Row]:
     # scipy's ball query is a Python loop over the centres: one repeat is plenty
     repeats = {"ours": s.op_repeats, "scipy": 1, "brute": s.op_repeats}
     rows += _neighbour_rows(what, fns, repeats, "models.ops multi_scale_ball_query")
+    rows += bench_edge(s)
     return rows
+
+
+def bench_edge(s: Sizes) -> list[Row]:
+    """DGCNN's per-layer neighbour sum and max, forward + backward, at its four EdgeConv widths."""
+    from models.dgcnn import EDGE_WIDTHS
+    from models.ops import knn
+    from models.ops.edge import neighbour_sum_max
+
+    b, n, k = s.knn_clouds, 512, s.knn_k  # 512-point scenes, as the quick profile trains DGCNN
+    _, idx = knn(room_cloud(b, n), k)
+    layers = [torch.randn(b, n, c, requires_grad=True) for c in EDGE_WIDTHS]
+    grads = [(torch.randn(b, n, c), torch.randn(b, n, c)) for c in EDGE_WIDTHS]
+
+    def run(reduce) -> None:
+        for p, (g_sum, g_max) in zip(layers, grads):
+            total, top = reduce(p)
+            torch.autograd.backward([total, top], [g_sum, g_max])
+
+    def literal(p):  # the per-edge tensor under autograd
+        nbr = p[torch.arange(b)[:, None, None], idx]
+        return nbr.sum(2), nbr.amax(2)
+
+    fns = {"ours": lambda: run(lambda p: neighbour_sum_max(p, idx)), "literal": lambda: run(literal)}
+    secs = {name: best_time(fn, s.op_repeats) for name, fn in fns.items()}
+    mem = {name: peak_extra_mib(fn) for name, fn in fns.items()}
+    what = f"EdgeConv neighbour sum + max fwd+bwd, {b} x {n} points, k={k}, C={'/'.join(map(str, EDGE_WIDTHS))}"
+    ours, alt = "models.ops.edge neighbour_sum_max", "gather + sum + amax under autograd"
+    return [compare(what, ours, secs["ours"], alt, secs["literal"], "s"),
+            compare(f"{what}: peak extra RSS", ours, mem["ours"], alt, mem["literal"], "MiB")]
 
 
 def _neighbour_rows(what: str, fns: dict, repeats: dict[str, int], ours_name: str) -> list[Row]:

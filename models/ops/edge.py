@@ -11,16 +11,22 @@ sums over edges, and those reduce to per-point sums:
     sum_ij e_ij^2 = sum_j deg_j P_j^2 + 2 sum_i Q_i S_i + k sum_i Q_i^2,   S_i = sum_{j in N(i)} P_j
 
 (deg_j: how many neighbourhoods contain j; computed on centred P and Q, so nothing cancels).
-Only S and the max need the neighbours, and :class:`NeighbourSumMax` computes both in blocks
-without keeping any N x k x C tensor for the backward pass. Same function, same gradients and
+Only S and the max need the neighbours, and :func:`neighbour_sum_max` computes both without
+keeping any N x k x C tensor for the backward pass. Same function, same gradients and
 same running statistics as the literal form (tests/models/test_dgcnn.py compares them).
 """
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
+from torch.autograd.function import once_differentiable
 
 from models.ops.neighbours import MAX_BLOCK_BYTES
+
+# A CPU gathers a block of neighbours fastest while it stays in cache: 4 MiB blocks ran the
+# max's forward and backward 1.5-2x faster than 256 MiB ones (C = 64-256, k = 20, 8192 points).
+CPU_BLOCK_BYTES = 4 * 2**20
 
 
 def _flat_neighbours(idx: Tensor, n: int) -> Tensor:
@@ -28,54 +34,56 @@ def _flat_neighbours(idx: Tensor, n: int) -> Tensor:
     return (idx + (torch.arange(b, device=idx.device) * n).view(b, 1, 1)).reshape(b * n, -1)
 
 
-class NeighbourSumMax(torch.autograd.Function):
-    """(P (B, N, C), idx (B, N, k)) -> (sum_j P[idx_ij], max_j P[idx_ij]), each (B, N, C).
+class NeighbourMax(torch.autograd.Function):
+    """(rows (M, C), flat (M, k) row indices) -> max_j rows[flat_ij], (M, C).
 
-    The backward re-gathers P block by block; ties in the max share its gradient equally
-    (like ``amax``), so duplicated points (padding) are handled consistently.
+    The forward gathers the neighbours in cache-sized blocks and keeps, per (point, channel),
+    only the row that won; the backward scatters the gradient to those rows. Ties send it to one
+    of them, as ``torch.max`` over a dimension does (the literal EdgeConv's ``.max(2)``).
     """
 
     @staticmethod
-    def forward(ctx, p: Tensor, idx: Tensor, max_bytes: int = MAX_BLOCK_BYTES):
-        b, n, c = p.shape
-        flat, rows = _flat_neighbours(idx, n), p.reshape(b * n, c)
+    def forward(ctx, rows: Tensor, flat: Tensor, max_bytes: int = MAX_BLOCK_BYTES):
+        m, c = rows.shape
         k = flat.shape[1]
-        total, top = torch.empty_like(rows), torch.empty_like(rows)
-        step = max(1, max_bytes // (k * c * p.element_size()))
-        for s in range(0, b * n, step):
+        if rows.device.type == "cpu":
+            max_bytes = min(max_bytes, CPU_BLOCK_BYTES)
+        top = rows.new_empty(m, c)
+        first = torch.empty(m, c, dtype=torch.uint8 if k < 256 else torch.int32, device=rows.device)
+        # k - j for the j-th neighbour: the max of it over the tied entries names the first of
+        # them. amax, eq and this max ran 1.5-3x faster than torch.max(dim) (its indices are a
+        # strided reduction; amax's is vectorised).
+        rank = torch.arange(k, 0, -1, dtype=first.dtype, device=rows.device).view(1, k, 1)
+        step = max(1, max_bytes // (k * c * rows.element_size()))
+        for s in range(0, m, step):
             g = rows.index_select(0, flat[s:s + step].reshape(-1)).view(-1, k, c)
-            torch.sum(g, 1, out=total[s:s + step])
             torch.amax(g, 1, out=top[s:s + step])
-        ctx.save_for_backward(p, idx, top)
-        ctx.max_bytes = max_bytes
-        return total.view(b, n, c), top.view(b, n, c)
+            torch.amax(torch.eq(g, top[s:s + step].unsqueeze(1)) * rank, 1, out=first[s:s + step])
+        arg = (k - first.long()).clamp_(max=k - 1)  # a NaN ties with nothing: take the last
+        ctx.save_for_backward(flat.gather(1, arg))
+        ctx.rows = m
+        return top
 
     @staticmethod
-    def backward(ctx, grad_sum: Tensor | None, grad_max: Tensor | None):
-        p, idx, top = ctx.saved_tensors
-        b, n, c = p.shape
-        flat, rows = _flat_neighbours(idx, n), p.reshape(b * n, c)
-        k = flat.shape[1]
-        zeros = torch.zeros(b * n, 1, c, dtype=p.dtype, device=p.device)
-        g_sum = zeros if grad_sum is None else grad_sum.reshape(b * n, 1, c)
-        g_max = zeros if grad_max is None else grad_max.reshape(b * n, 1, c)
-        grad = torch.zeros_like(rows)
-        count_type = torch.uint8 if k < 256 else torch.int32
-        step = max(1, ctx.max_bytes // (k * c * p.element_size()))
-        for s in range(0, b * n, step):
-            cols = flat[s:s + step].reshape(-1)
-            m = len(cols) // k
-            tie = rows.index_select(0, cols).view(m, k, c) == top[s:s + step].unsqueeze(1)
-            # per (point, channel), not per edge; a uint8 count avoids an int64 copy of the mask
-            count = tie.view(torch.uint8).sum(1, keepdim=True, dtype=count_type)
-            share = g_max[s:s + step] / count
-            edge = torch.where(tie, share + g_sum[s:s + step], g_sum[s:s + step])
-            grad.index_add_(0, cols, edge.view(-1, c))
-        return grad.view(b, n, c), None, None
+    @once_differentiable
+    def backward(ctx, grad_top: Tensor):
+        (winner,) = ctx.saved_tensors
+        grad = grad_top.new_zeros(ctx.rows, grad_top.shape[1]).scatter_add_(0, winner, grad_top.contiguous())
+        return grad, None, None
 
 
 def neighbour_sum_max(p: Tensor, idx: Tensor, max_bytes: int = MAX_BLOCK_BYTES) -> tuple[Tensor, Tensor]:
-    return NeighbourSumMax.apply(p, idx, max_bytes)
+    """(P (B, N, C), idx (B, N, k)) -> (sum_j P[idx_ij], max_j P[idx_ij]), each (B, N, C).
+
+    The sum is ``embedding_bag`` (a fused gather-sum whose backward is a scatter of the
+    gradient); neither keeps an N x k x C tensor. Duplicated points (padding) tie in the max:
+    the gradient goes to one copy, and since the copies compute the same features in every
+    layer, the weight gradients are those of sharing it (tests/models/test_dgcnn.py).
+    """
+    b, n, c = p.shape
+    flat, rows = _flat_neighbours(idx, n), p.reshape(b * n, c)
+    total = F.embedding_bag(flat, rows, mode="sum")
+    return total.view(b, n, c), NeighbourMax.apply(rows, flat, max_bytes).view(b, n, c)
 
 
 def edge_norm_act_max(p: Tensor, q: Tensor, idx: Tensor, norm: nn.BatchNorm1d, act: nn.Module) -> Tensor:

@@ -35,10 +35,27 @@ def test_neighbour_sum_max_reference_and_gradcheck():
     torch.testing.assert_close(total, grouped.sum(2))
     torch.testing.assert_close(top, grouped.amax(2))
     assert torch.autograd.gradcheck(lambda t: neighbour_sum_max(t, idx, 7 * 5 * 4 * 8), (p,))
-    # ties (a duplicated point) share the gradient of the max, like amax
+    # a tie (a duplicated point) sends the max's gradient to one copy, as torch.max does
     dup = torch.tensor([[[1.0], [1.0], [0.0]]], dtype=torch.float64, requires_grad=True)
     neighbour_sum_max(dup, torch.tensor([[[0, 1], [0, 1], [2, 2]]]))[1].sum().backward()
-    torch.testing.assert_close(dup.grad.view(-1), torch.tensor([1.0, 1.0, 1.0], dtype=torch.float64))
+    assert sorted(dup.grad.view(-1).tolist()) == [0.0, 1.0, 2.0]
+
+
+def test_duplicated_points_give_the_literal_weight_gradients():
+    """Padding duplicates points: which copy gets the max's gradient moves nothing else."""
+    torch.manual_seed(0)
+    batch = random_batch(2, 60, 3, dtype=torch.float64)
+    keep = torch.cat([torch.arange(50), torch.arange(10)])  # the last 10 points repeat the first 10
+    keep = torch.cat([keep, keep + 60])
+    batch = SceneBatch(batch.xyz[keep], batch.feats[keep], batch.offsets, batch.label, batch.sem)
+    fast = DGCNN(3, k=8).double()
+    literal = DGCNN(3, k=8, factorized=False, knn_backend="torch").double()
+    literal.load_state_dict(fast.state_dict())
+    weights = torch.randn(2, fast.out_dim, dtype=torch.float64)
+    (fast(batch) * weights).sum().backward()
+    (literal(batch) * weights).sum().backward()
+    for (name, a), b in zip(fast.named_parameters(), literal.parameters()):
+        torch.testing.assert_close(a.grad, b.grad, msg=name)
 
 
 def test_edgeconv_factorised_equals_literal_with_either_sign_of_gamma():
