@@ -12,8 +12,9 @@
 # same numbers): 62.1 / 64.5 %, late gain 5.0 / 5.9 pp: not converged.
 # A pilot at 24 epochs (seed 0, xyz and colour side by side, 2116 / 2121 s a run): 75.3 / 73.7 %,
 # both best at epoch 18, late gain 0.0 / 0.0 pp, against 5.5 / 9.7 pp for Table 1's two seeds at
-# 12 (results/README.md, "What DGCNN needs to converge"). 24 is the setting that converges
-# (about 35 min a run); it stays 12 until results/quick is regenerated with it, so that the
-# committed Table 1 is what this profile trains.
+# 12 (results/README.md, "What DGCNN needs to converge"); again with 5dfb189's EdgeConv
+# reduction: 76.1 / 75.1 %, late gain 0.0 / 2.7 pp, 30 min a run. 24 is the setting to adopt; it
+# stays 12 until results/quick is regenerated with it, so that the committed Table 1 is what this
+# profile trains.
 trainer:
   max_epochs: 12
