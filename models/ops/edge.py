@@ -25,7 +25,7 @@ from torch.autograd.function import once_differentiable
 from models.ops.neighbours import MAX_BLOCK_BYTES
 
 # A CPU gathers a block of neighbours fastest while it stays in cache: 4 MiB blocks ran the
-# max's forward and backward 1.5-2x faster than 256 MiB ones (C = 64-256, k = 20, 8192 points).
+# max's forward and backward 1.6-2.2x faster than 256 MiB ones (C = 64-256, k = 20, 8192 points).
 CPU_BLOCK_BYTES = 4 * 2**20
 
 
