@@ -280,7 +280,7 @@ def bench_neighbours(s: Sizes) -> list[Row]:
 def bench_edge(s: Sizes) -> list[Row]:
     """DGCNN's per-layer neighbour sum and max, forward + backward, at its four EdgeConv widths."""
     from models.dgcnn import EDGE_WIDTHS
-    from models.ops import knn
+    from models.ops import gather, knn
     from models.ops.edge import neighbour_sum_max
 
     b, n, k = s.knn_clouds, 512, s.knn_k  # 512-point scenes, as the quick profile trains DGCNN
@@ -293,8 +293,8 @@ def bench_edge(s: Sizes) -> list[Row]:
             total, top = reduce(p)
             torch.autograd.backward([total, top], [g_sum, g_max])
 
-    def literal(p):  # the per-edge tensor under autograd
-        nbr = p[torch.arange(b)[:, None, None], idx]
+    def literal(p):  # the per-edge tensor under autograd, as the literal EdgeConv builds it
+        nbr = gather(p, idx)
         return nbr.sum(2), nbr.amax(2)
 
     fns = {"ours": lambda: run(lambda p: neighbour_sum_max(p, idx)), "literal": lambda: run(literal)}

@@ -61,15 +61,13 @@ class NeighbourMax(torch.autograd.Function):
             torch.amax(torch.eq(g, top[s:s + step].unsqueeze(1)) * rank, 1, out=first[s:s + step])
         arg = (k - first.long()).clamp_(max=k - 1)  # a NaN ties with nothing: take the last
         ctx.save_for_backward(flat.gather(1, arg))
-        ctx.rows = m
         return top
 
     @staticmethod
     @once_differentiable
     def backward(ctx, grad_top: Tensor):
         (winner,) = ctx.saved_tensors
-        grad = grad_top.new_zeros(ctx.rows, grad_top.shape[1]).scatter_add_(0, winner, grad_top.contiguous())
-        return grad, None, None
+        return grad_top.new_zeros(winner.shape).scatter_add_(0, winner, grad_top.contiguous()), None, None
 
 
 def neighbour_sum_max(p: Tensor, idx: Tensor, max_bytes: int = MAX_BLOCK_BYTES) -> tuple[Tensor, Tensor]:
