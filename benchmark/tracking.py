@@ -38,8 +38,7 @@ def _create_sqlite_store(uri: str) -> None:
 
     Two processes opening a new store at once both run MLflow's schema migrations and one
     crashes (``table _alembic_tmp_experiments already exists``); after the first has finished,
-    opening the store only reads the schema version. A new store starts as a copy of the
-    migrated empty schema (``_schema_template``) when one can be made.
+    opening the store only reads the schema version.
     """
     import fcntl
 
@@ -51,72 +50,7 @@ def _create_sqlite_store(uri: str) -> None:
     db.parent.mkdir(parents=True, exist_ok=True)
     with open(db.with_name(f".{db.name}.lock"), "a") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
-        if not db.exists():
-            _copy_schema(db)
         MlflowClient(uri)  # opening the store creates and migrates it when needed
-
-
-def _schema_template() -> Path:
-    """An empty SQLite store with MLflow's schema migrated to this MLflow's head, made once per
-    MLflow version under ``~/.cache/scenebench`` (``XDG_CACHE_HOME``).
-
-    Migrating a new store runs MLflow's 70-odd Alembic scripts, about 7 s, paid by every new
-    store (the test suite makes dozens); copying the result takes milliseconds. The migrations
-    write no path and no time: the file holds the schema, the schema version and the default
-    workspace, and MLflow adds the default experiment, with this store's artifact location, when
-    it first opens the copy."""
-    from mlflow.store.db.utils import _initialize_tables
-    from sqlalchemy import create_engine
-
-    template = _template_path()
-    if template.is_file() and not _has_schema_version(template):
-        template.unlink()  # not a whole store (a disk fault): made again
-    if not template.is_file():
-        template.parent.mkdir(parents=True, exist_ok=True)
-        tmp = template.with_name(f".{template.name}.{os.getpid()}.tmp")
-        tmp.unlink(missing_ok=True)
-        engine = create_engine(f"sqlite:///{tmp}")
-        try:
-            _initialize_tables(engine)
-        finally:
-            engine.dispose()
-        os.replace(tmp, template)  # atomic: a racing process finds a whole file or none
-    return template
-
-
-def _has_schema_version(db: Path) -> bool:
-    import sqlite3
-
-    try:
-        con = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
-        try:
-            return con.execute("select version_num from alembic_version").fetchone() is not None
-        finally:
-            con.close()
-    except sqlite3.Error:
-        return False
-
-
-def _template_path() -> Path:
-    import mlflow
-
-    cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "scenebench"
-    return cache / f"mlflow-{mlflow.__version__}-schema.db"
-
-
-def _copy_schema(db: Path) -> None:
-    """Start the new store ``db`` as a copy of the schema template; where none can be made (an
-    unwritable home, another MLflow's internals) MLflow migrates the new store itself."""
-    import logging
-    import shutil
-
-    tmp = db.with_name(f".{db.name}.{os.getpid()}.tmp")
-    try:
-        shutil.copyfile(_schema_template(), tmp)
-        os.replace(tmp, db)
-    except Exception as exc:  # noqa: BLE001 - the slow path is always there
-        tmp.unlink(missing_ok=True)
-        logging.getLogger(__name__).debug("no schema template (%s): MLflow migrates the new store", exc)
 
 
 _CLIENTS: dict[tuple[int, str], object] = {}
