@@ -13,7 +13,7 @@
 # A pilot at 24 epochs (seed 0, xyz and colour side by side, 2116 / 2121 s a run): 75.3 / 73.7 %,
 # both best at epoch 18, late gain 0.0 / 0.0 pp, against 5.5 / 9.7 pp for Table 1's two seeds at
 # 12 (results/README.md, "What DGCNN needs to converge"); again with 5dfb189's EdgeConv
-# reduction: 76.1 / 75.1 %, late gain 0.0 / 2.7 pp, 30 min a run. 24 epochs since session 25,
-# whose regeneration of results/quick trains it (results/README.md says which rows are whose).
+# reduction: 76.1 / 75.1 %, late gain 0.0 / 2.7 pp, 30 min a run: 24 epochs. results/README.md
+# says whether the committed DGCNN rows were trained with 24 or the earlier 12.
 trainer:
   max_epochs: 24
