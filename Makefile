@@ -34,9 +34,11 @@ install: $(STAMP)  ## create .venv with torch (TORCH=..., default the CPU wheel)
 $(STAMP): pyproject.toml
 	@bash .ci/ensure-libusb.sh
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q "$(TORCH)"
-	$(PY) -m pip install -q -e ".[dev]"
+	@# uv installs the rest in about half the time pip takes (the same versions); pip where uv cannot be had.
+	@# Bytecode is compiled at install: with PYTHONDONTWRITEBYTECODE set, every process would compile it again.
+	($(PY) -m pip install -q "uv>=0.4" && $(VENV)/bin/uv pip install -q --compile-bytecode --python $(PY) -e ".[dev]") \
+	  || $(PY) -m pip install -q -e ".[dev]"
 	@touch $(STAMP)
 
 TEST_WORKERS ?= 2
