@@ -34,7 +34,8 @@ install: $(STAMP)  ## create .venv with torch (TORCH=..., default the CPU wheel)
 $(STAMP): pyproject.toml
 	@bash .ci/ensure-libusb.sh
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install -q "$(TORCH)"
+	@# TORCH is pip arguments (a requirement and its options, e.g. --index-url): not one quoted word
+	$(PY) -m pip install -q $(TORCH)
 	@# uv installs the rest in about half the time pip takes (the same versions); pip where uv cannot be had.
 	@# Bytecode is compiled at install: with PYTHONDONTWRITEBYTECODE set, every process would compile it again.
 	($(PY) -m pip install -q "uv>=0.4" && $(VENV)/bin/uv pip install -q --compile-bytecode --python $(PY) -e ".[dev]") \
