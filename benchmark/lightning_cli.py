@@ -255,13 +255,21 @@ def die_with_launcher() -> None:
         os._exit(1)
 
 
-def run_lightning_cli(args: list[str]) -> SceneCLI:
+def ignore_known_warnings() -> None:
     import warnings
 
-    die_with_launcher()
-    torch.set_float32_matmul_precision("high")
     warnings.filterwarnings("ignore", message=".*Checkpoint directory.*exists and is not empty.*")
     warnings.filterwarnings("ignore", message=".*isinstance.treespec, LeafSpec.*")
+    # Lightning takes a checkpoint for mid-epoch when the global step is no multiple of the current
+    # epoch's batches: true of every epoch-end checkpoint of the multi-task net, whose stages batch
+    # differently. A resume equals a straight run (tests/models/test_multitask.py).
+    warnings.filterwarnings("ignore", message=".*resuming from a checkpoint that ended before the epoch ended.*")
+
+
+def run_lightning_cli(args: list[str]) -> SceneCLI:
+    die_with_launcher()
+    torch.set_float32_matmul_precision("high")
+    ignore_known_warnings()
     # Through sys.argv rather than args=: DDP's launcher re-runs sys.argv in its child processes.
     sys.argv = sys.argv[:1] + list(args)
     return SceneCLI(SceneModule, ScanNetDataModule, subclass_mode_model=True,

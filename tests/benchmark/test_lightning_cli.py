@@ -81,3 +81,24 @@ def test_a_ddp_rank_dies_with_the_rank_that_launched_it(tmp_path):
     finally:
         rank0.kill()
 
+
+
+def test_the_multitask_resume_warning_lightning_gives_is_ignored():
+    """Lightning's own text of the warning, so a rewording in a new release shows here."""
+    import inspect
+    import re
+    import warnings
+
+    from lightning.pytorch.loops import training_epoch_loop
+
+    from benchmark.lightning_cli import ignore_known_warnings
+
+    source = inspect.getsource(training_epoch_loop)
+    first = re.search(r'"(You\'re resuming from a checkpoint that ended before the epoch ended[^"]*)"', source)
+    assert first, "Lightning no longer gives the mid-epoch resume warning"
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        ignore_known_warnings()
+        warnings.warn(first.group(1) + " This can cause unreliable results.", UserWarning, stacklevel=1)
+        warnings.warn("some other warning", UserWarning, stacklevel=1)
+    assert [str(w.message) for w in seen] == ["some other warning"]
