@@ -14,6 +14,7 @@ import sys
 from pathlib import Path
 
 import torch
+from lightning.pytorch import Trainer
 from lightning.pytorch.callbacks import ModelCheckpoint
 from lightning.pytorch.cli import LightningCLI
 from lightning.pytorch.plugins.io import CheckpointIO
@@ -179,6 +180,7 @@ class SceneCLI(LightningCLI):
         if not any(isinstance(p, CheckpointIO) for p in plugins):
             config["plugins"] = plugins + [AtomicCheckpointIO()]
         trainer = super()._instantiate_trainer(config, callbacks)
+        ignore_known_warnings(epoch_end_checkpoints=validates_at_epoch_ends_only(trainer))
         self._provenance = (h, seed, cfg, run_dir, logger)
         return trainer
 
@@ -255,15 +257,23 @@ def die_with_launcher() -> None:
         os._exit(1)
 
 
-def ignore_known_warnings() -> None:
+def validates_at_epoch_ends_only(trainer: Trainer) -> bool:
+    """Every checkpoint is then an epoch's end: they are written at validation end."""
+    return (isinstance(trainer.val_check_interval, float) and trainer.val_check_interval == 1.0
+            and getattr(trainer, "_val_check_time_interval", None) is None)
+
+
+def ignore_known_warnings(epoch_end_checkpoints: bool = False) -> None:
     import warnings
 
     warnings.filterwarnings("ignore", message=".*Checkpoint directory.*exists and is not empty.*")
     warnings.filterwarnings("ignore", message=".*isinstance.treespec, LeafSpec.*")
-    # Lightning takes a checkpoint for mid-epoch when the global step is no multiple of the current
-    # epoch's batches: true of every epoch-end checkpoint of the multi-task net, whose stages batch
-    # differently. A resume equals a straight run (tests/models/test_multitask.py).
-    warnings.filterwarnings("ignore", message=".*resuming from a checkpoint that ended before the epoch ended.*")
+    if epoch_end_checkpoints:
+        # Lightning takes a checkpoint for mid-epoch when the global step is no multiple of the
+        # current epoch's batches: true of every epoch-end checkpoint of the multi-task net, whose
+        # stages batch differently. A resume equals a straight run (tests/models/test_multitask.py).
+        # With validation inside epochs (val_check_interval) the warning stands: it is true there.
+        warnings.filterwarnings("ignore", message=".*resuming from a checkpoint that ended before the epoch ended.*")
 
 
 def run_lightning_cli(args: list[str]) -> SceneCLI:

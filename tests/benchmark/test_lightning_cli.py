@@ -83,8 +83,8 @@ def test_a_ddp_rank_dies_with_the_rank_that_launched_it(tmp_path):
 
 
 
-def test_the_multitask_resume_warning_lightning_gives_is_ignored():
-    """Lightning's own text of the warning, so a rewording in a new release shows here."""
+def _resume_warning_shown(epoch_end_checkpoints: bool) -> bool:
+    """Lightning's own text of the warning, so that a rewording in a new release shows here."""
     import inspect
     import re
     import warnings
@@ -93,12 +93,26 @@ def test_the_multitask_resume_warning_lightning_gives_is_ignored():
 
     from benchmark.lightning_cli import ignore_known_warnings
 
-    source = inspect.getsource(training_epoch_loop)
-    first = re.search(r'"(You\'re resuming from a checkpoint that ended before the epoch ended[^"]*)"', source)
-    assert first, "Lightning no longer gives the mid-epoch resume warning"
+    text = re.search(r'"(You\'re resuming from a checkpoint that ended before the epoch ended[^"]*)"',
+                     inspect.getsource(training_epoch_loop))
+    assert text, "Lightning no longer gives the mid-epoch resume warning"
     with warnings.catch_warnings(record=True) as seen:
         warnings.simplefilter("always")
-        ignore_known_warnings()
-        warnings.warn(first.group(1) + " This can cause unreliable results.", UserWarning, stacklevel=1)
-        warnings.warn("some other warning", UserWarning, stacklevel=1)
-    assert [str(w.message) for w in seen] == ["some other warning"]
+        ignore_known_warnings(epoch_end_checkpoints)
+        warnings.warn(text.group(1) + " This can cause unreliable results.", UserWarning, stacklevel=1)
+    return len(seen) == 1
+
+
+def test_the_mid_epoch_resume_warning_is_ignored_only_where_every_checkpoint_ends_an_epoch():
+    from lightning.pytorch import Trainer
+
+    from benchmark.lightning_cli import validates_at_epoch_ends_only
+
+    def trainer(**kw):
+        return Trainer(logger=False, enable_checkpointing=False, enable_progress_bar=False, **kw)
+
+    assert validates_at_epoch_ends_only(trainer()) and validates_at_epoch_ends_only(trainer(check_val_every_n_epoch=2))
+    assert not validates_at_epoch_ends_only(trainer(val_check_interval=0.5))
+    assert not validates_at_epoch_ends_only(trainer(val_check_interval=10))
+    assert not _resume_warning_shown(epoch_end_checkpoints=True)
+    assert _resume_warning_shown(epoch_end_checkpoints=False)
