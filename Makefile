@@ -42,7 +42,9 @@ $(STAMP): pyproject.toml
 	  || $(PY) -m pip install -q -e ".[dev]"
 	@touch $(STAMP)
 
-TEST_WORKERS ?= 2
+# Three workers on two cores: with two, the suite kept the cores only half busy (it waits on
+# subprocesses, servers and polls), and a third worker took make test from 23 to 16 minutes.
+TEST_WORKERS ?= 3
 
 test: install  ## run the test suite (fast tests and the slow smoke-profile end-to-end tests)
 	@bash .ci/ensure-test-system.sh
