@@ -21,7 +21,7 @@ def test_torch_with_an_index_url_reaches_pip_as_separate_arguments(tmp_path):
     assert shlex.split(torch_line)[-3:] == ["torch==2.13.0", "--index-url", url]
 
 
-def test_the_package_is_installed_after_torch_and_by_pip_when_uv_fails(tmp_path):
+def test_the_package_is_installed_after_torch_with_pip_as_uvs_fallback(tmp_path):
     lines = _install_commands(tmp_path)
     torch_at = next(i for i, line in enumerate(lines) if "pip install -q torch==2.13.0" in line)
     package_at = next(i for i, line in enumerate(lines) if '-e ".[dev]"' in line)

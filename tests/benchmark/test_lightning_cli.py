@@ -82,7 +82,6 @@ def test_a_ddp_rank_dies_with_the_rank_that_launched_it(tmp_path):
         rank0.kill()
 
 
-
 def _resume_warning_shown(epoch_end_checkpoints: bool) -> bool:
     """Lightning's own text of the warning, so that a rewording in a new release shows here."""
     import inspect
