@@ -180,7 +180,8 @@ class SceneCLI(LightningCLI):
         if not any(isinstance(p, CheckpointIO) for p in plugins):
             config["plugins"] = plugins + [AtomicCheckpointIO()]
         trainer = super()._instantiate_trainer(config, callbacks)
-        ignore_known_warnings(epoch_end_checkpoints=validates_at_epoch_ends_only(trainer))
+        if validates_at_epoch_ends_only(trainer):
+            ignore_mid_epoch_resume_warning()
         self._provenance = (h, seed, cfg, run_dir, logger)
         return trainer
 
@@ -263,17 +264,22 @@ def validates_at_epoch_ends_only(trainer: Trainer) -> bool:
             and getattr(trainer, "_val_check_time_interval", None) is None)
 
 
-def ignore_known_warnings(epoch_end_checkpoints: bool = False) -> None:
+def ignore_known_warnings() -> None:
     import warnings
 
     warnings.filterwarnings("ignore", message=".*Checkpoint directory.*exists and is not empty.*")
     warnings.filterwarnings("ignore", message=".*isinstance.treespec, LeafSpec.*")
-    if epoch_end_checkpoints:
-        # Lightning takes a checkpoint for mid-epoch when the global step is no multiple of the
-        # current epoch's batches: true of every epoch-end checkpoint of the multi-task net, whose
-        # stages batch differently. A resume equals a straight run (tests/models/test_multitask.py).
-        # With validation inside epochs (val_check_interval) the warning stands: it is true there.
-        warnings.filterwarnings("ignore", message=".*resuming from a checkpoint that ended before the epoch ended.*")
+
+
+def ignore_mid_epoch_resume_warning() -> None:
+    """Only for a Trainer whose checkpoints all end an epoch (``validates_at_epoch_ends_only``)."""
+    import warnings
+
+    # Lightning takes a checkpoint for mid-epoch when the global step is no multiple of the current
+    # epoch's batches: true of every epoch-end checkpoint of the multi-task net, whose stages batch
+    # differently. A resume equals a straight run (tests/models/test_multitask.py). With validation
+    # inside epochs (val_check_interval) the warning stands: it is true there.
+    warnings.filterwarnings("ignore", message=".*resuming from a checkpoint that ended before the epoch ended.*")
 
 
 def run_lightning_cli(args: list[str]) -> SceneCLI:

@@ -90,14 +90,16 @@ def _resume_warning_shown(epoch_end_checkpoints: bool) -> bool:
 
     from lightning.pytorch.loops import training_epoch_loop
 
-    from benchmark.lightning_cli import ignore_known_warnings
+    from benchmark.lightning_cli import ignore_known_warnings, ignore_mid_epoch_resume_warning
 
     text = re.search(r'"(You\'re resuming from a checkpoint that ended before the epoch ended[^"]*)"',
                      inspect.getsource(training_epoch_loop))
     assert text, "Lightning no longer gives the mid-epoch resume warning"
     with warnings.catch_warnings(record=True) as seen:
         warnings.simplefilter("always")
-        ignore_known_warnings(epoch_end_checkpoints)
+        ignore_known_warnings()
+        if epoch_end_checkpoints:
+            ignore_mid_epoch_resume_warning()
         warnings.warn(text.group(1) + " This can cause unreliable results.", UserWarning, stacklevel=1)
     return len(seen) == 1
 
