@@ -79,9 +79,9 @@ def test_overlays_apply_to_the_models_they_name():
     paper = resolve("paper", ["model/pointnet2_xyz.yaml"])
     assert quick["model"]["init_args"]["backbone"]["init_args"]["npoint"] == [64, 16]
     assert "npoint" not in paper["model"]["init_args"]["backbone"]["init_args"], "paper: the model's own 512 / 128"
-    assert resolve("quick", ["model/resnet14_xyz.yaml"])["trainer"]["max_epochs"] == \
-        yaml.safe_load((configs_dir() / "profile" / "quick.yaml").read_text())["trainer"]["max_epochs"]
-    assert resolve("quick", ["model/pointnet_xyz.yaml"])["trainer"]["max_epochs"] == 12
+    default = yaml.safe_load((configs_dir() / "profile" / "quick.yaml").read_text())["trainer"]["max_epochs"]
+    assert resolve("quick", ["model/resnet14_xyz.yaml"])["trainer"]["max_epochs"] == 16 != default
+    assert resolve("quick", ["model/pointnet_xyz.yaml"])["trainer"]["max_epochs"] == 24 != default
 
 
 PAPER_PARAMS_M = {"pointnet": 0.68, "dgcnn": 1.80, "pointnet2": 1.74, "resnet14": 21.4, "multitask": 35.3,

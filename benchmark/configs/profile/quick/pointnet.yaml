@@ -1,12 +1,13 @@
 # quick: PointNet is the cheapest row (0.2 s a step at batch 16 and 512 points on one core, about
 # 6 s an epoch), and its learning curve is the slowest to flatten: over 64 cosine epochs at 1024
-# points it reached its best (56.0 %) at epoch 32 and stayed within 3 pp of it after (53-54 % at
-# 40-64). 24 epochs at 600 scans, annealed to zero (cosine, as the paper); 12 at 1200 scans (the
-# same steps): 50.9 % xyz against 49.5 at 600 (seed 0), late gain 0.8 / 0.7 pp over two seeds.
+# points and 600 scans it reached its best (56.0 %) at epoch 32 and stayed within 3 pp of it after
+# (53-54 % at 40-64). 24 epochs at 1200 scans, annealed to zero (cosine, as the paper): at 12
+# (7b31e29's from-scratch round, two seeds) the colour row still gained 2.3 pp over its last
+# quarter (xyz 0.8), against the issue's 1 pp rule; results/README.md has the rows at both settings.
 # bfloat16 autocast (models/ops/precision.py): the training step is faster where the CPU multiplies
 # bfloat16 natively (`make bench`, section precision; results/README.md).
 model:
   init_args:
     precision: bf16-mixed
 trainer:
-  max_epochs: 12
+  max_epochs: 24
