@@ -82,6 +82,9 @@ def test_overlays_apply_to_the_models_they_name():
     default = yaml.safe_load((configs_dir() / "profile" / "quick.yaml").read_text())["trainer"]["max_epochs"]
     assert resolve("quick", ["model/resnet14_xyz.yaml"])["trainer"]["max_epochs"] == 16 != default
     assert resolve("quick", ["model/pointnet_xyz.yaml"])["trainer"]["max_epochs"] == 24 != default
+    # a model the profile has no overlay for keeps the profile's own epochs (smoke has none for ResNet14)
+    smoke = yaml.safe_load((configs_dir() / "profile" / "smoke.yaml").read_text())["trainer"]["max_epochs"]
+    assert resolve("smoke", ["model/resnet14_xyz.yaml"])["trainer"]["max_epochs"] == smoke
 
 
 PAPER_PARAMS_M = {"pointnet": 0.68, "dgcnn": 1.80, "pointnet2": 1.74, "resnet14": 21.4, "multitask": 35.3,
