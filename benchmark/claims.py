@@ -89,6 +89,11 @@ class Claim:
     def live(self) -> bool:
         return self.status == "RUNNING" and self.state == "held" and self.age < EXPIRY_S
 
+    @property
+    def dead(self) -> bool:
+        """Held by a process of this host that no longer exists, whatever its heartbeat's age."""
+        return self.status == "RUNNING" and self.state == "held" and _gone(self.claimer)
+
 
 def _claims_experiment(client) -> str:
     return tracking.experiment_id(client, CLAIMS_EXPERIMENT)
@@ -138,7 +143,7 @@ class Held:
         self.lost = threading.Event()
         self.on_lost: Callable[[], None] | None = None
         self._stop = threading.Event()
-        self._recorded = False
+        self._recorded = self._released = False
         self._thread = threading.Thread(target=self._beat, daemon=True, name="claim-heartbeat")
         self._thread.start()
 
@@ -165,9 +170,14 @@ class Held:
             self.client.set_tag(self.claim_id, TRAINING_RUN, f.read_text().strip())
             self._recorded = True
 
-    def release(self, ok: bool, error: str = "", skipped: bool = False) -> None:
-        """End the claim: ``done``, ``failed`` (with the error's last line) or ``skipped`` (the run
-        was found finished once held: another runner had just completed it)."""
+    def release(self, ok: bool, error: str = "", skipped: bool = False, interrupted: bool = False) -> None:
+        """End the claim: ``done``, ``failed`` (with the error's last line), ``skipped`` (the run
+        was found finished once held: another runner had just completed it) or ``interrupted``
+        (Ctrl-C or SIGTERM: KILLED, so that ``status`` shows the run free at once). Only the first
+        call counts: an interrupted runner releases its claims before it stops its training child."""
+        if self._released:
+            return
+        self._released = True
         self._stop.set()
         self._thread.join(timeout=5)
         if self.lost.is_set():  # the claim is the taker's record now ("expired"): leave it so
@@ -176,8 +186,15 @@ class Held:
             self._record_training_run()
             if error:
                 self.client.set_tag(self.claim_id, ERROR, error[-500:])
-            self.client.set_tag(self.claim_id, STATE, "skipped" if skipped else "done" if ok else "failed")
-            self.client.set_terminated(self.claim_id, "FINISHED" if ok else "FAILED")
+            state = "interrupted" if interrupted else "skipped" if skipped else "done" if ok else "failed"
+            self.client.set_tag(self.claim_id, STATE, state)
+            status = "KILLED" if interrupted else "FINISHED" if ok else "FAILED"
+            self.client.set_terminated(self.claim_id, status)
+
+    def training_run(self) -> str | None:
+        """The MLflow run id of the training run this claim's run folder records, if any."""
+        f = None if self.run_dir_hint is None else self.run_dir_hint / "mlflow_run_id"
+        return f.read_text().strip() if f is not None and f.is_file() else None
 
 
 def try_claim(run_key: str, tags: dict | None = None, run_dir: Path | None = None,
@@ -226,6 +243,9 @@ def store_claim(run_key: str, tags: dict | None = None, run_dir: Path | None = N
     try:
         yield held
         raised = False
+    except KeyboardInterrupt:  # Ctrl-C or SIGTERM (benchmark.tools.run): free the run at once
+        held.release(False, "interrupted", interrupted=True)
+        raise
     finally:
         held.release(held.ok and not raised, held.error, held.skipped)
 

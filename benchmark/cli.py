@@ -90,6 +90,9 @@ def quiet() -> None:
     import warnings
 
     os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")
+    # On a server store MLflow prints two links whenever a run ends, run claims and report runs
+    # included; the runner prints a training run's link once, in its "done" line.
+    os.environ.setdefault("MLFLOW_SUPPRESS_PRINTING_URL_TO_STDOUT", "true")
     if os.environ.get("SCENEBENCH_VERBOSE"):
         return
     os.environ.setdefault("MLFLOW_LOGGING_LEVEL", "WARNING")

@@ -47,6 +47,7 @@ class RunSpec:
     data: dict = field(default_factory=dict)  # the data's identity (benchmark.dataset.DataRef.identity)
     name: str = ""  # the experiment's YAML (as run_specs was given it)
     python_path: list[str] = field(default_factory=list)  # a user row's module folders (not its identity)
+    source_digest: str = ""  # a user row's: its source under python_path (benchmark.user_rows), in its identity
 
     @property
     def is_evaluation(self) -> bool:
@@ -72,6 +73,8 @@ class RunSpec:
             ident["source"] = source_spec(self).run_key
         if self.after_keys:  # so does a retrained row that this one reads (class_hist_pred: multitask_color)
             ident["after"] = self.after_keys
+        if self.source_digest:  # a user row whose module changed trains again
+            ident["python_source"] = self.source_digest
         blob = json.dumps(ident, sort_keys=True, default=str)
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
@@ -124,7 +127,8 @@ def run_specs(name: str, profile: str, seeds: str | None = None, data: dict | No
                 "configs": _row_configs(r),
                 "overrides": [str(o) for o in r.get("overrides", [])],
                 "baseline": r.get("baseline"), "after": r.get("after", []), "params": dict(r.get("params", {})),
-                "data": dict(data or {}), "name": name_given, "python_path": list(r.get("python_path", []))}
+                "data": dict(data or {}), "name": name_given, "python_path": list(r.get("python_path", [])),
+                "source_digest": str(r.get("source_digest", ""))}
         for s in seed_list:
             if "vary" in exp:
                 for v in exp["vary"].get(profile, []):  # a profile the study gives no values: no runs
@@ -271,9 +275,16 @@ def _head(spec: RunSpec, label: str) -> str:
 
 
 def _accuracy(spec: RunSpec) -> str:
+    """``, acc 71.2 %`` of the finished run, and on a server store its page in the UI."""
     run = finished_run(spec)
-    acc = run.data.metrics.get("val_best/acc", run.data.metrics.get("val/acc")) if run is not None else None
-    return f", acc {100 * acc:.1f} %" if acc is not None else ""
+    if run is None:
+        return ""
+    acc = run.data.metrics.get("val_best/acc", run.data.metrics.get("val/acc"))
+    text = f", acc {100 * acc:.1f} %" if acc is not None else ""
+    uri = tracking.tracking_uri()
+    if uri.startswith(("http://", "https://")):
+        text += f" ({tracking.run_page(uri, run.info.experiment_id, run.info.run_id)})"
+    return text
 
 
 def _train(spec: RunSpec, data_root: Path, devices: str | None, label: str = "", held=None) -> bool:
@@ -296,10 +307,16 @@ def _train(spec: RunSpec, data_root: Path, devices: str | None, label: str = "",
         if held.lost.is_set():  # lost before the callback was in place
             _kill(proc.pid)
     last = ""
-    for line in proc.stderr:  # the fit's own stderr, passed on; its last line says why it failed
-        sys.stderr.write(line)
-        last = line.strip() or last
-    ok = proc.wait() == 0
+    try:
+        for line in proc.stderr:  # the fit's own stderr, passed on; its last line says why it failed
+            sys.stderr.write(line)
+            last = line.strip() or last
+        ok = proc.wait() == 0
+    except KeyboardInterrupt:  # Ctrl-C or SIGTERM: free the run first, then stop the child
+        if held is not None:
+            held.release(False, "interrupted", interrupted=True)
+        _stop(proc, held)
+        raise
     if held is not None and held.lost.is_set():
         _taken_over(spec, t0)
         return False
@@ -317,6 +334,25 @@ def _taken_over(spec: RunSpec, t0: float) -> None:
     print(f"[{spec.experiment}] {spec.row} seed {spec.seed}: stopped after {time.time() - t0:.0f} s: another "
           f"runner took the run over (this runner's claim expired: it was suspended, or could not reach the store)",
           flush=True)
+
+
+def _stop(proc, held) -> None:
+    """An interrupted fit: SIGINT (Lightning shuts down and writes its files), SIGKILL after
+    ``STOP_S``; its MLflow run then ends KILLED, and the next ``run`` resumes it from last.ckpt."""
+    with contextlib.suppress(ProcessLookupError):
+        os.kill(proc.pid, signal.SIGINT)
+    try:
+        proc.wait(timeout=STOP_S)
+    except subprocess.TimeoutExpired:
+        _kill(proc.pid)
+        proc.wait()
+    training = held.training_run() if held is not None else None
+    if training:
+        with contextlib.suppress(Exception):  # the store is gone too: the run stays as it was
+            tracking.client().set_terminated(training, "KILLED")
+
+
+STOP_S = 10.0
 
 
 def _kill(pid: int) -> None:

@@ -18,7 +18,9 @@ import multiprocessing
 import os
 import runpy
 import signal
+import subprocess
 import sys
+import warnings
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -86,6 +88,10 @@ def _child(argv: list[str], python_path: list[str], stderr, runner: int, env: di
         sys.path[:0] = python_path
         os.environ["PYTHONPATH"] = os.pathsep.join([*python_path, os.environ.get("PYTHONPATH", "")])
     sys.argv = ["scenebench", *argv]
+    # runpy warns that benchmark.cli, imported by the forkserver, runs again as __main__: harmless
+    # here (the module only defines functions), and a line of noise before every run.
+    warnings.filterwarnings("ignore", message=r".*found in sys\.modules after import of package",
+                            category=RuntimeWarning)
     # What `python -m benchmark.cli ARGV` runs, here from the imported state (the CLI also
     # imports this module, through the runner: running it by name keeps imports one way).
     runpy.run_module("benchmark.cli", run_name="__main__", alter_sys=False)
@@ -131,8 +137,11 @@ class FitProcess:
     def stderr(self) -> Iterator[str]:
         return self._stderr
 
-    def wait(self) -> int:
-        self._proc.join()
+    def wait(self, timeout: float | None = None) -> int:
+        """The child's exit status; ``subprocess.TimeoutExpired`` if it runs past ``timeout`` s."""
+        self._proc.join(timeout)
+        if self._proc.exitcode is None and timeout is not None:
+            raise subprocess.TimeoutExpired("scenebench fit", timeout)
         self._stderr.close()
         code = self._proc.exitcode
         return 1 if code is None else code

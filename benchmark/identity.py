@@ -4,6 +4,7 @@ benchmark.provenance (the run's MLflow logger) imports: about 5 s of CPU a proce
 """
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import subprocess
@@ -37,6 +38,24 @@ def git_state(repo: Path | None = None) -> tuple[str, bool]:
     except (OSError, subprocess.SubprocessError):
         return "unknown", False
     return commit or "unknown", dirty
+
+
+CODE_DIRS = ("models", "datamodules")  # what a trained model's numbers depend on in the suite's source
+
+
+@functools.lru_cache(maxsize=256)
+def code_changed_since(commit: str, repo: Path | None = None) -> bool | None:
+    """Whether ``models/`` or ``datamodules/`` differ between ``commit`` and HEAD (None: no git, or
+    a commit this clone does not have)."""
+    repo = repo or Path(__file__).resolve().parents[1]
+    if not commit or commit == "unknown":
+        return None
+    try:
+        rc = subprocess.run(["git", "diff", "--quiet", commit, "HEAD", "--", *CODE_DIRS], cwd=repo,
+                            capture_output=True, timeout=10, check=False).returncode
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return {0: False, 1: True}.get(rc)
 
 
 def data_fingerprint(cache_dir: Path) -> str:

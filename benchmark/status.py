@@ -2,12 +2,17 @@
 store alone (so it answers the same on any machine that reaches the store).
 
 A finished run's line gives its accuracy and its wall time (MLflow's start to end), and the footer
-their sum: what the experiment costs on the machines that ran it.
+their sum: what the experiment costs on the machines that ran it. A finished run of the suite's own
+rows whose recorded commit differs from HEAD in ``models/`` or ``datamodules/`` says "trained by
+older code" (it is not retrained: the run key holds the config, not the source; a user's row's key
+holds its source, benchmark.user_rows).
 
 States: ``finished`` (a FINISHED run with the run's key), ``running`` (a live claim: its claimer and
 the age of its last heartbeat), ``queued`` (a SLURM job submitted for it that has not started),
 ``failed`` (the last claim ended FAILED: the last line of its error), ``expired`` (its claimer
-stopped beating: the next runner takes it over), ``not started``.
+stopped beating: the next runner takes it over), ``dead`` (its claimer was a process of this host
+that is gone, whatever its heartbeat's age), ``interrupted`` (its runner was stopped by Ctrl-C or
+SIGTERM and let go of it), ``not started``.
 """
 from __future__ import annotations
 
@@ -17,6 +22,7 @@ from benchmark import tracking
 from benchmark.claims import CLAIMER, ERROR, JOB, all_claims
 from benchmark.dataset import data_ref
 from benchmark.experiments import finished_run, run_specs
+from benchmark.identity import CODE_DIRS, code_changed_since
 
 
 def status_frame(experiment: str, profile: str, data: str = "synthetic", scannet_root: str | None = None,
@@ -34,15 +40,22 @@ def status_frame(experiment: str, profile: str, data: str = "synthetic", scannet
         mine = claims.get(spec.run_key, [])
         if done is not None:
             acc = done.data.metrics.get("val_best/acc")
-            row.update(state="finished", detail=f"acc {100 * acc:.1f} %" if acc is not None else "",
-                       minutes=run_minutes(done))
-        elif any(c.live for c in mine):
-            c = next(c for c in mine if c.live)
+            detail = f"acc {100 * acc:.1f} %" if acc is not None else ""
+            commit = done.data.tags.get(tracking.GIT_COMMIT, "")
+            if not spec.python_path and code_changed_since(commit):  # a user row's key holds its source
+                detail += f"; trained by older code ({commit[:8]}: {' or '.join(CODE_DIRS)} differ from HEAD)"
+            row.update(state="finished", detail=detail.lstrip("; "), minutes=run_minutes(done))
+        elif any(c.live and not c.dead for c in mine):
+            c = next(c for c in mine if c.live and not c.dead)
             row.update(state="running", detail=f"by {c.claimer}, last heartbeat {c.age:.0f} s ago")
         elif mine and mine[0].state == "queued" and mine[0].status == "RUNNING":
             row.update(state="queued", detail=f"SLURM job {mine[0].tags.get(JOB, '?')}")
+        elif mine and mine[0].dead:
+            row.update(state="dead", detail=f"{mine[0].claimer}: no such process (the next runner takes it over)")
         elif mine and mine[0].state == "held" and mine[0].status == "RUNNING":
             row.update(state="expired", detail=f"{mine[0].tags.get(CLAIMER)} stopped {mine[0].age:.0f} s ago")
+        elif mine and mine[0].state == "interrupted":
+            row.update(state="interrupted", detail=f"{mine[0].claimer} was stopped (resumes from its last checkpoint)")
         elif mine and mine[0].status == "FAILED":
             row.update(state="failed", detail=mine[0].tags.get(ERROR, "")[-200:])
         rows.append(row)

@@ -97,11 +97,28 @@ def run(argv: list[str]) -> int:
         raise UsageError(f"--jobs must be at least 1, got {a.jobs}")
     if a.launcher == "slurm":
         return _run_slurm(a)
+    _interrupt_once()
     if a.jobs > 1 and _trains(a):
         ensure_data(a.profile, a.data, a.scannet_root)  # once, before the runners look for it
         return run_parallel(_without_jobs(argv), a.jobs)
     return run_experiment(a.experiment, a.profile, data=a.data, scannet_root=a.scannet_root,
                           seeds=a.seeds, devices=a.devices)
+
+
+def _interrupt_once() -> None:
+    """SIGINT and SIGTERM end a local runner as Ctrl-C does (KeyboardInterrupt: it frees its claims
+    and stops its training child, benchmark.experiments), and only the first one counts, so that
+    a second signal (a terminal's Ctrl-C reaches every process of the group; the parent passes
+    it on too) cannot cut that clean-up short."""
+    import signal
+
+    def handler(signum, frame):
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
 
 
 def _trains(a: argparse.Namespace) -> bool:
@@ -192,6 +209,7 @@ def run_parallel(argv: list[str], jobs: int) -> int:
     threads: small models leave the second thread idle at every synchronisation.
     """
     import os
+    import signal
     import subprocess
     import sys
     import time
@@ -201,11 +219,22 @@ def run_parallel(argv: list[str], jobs: int) -> int:
     threads = str(max(1, (os.cpu_count() or 1) // jobs))
     env = dict(os.environ, OMP_NUM_THREADS=threads, MKL_NUM_THREADS=threads, SCENEBENCH_JOBS=str(jobs))
     procs = []
-    for _ in range(jobs):
-        procs.append(subprocess.Popen([sys.executable, "-m", "benchmark.cli", "run", *argv], env=env,
-                                      preexec_fn=_die_with_parent() if sys.platform == "linux" else None))  # noqa: PLW1509 - no threads yet
-        time.sleep(2)  # the earlier runner claims its first run before the next one looks
-    return max(p.wait() for p in procs)
+    try:
+        for _ in range(jobs):
+            procs.append(subprocess.Popen([sys.executable, "-m", "benchmark.cli", "run", *argv], env=env,
+                                          preexec_fn=_die_with_parent() if sys.platform == "linux" else None))  # noqa: PLW1509 - no threads yet
+            time.sleep(2)  # the earlier runner claims its first run before the next one looks
+        return max(p.wait() for p in procs)
+    except KeyboardInterrupt:  # each runner frees its claims and stops its fit, then this one exits
+        for p in procs:
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+        for p in procs:
+            try:
+                p.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                p.kill()
+        raise
 
 
 def report(argv: list[str]) -> int:

@@ -138,15 +138,24 @@ def finished(experiment: str, **tags):
 
 
 @contextmanager
-def recorded_run(experiment: str, run_name: str, tags: dict) -> Iterator[tuple[object, str]]:
+def recorded_run(experiment: str, run_name: str, tags: dict, reuse: dict | None = None) -> Iterator[tuple[object, str]]:
     """(client, run id) of a new run; it ends FINISHED when the block completes and FAILED when
-    it raises (the error goes on), so no run is left RUNNING by an expected fault."""
+    it raises (the error goes on), so no run is left RUNNING by an expected fault. With ``reuse``
+    (tags), the newest run with those tags is opened again instead, its tags updated: a record that
+    is rewritten, not added to, each time (a report's run)."""
     c = client()
-    run = c.create_run(experiment_id(c, experiment), run_name=run_name,
-                       tags={k: str(v) for k, v in tags.items()})
+    old = find_runs(experiment, **reuse) if reuse else []
+    if old:
+        run_id = old[0].info.run_id
+        c.update_run(run_id, status="RUNNING", name=run_name)
+        for k, v in tags.items():
+            c.set_tag(run_id, k, str(v))
+    else:
+        run_id = c.create_run(experiment_id(c, experiment), run_name=run_name,
+                              tags={k: str(v) for k, v in tags.items()}).info.run_id
     try:
-        yield c, run.info.run_id
+        yield c, run_id
     except BaseException:
-        c.set_terminated(run.info.run_id, "FAILED")
+        c.set_terminated(run_id, "FAILED")
         raise
-    c.set_terminated(run.info.run_id, "FINISHED")
+    c.set_terminated(run_id, "FINISHED")

@@ -17,11 +17,17 @@ two-scene batch gives the right shape; each fault is one line naming the file an
         data: {input: points, use_color: false}   # or input: voxels (the profile's voxel size)
         head: {hidden: [512, 256], dropout: 0.5}  # optional: the classifier's MLP (this default)
         lr: 0.001                                   # optional: Adam's learning rate (this default)
+
+A row's runs are keyed by its settings and by a digest of the Python source under ``python_path``
+(:func:`source_digest`): after an edit of the module, ``run`` trains the row again.
 """
 from __future__ import annotations
 
+import contextlib
+import hashlib
 import importlib
 import json
+import os
 import re
 import sys
 from pathlib import Path
@@ -73,9 +79,30 @@ def _row(path: Path, r: dict, folders: list[str], overrides: list[str]) -> dict:
              "init_args": {"backbone": backbone, "head": r.get("head", {"hidden": [512, 256], "dropout": 0.5}),
                            "lr": float(r.get("lr", 1e-3)), "scheduler": r.get("scheduler", "none")}}
     return {"row": r["row"], "method": str(r.get("method", r["row"])), "input": str(r.get("input", "")),
-            "configs": [], "python_path": folders, "user_row": True,
+            "configs": [], "python_path": folders, "user_row": True, "source_digest": source_digest(folders),
             "overrides": ["--model", json.dumps(model, sort_keys=True), "--data.input", data["input"],
                           "--data.use_color", json.dumps(bool(data["use_color"])), *overrides]}
+
+
+_SKIP_DIRS = ("__pycache__", "site-packages", "node_modules")
+
+
+def source_digest(folders: list[str]) -> str:
+    """A hash of every ``.py`` file under the row's ``python_path`` folders (names relative to
+    their folder, and contents), so that an edit of the user's module makes its runs new ones (the
+    run key holds it, benchmark.experiments.RunSpec). Hidden folders, ``__pycache__`` and installed
+    packages are skipped."""
+    h = hashlib.sha256()
+    for folder in folders:
+        root = Path(folder)
+        for dirpath, dirnames, filenames in os.walk(root):
+            dirnames[:] = sorted(d for d in dirnames if not d.startswith(".") and d not in _SKIP_DIRS)
+            for name in sorted(f for f in filenames if f.endswith(".py")):
+                f = Path(dirpath) / name
+                h.update(f"{f.relative_to(root)}\0".encode())
+                with contextlib.suppress(OSError):  # vanished meanwhile: its name still counts
+                    h.update(hashlib.sha256(f.read_bytes()).digest())
+    return h.hexdigest()[:16]
 
 
 def check_backbone(where: str, spec: dict, folders: list[str], use_color: bool, voxels: bool) -> None:

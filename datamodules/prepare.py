@@ -399,14 +399,16 @@ def prepare(scans_dir: str | Path, out_dir: str | Path, workers: int | None = No
                 (report.built if status == "built" else report.skipped).append(sid)
             if "replaced_corrupt" in entry:
                 report.corrupt[sid] = entry["replaced_corrupt"]
-            bar.update()
+            if bar is not None:
+                bar.update()
             if time.monotonic() - last_write > _MANIFEST_EVERY_S:
                 _write_json_atomic(out_dir / MANIFEST, manifest)
                 last_write = time.monotonic()
 
-        bar = tqdm(total=len(todo), desc="prepare", unit="scan", file=sys.stderr, disable=not progress)
+        bar = None
         try:
-            # Checks run here (a few ms each): a run with everything cached starts no processes.
+            # Checks run here (a few ms each): a run with everything cached starts no processes,
+            # and shows no progress bar (every runner and run checks the cache before it starts).
             jobs = []
             for d in todo:
                 sid, entry, fp = _check(d, out_dir, params)
@@ -414,10 +416,13 @@ def prepare(scans_dir: str | Path, out_dir: str | Path, workers: int | None = No
                     record(sid, entry, "skipped" if entry["status"] == "ok" else "failed")
                 else:
                     jobs.append((d, fp, entry))
+            if jobs:
+                bar = tqdm(total=len(jobs), desc="prepare", unit="scan", file=sys.stderr, disable=not progress)
             for sid, entry in _built(jobs, out_dir, params, workers):
                 record(sid, entry, "built" if entry["status"] == "ok" else "failed")
         finally:
-            bar.close()
+            if bar is not None:
+                bar.close()
             _write_json_atomic(out_dir / MANIFEST, manifest)
         report.built.sort()
         report.skipped.sort()

@@ -38,14 +38,16 @@ __all__ = ["PAPER_TABLE1", "PAPER_TABLE2_RECALL", "REPORTS", "atomic_write_text"
            "study_frame", "table1_frame", "write_table"]
 
 
-def log_report_run(name: str, profile: str, files: list[Path]) -> None:
-    """Every figure and table of a report also lands in MLflow, in one report run per experiment."""
+def log_report_run(name: str, profile: str, files: list[Path], data: DataRef | None) -> None:
+    """Every figure and table of a report also lands in MLflow, in one report run per experiment,
+    profile and data, rewritten by each report (a report that changes nothing adds no run)."""
     from benchmark.identity import git_state
 
     commit, dirty = git_state()
-    tags = {tracking.EXPERIMENT: name, tracking.PROFILE: profile, tracking.STAGE: "report",
-            tracking.GIT_COMMIT: commit, tracking.GIT_DIRTY: dirty}
-    with tracking.recorded_run(f"{name}-report", f"{name} ({profile})", tags) as (client, run_id):
+    key = {tracking.EXPERIMENT: name, tracking.PROFILE: profile, tracking.STAGE: "report",
+           tracking.DATA_FINGERPRINT: data.identity()["fingerprint"] if data is not None else "none"}
+    tags = {**key, tracking.GIT_COMMIT: commit, tracking.GIT_DIRTY: dirty}
+    with tracking.recorded_run(f"{name}-report", f"{name} ({profile})", tags, reuse=key) as (client, run_id):
         for f in files:
             if f.is_file():
                 client.log_artifact(run_id, str(f))
@@ -101,7 +103,7 @@ def report_table1(name: str, profile: str, out: Path, seeds: str | None = None, 
             files.append(curves.learning_curves_figure(data_curves, out_dir / f"learning_curves{stem[6:]}.png",
                                                        f"Learning curves, {stem.replace('_', ' ')} ({profile})"))
     files += update_findings(profile, out_dir, seeds, data, frames)
-    log_report_run(name, profile, files)
+    log_report_run(name, profile, files, data)
     print((out_dir / "table1.md").read_text())
     print((out_dir / "findings.md").read_text().splitlines()[0].lstrip("# "))
     print(f"wrote {out_dir}/table1.csv, .md, .tex, findings.md, learning curves"
@@ -118,7 +120,7 @@ def report_sparsity(name: str, profile: str, out: Path, seeds: str | None = None
                 note=profile_note(profile))
     files = [out_dir / "sparsity.csv", *figures.sparsity_figures(df, out_dir, profile, data),
              *update_findings(profile, out_dir, seeds, data)]
-    log_report_run(name, profile, files)
+    log_report_run(name, profile, files, data)
     print(f"wrote {out_dir}/sparsity.csv and figures")
     return 0
 
@@ -130,7 +132,7 @@ def report_crop(name: str, profile: str, out: Path, seeds: str | None = None, da
                 f"Accuracy vs crop ratio of the evaluation scenes ({profile} profile); models trained on complete scenes.",
                 note=profile_note(profile))
     log_report_run(name, profile, [out_dir / "crop.csv", figures.crop_figure(df, out_dir, profile),
-                                   *update_findings(profile, out_dir, seeds, data)])
+                                   *update_findings(profile, out_dir, seeds, data)], data)
     print(f"wrote {out_dir}/crop.csv and crop_curve.png")
     return 0
 
@@ -147,7 +149,7 @@ def report_class_removal(name: str, profile: str, out: Path, seeds: str | None =
         mean = res.groupby("removed_class", sort=False)[types].mean().to_numpy(dtype=float)
         print(f"mean absolute recall change: {np.nanmean(np.abs(mean)):.2f} pp")
     files += update_findings(profile, out_dir, seeds, data)
-    log_report_run(name, profile, files)
+    log_report_run(name, profile, files, data)
     print(f"wrote {out_dir}/class_removal.csv and class_removal.png")
     return 0
 
@@ -163,7 +165,7 @@ def report_histograms_128(name: str, profile: str, out: Path, seeds: str | None 
                 note=profile_note(profile))
     files = [out_dir / f"class_histograms_128.{ext}" for ext in ("csv", "md", "tex")]
     files += update_findings(profile, out_dir, seeds, data)
-    log_report_run(name, profile, files)
+    log_report_run(name, profile, files, data)
     print(f"wrote {out_dir}/class_histograms_128.csv, .md, .tex")
     return 0
 
@@ -184,7 +186,7 @@ def report_table2(name: str, profile: str, out: Path, seeds: str | None = None, 
     else:
         note = " (the split has no test scans with withheld labels: no submission file)"
     print(f"wrote {out_dir}/table2.csv, .md, .tex" + note)
-    log_report_run(name, profile, files)
+    log_report_run(name, profile, files, data)
     return 0
 
 
@@ -193,7 +195,7 @@ def report_figures(name: str, profile: str, out: Path, seeds: str | None = None,
     out_dir = out / profile
     best = best_model(study_frame(name, profile, seeds, require=True, data=data))
     files = figures.model_figures(best, run_predictions(best["run_ids"].split()[0]), out_dir, profile, data)
-    log_report_run(name, profile, files)
+    log_report_run(name, profile, files, data)
     print(f"wrote {len(files)} figures to {out_dir}")
     return 0
 
@@ -203,7 +205,7 @@ def report_dryrun(profile: str, out: Path, data: DataRef | None) -> int:
 
     out_dir = out / profile
     df, files = write_dryrun(profile, data, out_dir)
-    log_report_run("table1-dryrun", profile, files)
+    log_report_run("table1-dryrun", profile, files, data)
     print((out_dir / "table1_dryrun.md").read_text())
     bad = df[df["status"] != "finished"]["row"].tolist()
     print(f"wrote {out_dir}/table1_dryrun.csv, .md, .tex" + (f" (not finished: {', '.join(bad)})" if bad else ""))
