@@ -121,7 +121,7 @@ def run_page(base_url: str, exp_id: str, run_id: str) -> str:
             "?workflowType=machine_learning")
 
 
-def find_runs(experiment: str, **tags) -> list:
+def find_runs(experiment: str, /, **tags) -> list:
     """Runs of an MLflow experiment with the given tags (all statuses), newest first."""
     c = client()
     exp = c.get_experiment_by_name(experiment)
@@ -132,7 +132,7 @@ def find_runs(experiment: str, **tags) -> list:
                          max_results=1000)
 
 
-def finished(experiment: str, **tags):
+def finished(experiment: str, /, **tags):
     """The newest FINISHED run with these tags, or None."""
     return next((r for r in find_runs(experiment, **tags) if r.info.status == "FINISHED"), None)
 

@@ -94,11 +94,12 @@ def report_table1(name: str, profile: str, out: Path, seeds: str | None = None, 
                    f"of the epochs; seg_miou = best validation segmentation mIoU; paper_* = the paper's numbers.")
         write_table(df, out_dir, stem, caption, note=profile_note(profile))
         files += [out_dir / f"{stem}.{ext}" for ext in ("csv", "md", "tex")]
-        runs = finished_runs_by_spec(run_specs(exp, profile, seeds, identity(profile, data)))
+        specs = run_specs(exp, profile, seeds, identity(profile, data))
+        runs = finished_runs_by_spec(specs)
         if exp == name:
             copy_predictions(runs, out_dir)
             missing = df[df["seeds"] == 0]["row"].tolist()
-        data_curves = curves.curves(runs)
+        data_curves = curves.curves(runs, specs)
         if data_curves:
             files.append(curves.learning_curves_figure(data_curves, out_dir / f"learning_curves{stem[6:]}.png",
                                                        f"Learning curves, {stem.replace('_', ' ')} ({profile})"))

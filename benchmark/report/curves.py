@@ -39,32 +39,56 @@ def late_gain(val_acc: pd.Series) -> float:
     return float(100 * (late.max() - early.max()))
 
 
-def curves(runs: dict[str, list]) -> dict[str, dict[str, pd.Series]]:
-    """row -> {train/loss, val/acc} histories of its first run (trained rows only)."""
-    out = {}
+def curves(runs: dict[str, list], specs: list | None = None) -> dict[str, list[dict]]:
+    """network (the row's Method) -> one entry per trained run: its row, input, seed and
+    ``train/loss`` and ``val/acc`` histories (baselines, which have no epochs, are left out)."""
+    about = {s.row: s for s in specs or []}
+    out: dict[str, list[dict]] = {}
     for row, rs in runs.items():
-        loss = history(rs[0].info.run_id, "train/loss")
-        if loss.empty:  # a baseline: no epochs
-            continue
-        out[row] = {"train/loss": loss, "val/acc": history(rs[0].info.run_id, "val/acc")}
+        spec = about.get(row)
+        for r in rs:
+            loss = history(r.info.run_id, "train/loss")
+            if loss.empty:  # a baseline: no epochs
+                continue
+            out.setdefault(spec.method if spec else row, []).append({
+                "row": row, "input": spec.input if spec else "", "seed": int(r.data.tags.get(tracking.SEED, 0)),
+                "train/loss": loss, "val/acc": history(r.info.run_id, "val/acc")})
     return out
 
 
-def learning_curves_figure(data: dict[str, dict[str, pd.Series]], path: Path, title: str) -> Path:
+def learning_curves_figure(data: dict[str, list[dict]], path: Path, title: str) -> Path:
+    """One column per network: validation accuracy above, training loss below, shared axes. The
+    input is the colour (one per input across the figure), the seed the line style; one legend."""
+    from matplotlib.lines import Line2D
+    from matplotlib.ticker import MaxNLocator
+
     from benchmark.report import plots
 
-    fig, (a, b) = plots.plt.subplots(1, 2, figsize=(11, 4.2))
-    for i, (row, h) in enumerate(data.items()):
-        colour, style = plots.OKABE_ITO[i % 8], "-" if i < 8 else "--"
-        a.plot(h["train/loss"].index, h["train/loss"].values, style, color=colour, label=row)
-        b.plot(h["val/acc"].index, 100 * h["val/acc"].values, style, marker=".", color=colour, label=row)
-    a.set_xlabel("epoch")
-    a.set_ylabel("training loss")
-    a.set_yscale("log")
-    b.set_xlabel("epoch")
-    b.set_ylabel("validation accuracy [%]")
-    for ax in (a, b):
-        ax.grid(alpha=0.3)
-    b.legend(fontsize=7, ncol=2)
-    fig.suptitle(title)
+    inputs = list(dict.fromkeys(c["input"] for cs in data.values() for c in cs))
+    seeds = sorted({c["seed"] for cs in data.values() for c in cs})
+    colour = {inp: plots.OKABE_ITO[i % 8] for i, inp in enumerate(inputs)}
+    styles = ["-", "--", ":", "-."]
+    style = {s: styles[i % len(styles)] for i, s in enumerate(seeds)}
+    n = len(data)
+    fig, axes = plots.plt.subplots(2, n, figsize=(2.6 * n + 1.2, 5.6), sharex=True, sharey="row", squeeze=False)
+    for j, (network, runs) in enumerate(data.items()):
+        top, bottom = axes[0, j], axes[1, j]
+        for c in runs:
+            kw = {"color": colour[c["input"]], "ls": style[c["seed"]], "lw": 1.4}
+            top.plot(c["val/acc"].index, 100 * c["val/acc"].values, marker=".", ms=4, **kw)
+            bottom.plot(c["train/loss"].index, c["train/loss"].values, **kw)
+        top.set_title(network, fontsize=10)
+        bottom.set_xlabel("epoch")
+        bottom.xaxis.set_major_locator(MaxNLocator(integer=True))
+        for ax in (top, bottom):
+            ax.grid(alpha=0.3)
+    axes[0, 0].set_ylabel("validation accuracy [%]")
+    axes[1, 0].set_ylabel("training loss")
+    axes[1, 0].set_yscale("log")
+    handles = [Line2D([], [], color=colour[i], lw=2, label=i or "input") for i in inputs]
+    handles += [Line2D([], [], color="0.3", ls=style[s], label=f"seed {s}") for s in seeds]
+    fig.legend(handles=handles, loc="upper center", ncol=len(handles), frameon=False, fontsize=9,
+               bbox_to_anchor=(0.5, 0.955))
+    fig.suptitle(title, y=0.995)
+    fig.tight_layout(rect=(0, 0, 1, 0.92))
     return plots.save(fig, path)
