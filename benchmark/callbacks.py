@@ -198,11 +198,15 @@ class CostMeter(Callback):
         self.inputs = self.scenes = self.val_scenes = 0
         self.val_s = 0.0
         self._t = 0.0
+        self.first_epoch = 0  # where this process's fit began: a resumed fit trains the rest only
 
     @staticmethod
     def _sync(pl_module) -> None:
         if pl_module.device.type == "cuda":
             torch.cuda.synchronize(pl_module.device)
+
+    def on_train_start(self, trainer, pl_module) -> None:
+        self.first_epoch = trainer.current_epoch
 
     def on_train_batch_start(self, trainer, pl_module, batch, batch_idx: int) -> None:
         self._sync(pl_module)
@@ -234,7 +238,10 @@ class CostMeter(Callback):
                    "workload/batches": float(len(self.batch_s)),
                    "workload/scenes_per_batch": self.scenes / len(self.batch_s),
                    "workload/inputs_per_scene": self.inputs / self.scenes,
-                   "workload/accumulate": float(trainer.accumulate_grad_batches)}
+                   "workload/accumulate": float(trainer.accumulate_grad_batches),
+                   # the runner scales a resumed run's time by these (benchmark/costs.py)
+                   "workload/epochs_run": float(trainer.current_epoch - self.first_epoch),
+                   "workload/max_epochs": float(trainer.max_epochs or trainer.current_epoch)}
         if self.val_scenes:
             metrics["workload/val_s_per_scene"] = self.val_s / self.val_scenes
         metrics.update({f"workload/{k}": v for k, v in peak_memory_gib().items()})

@@ -80,6 +80,7 @@ class Claim:
     status: str
     state: str
     tags: dict
+    start: float = 0.0  # when the claim was made (s since the epoch)
 
     @property
     def age(self) -> float:
@@ -108,7 +109,7 @@ def claims_of(client, run_key: str, exp_id: str | None = None) -> list[Claim]:
 def _claim(r) -> Claim:
     t = r.data.tags
     return Claim(r.info.run_id, t.get(KEY, ""), t.get(CLAIMER, ""), float(t.get(BEAT, "0") or 0),
-                 r.info.status, t.get(STATE, ""), t)
+                 r.info.status, t.get(STATE, ""), t, (r.info.start_time or 0) / 1000)
 
 
 def all_claims(client) -> list[Claim]:

@@ -330,6 +330,15 @@ def _train(spec: RunSpec, data_root: Path, devices: str | None, label: str = "",
 _LAST_ERROR: dict[str, str] = {}  # run key -> the last stderr line of its failed fit
 
 
+def _record_cost(spec: RunSpec, seconds: float) -> None:
+    from benchmark.costs import record
+
+    run = finished_run(spec)
+    if run is not None:
+        with contextlib.suppress(Exception):  # a store hiccup costs the estimate one run, not the run
+            record(run.info.run_id, seconds)
+
+
 def _taken_over(spec: RunSpec, t0: float) -> None:
     print(f"[{spec.experiment}] {spec.row} seed {spec.seed}: stopped after {time.time() - t0:.0f} s: another "
           f"runner took the run over (this runner's claim expired: it was suspended, or could not reach the store)",
@@ -407,6 +416,26 @@ def _baseline(spec: RunSpec, data_root: Path, label: str = "", held=None) -> boo
     return True
 
 
+def runner_order(specs: list[RunSpec]) -> list[RunSpec]:
+    """Rows that others wait for start first: with runners side by side, a long prerequisite
+    (the multi-task net) then trains beside the other rows instead of alone at the end."""
+    gating = {r for s in specs for r in s.after}
+    return sorted(specs, key=lambda s: s.row not in gating)
+
+
+def announce(name: str, specs: list[RunSpec], profile: str, jobs: int) -> None:
+    """``[table1] 28 runs to train (0 finished): about 3.9 h with JOBS=2 on this machine``, from the
+    measured costs (benchmark/costs.py); printed once, before the first run."""
+    from benchmark.costs import costs_path, eta_text, load_costs
+
+    todo = [s for s in runner_order(specs) if finished_run(s) is None]
+    if not todo:
+        return
+    where = costs_path(profile)
+    print(f"[{name}] {len(todo)} runs to train ({len(specs) - len(todo)} finished): "
+          f"{eta_text(todo, load_costs(where), jobs, where)}", flush=True)
+
+
 def run_experiment(name: str, profile: str, data: str = "synthetic", scannet_root: str | None = None,
                    seeds: str | None = None, devices: str | None = None, retries: int = 1,
                    only_rows: set[str] | None = None) -> int:
@@ -424,16 +453,15 @@ def run_experiment(name: str, profile: str, data: str = "synthetic", scannet_roo
         status = run_experiment(exp["source"], profile, data, scannet_root, seeds, devices, retries, only_rows=rows)
         if status:
             return status
-    # Rows that others wait for start first: with runners side by side, a long prerequisite
-    # (the multi-task net) then trains beside the other rows instead of alone at the end.
-    gating = {r for s in specs for r in s.after}
-    pending = sorted(specs, key=lambda s: s.row not in gating)
+    pending = runner_order(specs)
     failures: dict[str, int] = {}
     progress = Progress(specs)
     already = progress.done()
     if already == len(specs):
         print(f"[{name}] {already}/{len(specs)} runs already finished: nothing to train", flush=True)
         return 0
+    if "SCENEBENCH_JOBS" not in os.environ:  # one of --jobs runners: the parent has announced them
+        announce(specs[0].experiment, specs, profile, 1)
     while pending:
         progressed = False
         for spec in list(pending):
@@ -457,6 +485,8 @@ def run_experiment(name: str, profile: str, data: str = "synthetic", scannet_roo
                 else:
                     ok = _train(spec, data_root, devices, label, held=mine)
                 progress.finished(time.time() - t0)
+                if ok:
+                    _record_cost(spec, time.time() - t0)
                 mine.ok, mine.error = ok, "" if ok else _LAST_ERROR.get(spec.run_key, "failed")
                 if mine.lost.is_set():  # not a failure: the taker trains it, this runner waits for it
                     progressed = True

@@ -16,6 +16,8 @@ SIGTERM and let go of it), ``not started``.
 """
 from __future__ import annotations
 
+import time
+
 import pandas as pd
 
 from benchmark import tracking
@@ -47,7 +49,8 @@ def status_frame(experiment: str, profile: str, data: str = "synthetic", scannet
             row.update(state="finished", detail=detail.lstrip("; "), minutes=run_minutes(done))
         elif any(c.live and not c.dead for c in mine):
             c = next(c for c in mine if c.live and not c.dead)
-            row.update(state="running", detail=f"by {c.claimer}, last heartbeat {c.age:.0f} s ago")
+            row.update(state="running", detail=f"by {c.claimer}, last heartbeat {c.age:.0f} s ago",
+                       elapsed=time.time() - c.start)
         elif mine and mine[0].state == "queued" and mine[0].status == "RUNNING":
             row.update(state="queued", detail=f"SLURM job {mine[0].tags.get(JOB, '?')}")
         elif mine and mine[0].dead:
@@ -60,7 +63,9 @@ def status_frame(experiment: str, profile: str, data: str = "synthetic", scannet
             row.update(state="failed", detail=mine[0].tags.get(ERROR, "")[-200:])
         rows.append(row)
     df = pd.DataFrame(rows)
-    df.attrs["name"] = name
+    if "elapsed" not in df:
+        df["elapsed"] = float("nan")
+    df.attrs["name"], df.attrs["specs"] = name, specs
     return df
 
 
@@ -70,11 +75,31 @@ def run_minutes(run) -> float | None:
     return round((end - start) / 60000, 1) if start and end else None
 
 
+def time_left(df: pd.DataFrame, profile: str, jobs: int) -> str:
+    """``left: 12 runs, about 2.1 h with JOBS=2 on this machine`` (benchmark/costs.py): the runs not
+    finished, a running one counted with its measured cost less the time it has run."""
+    from benchmark.costs import costs_path, estimate, eta_text, load_costs
+
+    specs, where = df.attrs["specs"], costs_path(profile)
+    costs = load_costs(where)
+    todo = [s for s, st in zip(specs, df["state"]) if st not in ("finished", "running")]
+    busy = []
+    for spec, elapsed in zip(specs, df["elapsed"]):
+        if not pd.isna(elapsed):
+            seconds = estimate([spec], costs, 1)[0] if costs is not None else None
+            busy.append(max(0.0, seconds - elapsed) if seconds is not None else 0.0)
+    left = len(todo) + len(busy)
+    if not left:
+        return "nothing left to train"
+    return f"left: {left} run{'s' * (left != 1)}, {eta_text(todo, costs, jobs, where, busy)}"
+
+
 def status_table(experiment: str, profile: str, data: str = "synthetic", scannet_root: str | None = None,
-                 seeds: str | None = None) -> str:
+                 seeds: str | None = None, jobs: int = 2) -> str:
     df = status_frame(experiment, profile, data, scannet_root, seeds)
     counts = ", ".join(f"{n} {s}" for s, n in df["state"].value_counts().items())
     total = f"; {df['minutes'].sum():.0f} run-minutes" if df["minutes"].notna().any() else ""
-    shown = df.drop(columns=["run_key"]).assign(minutes=df["minutes"].map(lambda m: "" if pd.isna(m) else f"{m:.1f}"))
+    shown = df.drop(columns=["run_key", "elapsed"]).assign(
+        minutes=df["minutes"].map(lambda m: "" if pd.isna(m) else f"{m:.1f}"))
     return (shown.to_markdown(index=False, colalign=("left", "right", "left", "left", "right"))
-            + f"\n\n{df.attrs['name']} ({profile}): {counts}{total}")
+            + f"\n\n{df.attrs['name']} ({profile}): {counts}{total}\n{time_left(df, profile, jobs)}")

@@ -99,7 +99,12 @@ def run(argv: list[str]) -> int:
         return _run_slurm(a)
     _interrupt_once()
     if a.jobs > 1 and _trains(a):
-        ensure_data(a.profile, a.data, a.scannet_root)  # once, before the runners look for it
+        from benchmark.experiments import announce, run_specs
+
+        ref = ensure_data(a.profile, a.data, a.scannet_root)  # once, before the runners look for it
+        specs = run_specs(a.experiment, a.profile, a.seeds, ref.identity())
+        if specs:
+            announce(specs[0].experiment, specs, a.profile, a.jobs)
         return run_parallel(_without_jobs(argv), a.jobs)
     return run_experiment(a.experiment, a.profile, data=a.data, scannet_root=a.scannet_root,
                           seeds=a.seeds, devices=a.devices)
@@ -154,9 +159,10 @@ def status(argv: list[str]) -> int:
     p = _parser("status", "every run of an experiment with its state, read from the tracking store")
     p.add_argument("experiment")
     _common(p)
+    p.add_argument("--jobs", type=int, default=2, help="runners the time left is estimated for (make's JOBS)")
     a = p.parse_args(argv)
     _use_extra_rows(a)
-    print(status_table(a.experiment, a.profile, a.data, a.scannet_root, a.seeds))
+    print(status_table(a.experiment, a.profile, a.data, a.scannet_root, a.seeds, max(1, a.jobs)))
     return 0
 
 

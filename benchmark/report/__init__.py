@@ -228,4 +228,17 @@ def build_report(name: str, profile: str, out: Path = Path("results"), data: str
         return report_dryrun(profile, out, data_ref(profile, data, scannet_root))
     if name not in REPORTS:
         raise UsageError(f"no report for experiment {name!r} yet; available: {', '.join(REPORTS)}")
-    return REPORTS[name](name, profile, out, seeds, data_ref(profile, data, scannet_root))
+    ref = data_ref(profile, data, scannet_root)
+    status = REPORTS[name](name, profile, out, seeds, ref)
+    update_costs(profile, out / profile, seeds, ref)
+    return status
+
+
+def update_costs(profile: str, out_dir: Path, seeds: str | None, data: DataRef | None) -> Path | None:
+    """costs.csv: what every row of every experiment cost (benchmark/costs.py), which the next
+    ``run`` reads for its time estimate; each report rewrites it from the store."""
+    from benchmark.costs import write_costs
+
+    ident = identity(profile, data)
+    specs = [s for exp in [*REPORTS, BY_SCAN] for s in run_specs(exp, profile, seeds, ident)]
+    return write_costs(specs, out_dir / "costs.csv")

@@ -1,0 +1,179 @@
+"""What runs cost, as measured, and how long the runs still to train will take on this machine.
+
+Every run the runner finishes gets three records (``record``): ``workload/run_s``, the seconds
+the runner spent on it, ``workload/matmul_gflops``, this machine's single-thread float32 matmul
+rate (``matmul_gflops``, a probe of a fraction of a second), and the tag ``machine.device`` (``cpu``
+or ``cuda``). A training run that was resumed trained only part of its epochs in its last attempt;
+its cost is that attempt's seconds scaled to all epochs (``workload/epochs_run`` of
+``workload/max_epochs``, logged by benchmark.callbacks.CostMeter).
+
+Every report writes ``results/<profile>/costs.csv`` (``write_costs``): per experiment and row, the
+median cost of its finished runs, the device they ran on, their median matmul rate and the data
+they read. Before a ``run`` trains anything it prints the runs to train and their expected wall
+time (``eta_line``): each run's measured cost scaled by the ratio of the two machines' matmul rates,
+laid out on ``--jobs`` runners in the runner's order. A run whose row has no measured cost, one
+measured on another kind of device or on other data, gets no estimate; it is named instead.
+"""
+from __future__ import annotations
+
+import heapq
+import os
+import time
+from pathlib import Path
+
+import pandas as pd
+
+from benchmark import tracking
+
+RUN_S, MATMUL, EPOCHS_RUN, MAX_EPOCHS = ("workload/run_s", "workload/matmul_gflops", "workload/epochs_run",
+                                         "workload/max_epochs")
+DEVICE_TAG = "machine.device"
+COLUMNS = ["experiment", "row", "runs", "seconds", "device", "matmul_gflops", "data"]
+
+
+def device_kind() -> str:
+    """``cuda`` where an NVIDIA driver is present (Lightning then trains on the GPU), else ``cpu``;
+    no torch import (a runner does not need one)."""
+    return "cuda" if os.path.exists("/dev/nvidiactl") else "cpu"
+
+
+_RATE: list[float] = []
+
+
+def matmul_gflops() -> float:
+    """This machine's float32 matmul rate on one thread (GFLOP/s): the best of a few 256-cube
+    products (about 0.2 s), measured once per process. One thread, whatever the runner's share of
+    the cores, so that rates compare between machines and JOBS settings."""
+    if not _RATE:
+        import numpy as np
+        from threadpoolctl import threadpool_limits
+
+        a = np.random.default_rng(0).standard_normal((256, 256), dtype=np.float32)
+        best = float("inf")
+        with threadpool_limits(1):
+            deadline = time.perf_counter() + 0.2
+            while time.perf_counter() < deadline or best == float("inf"):
+                t = time.perf_counter()
+                for _ in range(4):
+                    a @ a
+                best = min(best, (time.perf_counter() - t) / 4)
+        _RATE.append(2 * 256 ** 3 / best / 1e9)
+    return _RATE[0]
+
+
+def record(run_id: str, seconds: float) -> None:
+    """The cost of a run the runner has just finished, in its MLflow run."""
+    c = tracking.client()
+    c.log_metric(run_id, RUN_S, float(seconds))
+    c.log_metric(run_id, MATMUL, matmul_gflops())
+    c.set_tag(run_id, DEVICE_TAG, device_kind())
+
+
+def run_cost(run) -> float | None:
+    """A finished run's seconds for all its epochs (module docstring), None when never measured."""
+    m = run.data.metrics
+    seconds = m.get(RUN_S)
+    if seconds is None:
+        return None
+    done, total = m.get(EPOCHS_RUN), m.get(MAX_EPOCHS)
+    if done and total and done < total:
+        seconds *= total / done
+    return float(seconds)
+
+
+def cost_frame(specs: list) -> pd.DataFrame:
+    """Per (experiment, row) of ``specs``: the median cost of its finished, measured runs."""
+    from benchmark.experiments import finished_run
+
+    rows = {}
+    for spec in specs:
+        run = finished_run(spec)
+        seconds = None if run is None else run_cost(run)
+        if seconds is None:
+            continue
+        r = rows.setdefault((spec.experiment, spec.row), {"seconds": [], "rate": [], "device": set()})
+        r["seconds"].append(seconds)
+        r["rate"].append(run.data.metrics.get(MATMUL, float("nan")))
+        r["device"].add(run.data.tags.get(DEVICE_TAG, "?"))
+        r["data"] = spec.data.get("fingerprint", "")
+    out = [{"experiment": e, "row": row, "runs": len(r["seconds"]),
+            "seconds": round(float(pd.Series(r["seconds"]).median()), 1),
+            "device": "+".join(sorted(r["device"])),
+            "matmul_gflops": round(float(pd.Series(r["rate"]).median()), 2), "data": r["data"]}
+           for (e, row), r in rows.items()]
+    return pd.DataFrame(out, columns=COLUMNS)
+
+
+def write_costs(specs: list, path: Path) -> Path | None:
+    """``costs.csv`` of the measured runs among ``specs`` (nothing written when none is)."""
+    from benchmark.report.tables import atomic_write_text
+
+    df = cost_frame(specs)
+    if df.empty:
+        return None
+    atomic_write_text(path, df.to_csv(index=False))
+    return path
+
+
+def costs_path(profile: str) -> Path:
+    return Path(os.environ.get("SCENEBENCH_COSTS") or Path("results") / profile / "costs.csv")
+
+
+def load_costs(path: Path) -> pd.DataFrame | None:
+    try:
+        df = pd.read_csv(path, dtype={"data": str})
+    except (OSError, ValueError):  # missing, or not a costs file: no estimate
+        return None
+    return df if set(COLUMNS) <= set(df.columns) else None
+
+
+def estimate(specs: list, costs: pd.DataFrame | None, jobs: int, busy: list[float] | None = None,
+             ) -> tuple[float | None, dict[str, str]]:
+    """(expected wall seconds of ``specs`` on ``jobs`` runners, row -> why it has no estimate).
+    ``busy``: seconds that runs already running still hold a runner each. The runs are laid out in
+    the given order, each on the runner that is free first."""
+    by_key = {} if costs is None else {(r.experiment, r.row): r for r in costs.itertuples()}
+    rate, kind = None, device_kind()
+    free = sorted(busy or [])[:jobs] + [0.0] * max(0, jobs - len(busy or []))
+    heapq.heapify(free)
+    missing: dict[str, str] = {}
+    for spec in specs:
+        c = by_key.get((spec.experiment, spec.row))
+        if c is None:
+            missing[spec.row] = "no measured cost"
+            continue
+        if c.device != kind:
+            missing[spec.row] = f"measured on {c.device}, this machine is {kind}"
+            continue
+        if spec.data.get("fingerprint") and str(c.data) != spec.data["fingerprint"]:
+            missing[spec.row] = "measured on other data"
+            continue
+        rate = rate or matmul_gflops()
+        scale = c.matmul_gflops / rate if c.matmul_gflops == c.matmul_gflops else 1.0  # NaN: not measured
+        heapq.heappush(free, heapq.heappop(free) + c.seconds * scale)
+    placed = len(specs) - sum(1 for s in specs if s.row in missing)
+    return (max(free) if placed or busy else None), missing
+
+
+def duration(seconds: float) -> str:
+    if seconds < 120:
+        return f"{seconds:.0f} s"
+    return f"{seconds / 60:.0f} min" if seconds < 90 * 60 else f"{seconds / 3600:.1f} h"
+
+
+def eta_text(todo: list, costs: pd.DataFrame | None, jobs: int, where: Path, busy: list[float] | None = None) -> str:
+    """``about 3.9 h with JOBS=2 on this machine`` (and which runs have no estimate, and why)."""
+    if not todo and not busy:
+        return "nothing left"
+    if costs is None:
+        return f"no estimate (no measured costs in {where})"
+    seconds, missing = estimate(todo, costs, jobs, busy)
+    parts = []
+    if seconds is not None:
+        some = f" for {len(todo) - sum(s.row in missing for s in todo)} of these" if missing else ""
+        parts.append(f"about {duration(seconds)} with JOBS={jobs} on this machine{some}")
+    if missing:
+        n = sum(s.row in missing for s in todo)
+        why = "; ".join(f"{row}: {reason}" for row, reason in list(missing.items())[:4])
+        parts.append(f"no estimate for {n} run{'s' * (n != 1)} ({why}{'; ...' if len(missing) > 4 else ''})")
+    return "; ".join(parts)
