@@ -129,6 +129,12 @@ def load_costs(path: Path) -> pd.DataFrame | None:
 
 def estimate(specs: list, costs: pd.DataFrame | None, jobs: int, busy: list[float] | None = None,
              ) -> tuple[float | None, dict[str, str]]:
+    seconds, missing, _ = _layout(specs, costs, jobs, busy)
+    return seconds, missing
+
+
+def _layout(specs: list, costs: pd.DataFrame | None, jobs: int, busy: list[float] | None,
+            ) -> tuple[float | None, dict[str, str], int]:
     """(expected wall seconds of ``specs`` on ``jobs`` runners, row -> why it has no estimate).
     ``busy``: seconds that runs already running still hold a runner each. The runs are laid out in
     the given order, each on the runner that is free first."""
@@ -137,6 +143,7 @@ def estimate(specs: list, costs: pd.DataFrame | None, jobs: int, busy: list[floa
     free = sorted(busy or [])[:jobs] + [0.0] * max(0, jobs - len(busy or []))
     heapq.heapify(free)
     missing: dict[str, str] = {}
+    placed = 0
     for spec in specs:
         c = by_key.get((spec.experiment, spec.row))
         if c is None:
@@ -151,8 +158,8 @@ def estimate(specs: list, costs: pd.DataFrame | None, jobs: int, busy: list[floa
         rate = rate or matmul_gflops()
         scale = c.matmul_gflops / rate if c.matmul_gflops == c.matmul_gflops else 1.0  # NaN: not measured
         heapq.heappush(free, heapq.heappop(free) + c.seconds * scale)
-    placed = len(specs) - sum(1 for s in specs if s.row in missing)
-    return (max(free) if placed or busy else None), missing
+        placed += 1
+    return (max(free) if placed or busy else None), missing, placed
 
 
 def duration(seconds: float) -> str:
@@ -167,13 +174,13 @@ def eta_text(todo: list, costs: pd.DataFrame | None, jobs: int, where: Path, bus
         return "nothing left"
     if costs is None:
         return f"no estimate (no measured costs in {where})"
-    seconds, missing = estimate(todo, costs, jobs, busy)
+    seconds, missing, placed = _layout(todo, costs, jobs, busy)
     parts = []
     if seconds is not None:
-        some = f" for {len(todo) - sum(s.row in missing for s in todo)} of these" if missing else ""
+        some = f" for {placed} of these" if missing else ""
         parts.append(f"about {duration(seconds)} with JOBS={jobs} on this machine{some}")
     if missing:
-        n = sum(s.row in missing for s in todo)
+        n = len(todo) - placed
         why = "; ".join(f"{row}: {reason}" for row, reason in list(missing.items())[:4])
         parts.append(f"no estimate for {n} run{'s' * (n != 1)} ({why}{'; ...' if len(missing) > 4 else ''})")
     return "; ".join(parts)

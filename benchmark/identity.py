@@ -43,15 +43,20 @@ def git_state(repo: Path | None = None) -> tuple[str, bool]:
 CODE_DIRS = ("models", "datamodules")  # what a trained model's numbers depend on in the suite's source
 
 
-@functools.lru_cache(maxsize=256)
 def code_changed_since(commit: str, repo: Path | None = None) -> bool | None:
     """Whether ``models/`` or ``datamodules/`` differ between ``commit`` and HEAD (None: no git, or
     a commit this clone does not have)."""
     repo = repo or Path(__file__).resolve().parents[1]
     if not commit or commit == "unknown":
         return None
+    head, _ = git_state(repo)
+    return _differs(commit, head, repo) if head != "unknown" else None
+
+
+@functools.lru_cache(maxsize=256)
+def _differs(commit: str, head: str, repo: Path) -> bool | None:
     try:
-        rc = subprocess.run(["git", "diff", "--quiet", commit, "HEAD", "--", *CODE_DIRS], cwd=repo,
+        rc = subprocess.run(["git", "diff", "--quiet", commit, head, "--", *CODE_DIRS], cwd=repo,
                             capture_output=True, timeout=10, check=False).returncode
     except (OSError, subprocess.SubprocessError):
         return None

@@ -154,3 +154,32 @@ def test_a_claimer_stopped_past_the_expiry_finds_its_claim_lost_and_leaves_the_t
     assert not taker.lost.is_set()
     taker.release(True)
     assert sorted(c.state for c in claims.claims_of(client, "k7")) == ["done", "expired"]
+
+
+def test_status_shows_a_dead_local_claimer_dead_and_an_interrupted_run_free(store, tmp_path, monkeypatch):
+    """A claim whose process on this host is gone is not "running", however fresh its heartbeat;
+    a claim released by an interrupted runner reads "interrupted"."""
+    import socket
+
+    from benchmark import claims, tracking
+    from benchmark.dataset import data_ref
+    from benchmark.experiments import run_specs
+    from benchmark.status import status_frame
+
+    monkeypatch.chdir(tmp_path)
+    specs = run_specs("table1", "smoke", None, data_ref("smoke").identity())
+    pn, rn = [s for s in specs if s.row in ("pointnet_xyz", "resnet14_xyz")]
+    client = tracking.client()
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
+                          text=True, check=True).stdout.strip()
+    client.create_run(tracking.experiment_id(client, claims.CLAIMS_EXPERIMENT), tags={
+        claims.KEY: pn.run_key, claims.CLAIMER: f"{socket.gethostname()}:{dead}", claims.BEAT: f"{time.time():.3f}",
+        claims.STATE: "held"})
+    held = claims.try_claim(rn.run_key)
+    held.release(False, "interrupted", interrupted=True)
+    held.release(True)  # the runner's own release afterwards changes nothing
+    df = status_frame("table1", "smoke").set_index("row")
+    assert df.loc["pointnet_xyz", "state"] == "dead" and "no such process" in df.loc["pointnet_xyz", "detail"]
+    assert df.loc["resnet14_xyz", "state"] == "interrupted"
+    [c] = claims.claims_of(client, rn.run_key)
+    assert (c.status, c.state) == ("KILLED", "interrupted")

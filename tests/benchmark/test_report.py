@@ -38,3 +38,26 @@ def test_tables_print_empty_cells_as_a_dash_and_are_readable_by_all(tmp_path):
     for suffix in ("csv", "md", "tex"):
         mode = stat.S_IMODE((tmp_path / f"t.{suffix}").stat().st_mode)
         assert mode == 0o666 & ~umask, oct(mode)
+
+
+def test_learning_curves_have_a_column_per_network_with_inputs_as_colours_and_seeds_as_styles(tmp_path, monkeypatch):
+    import pandas as pd
+
+    from benchmark.report import curves, plots
+
+    made = []
+    monkeypatch.setattr(plots, "save", lambda fig, path: made.append(fig) or path)
+    epochs = pd.Series([0.2, 0.4, 0.5], index=[1, 2, 3])
+    data = {net: [{"row": f"{net}_{i}", "input": i, "seed": s, "train/loss": 3 - epochs, "val/acc": epochs + s / 10}
+                  for i in ("XYZ only", "XYZ+colour") for s in (0, 1)] for net in ("PointNet", "DGCNN", "Multi-task")}
+    curves.learning_curves_figure(data, tmp_path / "c.png", "Learning curves")
+    [fig] = made
+    axes = fig.axes
+    assert len(axes) == 6 and [a.get_title() for a in axes[:3]] == ["PointNet", "DGCNN", "Multi-task"]
+    assert all(len(a.lines) == 4 for a in axes), "both inputs and both seeds in every panel"
+    top = [a for a in axes[:3]]
+    assert len({a.get_ylim() for a in top}) == 1 and len({a.get_xlim() for a in axes}) == 1, "shared axes"
+    lines = axes[0].lines
+    assert len({ln.get_color() for ln in lines}) == 2 and len({ln.get_linestyle() for ln in lines}) == 2
+    [legend] = fig.legends
+    assert [t.get_text() for t in legend.get_texts()] == ["XYZ only", "XYZ+colour", "seed 0", "seed 1"]

@@ -27,6 +27,13 @@ def test_table1_smoke_end_to_end_then_nothing_to_train(smoke_table1):
     tmp_path, store, first = smoke_table1
     trained = [ln for ln in first.stdout.splitlines() if "] training " in ln]
     assert len(trained) == len(set(trained)) == 9, "each deep row trained once by the two runners"
+    lines = first.stdout.splitlines()
+    start = next(i for i, ln in enumerate(lines) if "] training " in ln or "] baseline " in ln)
+    assert [ln for ln in lines[:start] if ln.startswith("[table1] 12 runs to train (0 finished): ")], \
+        "the estimate comes before the first run"
+    assert "RuntimeWarning" not in first.stderr, first.stderr[-2000:]
+    bars = [ln for ln in first.stderr.splitlines() if "prepare:" in ln]
+    assert len(bars) <= 1, "the cache is built once; runners and runs that find it current show no bar"
     rep = run_cli(["report", "table1", "--profile", "smoke"], tmp_path, store)
     assert rep.returncode == 0, rep.stderr[-3000:]
     out = tmp_path / "results" / "smoke"
@@ -55,11 +62,17 @@ def test_table1_smoke_end_to_end_then_nothing_to_train(smoke_table1):
     assert (ran["verdict"] != "not run").all() and (ran["ci_low"] <= ran["d"]).all() and (ran["d"] <= ran["ci_high"]).all()
     tables = {p.name: p.read_bytes() for p in out.glob("table1.*")}
 
+    runs_before = _all_runs(store)
     second = run_cli(["run", "table1", "--profile", "smoke"], tmp_path, store)
     assert second.returncode == 0
     assert "training" not in second.stdout and "baseline " not in second.stdout, "all runs found finished"
+    assert "prepare" not in second.stderr, second.stderr[-2000:]
     assert fork_cli(["report", "table1", "--profile", "smoke"], tmp_path, store).returncode == 0
     assert {p.name: p.read_bytes() for p in out.glob("table1.*")} == tables
+    assert _all_runs(store) == runs_before, "a rerun that trains nothing, and its report, add no MLflow run"
+    assert _report_runs(store, "table1") == 1
+    costs = pd.read_csv(out / "costs.csv")
+    assert len(costs[costs["experiment"] == "table1"]) == 12 and (costs["seconds"] > 0).all()
 
     by_scan = run_cli(["run", "table1-by-scan", "--profile", "smoke"], tmp_path, store, timeout=1800)
     assert by_scan.returncode == 0, by_scan.stdout[-2000:] + by_scan.stderr[-3000:]
@@ -67,6 +80,14 @@ def test_table1_smoke_end_to_end_then_nothing_to_train(smoke_table1):
     scans = pd.read_csv(out / "table1_by_scan.csv").set_index("row")
     assert scans.loc[["colour_hist", "pointnet_xyz"], "seeds"].tolist() == [1, 1]
     assert "by-scan split inflates" in (out / "findings.md").read_text()
+
+
+def _all_runs(store) -> int:
+    con = sqlite3.connect(store)
+    try:
+        return con.execute("select count(*) from runs").fetchone()[0]
+    finally:
+        con.close()
 
 
 def _report_runs(store, experiment: str) -> int:

@@ -102,3 +102,29 @@ def test_own_backbone_trains_beside_a_paper_row_and_appears_in_table1(tmp_path, 
     assert mine["method"] == "TinyNet (ours)"
     again = run_cli(["run", str(exp), *common], cwd, store)
     assert "nothing to train" in again.stdout, again.stdout[-2000:]
+
+
+def test_an_edit_of_the_users_module_makes_its_runs_new_ones(tmp_path, monkeypatch):
+    """The run key holds a digest of the source under python_path: a fixed bug trains again; an
+    edit outside it, or a comment in the rows file, does not."""
+    from benchmark.experiments import EXTRA_ROWS_ENV, run_specs
+
+    rows = _package(tmp_path)
+    monkeypatch.setenv(EXTRA_ROWS_ENV, str(rows))
+
+    def key() -> str:
+        [spec] = [s for s in run_specs("table1", "smoke") if s.row == "tinynet_xyz"]
+        return spec.run_key
+
+    before = key()
+    paper = {s.row: s.run_key for s in run_specs("table1", "smoke") if s.row != "tinynet_xyz"}
+    rows.write_text(rows.read_text() + "# a comment\n")
+    (tmp_path / "elsewhere.py").write_text("x = 1\n")  # not under python_path
+    (tmp_path / "mine" / "__pycache__").mkdir()
+    (tmp_path / "mine" / "__pycache__" / "stale.py").write_text("y = 2\n")
+    assert key() == before
+    module = tmp_path / "mine" / "tinynets.py"
+    module.write_text(module.read_text().replace("amax(1)", "mean(1)"))
+    assert key() != before, "the edited module trains again"
+    assert {s.row: s.run_key for s in run_specs("table1", "smoke") if s.row != "tinynet_xyz"} == paper, \
+        "the suite's own rows keep their runs"

@@ -66,11 +66,12 @@ def runner_env(tracking_uri: str, **extra) -> dict:
     return dict(os.environ, MLFLOW_TRACKING_URI=tracking_uri, OMP_NUM_THREADS="1", PYTHONPATH=str(REPO), **extra)
 
 
-def start_runner(experiment: Path, cwd: Path, tracking_uri: str, prelude: str = "", **env) -> subprocess.Popen:
-    """`scenebench run EXPERIMENT --profile smoke` as its own process; ``prelude`` is Python run first
-    (to inject a fault into the runner itself)."""
+def start_runner(experiment: Path, cwd: Path, tracking_uri: str, prelude: str = "", args: tuple = (),
+                 **env) -> subprocess.Popen:
+    """`scenebench run EXPERIMENT --profile smoke [ARGS]` as its own process; ``prelude`` is Python run
+    first (to inject a fault into the runner itself)."""
     code = f"{prelude}\nimport sys\nfrom benchmark.cli import main\nmain(sys.argv[1:])\n"
-    return subprocess.Popen([sys.executable, "-c", code, "run", str(experiment), "--profile", PROFILE], cwd=cwd,
+    return subprocess.Popen([sys.executable, "-c", code, "run", str(experiment), "--profile", PROFILE, *args], cwd=cwd,
                             env=runner_env(tracking_uri, **env), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
 

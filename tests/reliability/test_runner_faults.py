@@ -111,3 +111,40 @@ def test_killed_runner_resumes_and_leaves_no_orphan(smoke_cwd):
     assert oracle_id in {r["run_id"] for r in runs}
     pn = next(r for r in runs if r["row"] == "pn")
     assert {"val/acc", "val_best/acc", "val_last/acc", "train/loss"} <= pn["metrics"]
+
+
+def test_an_interrupted_runner_lets_go_of_its_runs_at_once(smoke_cwd, monkeypatch):
+    """SIGINT to `run --jobs 2` while both runners train: within 3 s `status` shows nothing
+    running (the claims end `interrupted`), the training runs end KILLED, the runner exits 130,
+    no process is left and nothing warns of leaked semaphores."""
+    from benchmark.status import status_frame
+
+    cwd = smoke_cwd
+    rows = [{**DEEP, "row": f"pn{i}", "overrides": [*DEEP["overrides"], "--model.init_args.lr", str(1e-3 * (i + 1))]}
+            for i in range(2)]
+    exp = write_experiment(cwd / "stopped.yaml", "stopped", rows)
+    db = cwd / "mlflow.db"
+    uri = f"sqlite:///{db}"
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
+    monkeypatch.chdir(cwd)
+    runner = start_runner(exp, cwd, uri, args=("--jobs", "2"), SCENEBENCH_TEST_STEP_SLEEP="3",
+                          SCENEBENCH_CLAIM_HEARTBEAT_S="1")
+
+    def states() -> list[str]:
+        return list(status_frame(str(exp), "smoke")["state"])
+
+    try:
+        _wait_for(lambda: states() == ["running", "running"] and all(
+            r["status"] == "RUNNING" for r in runs_in_store(db)) and len(runs_in_store(db)) == 2,
+            300, "both runs to train", runner)
+        runner.send_signal(signal.SIGINT)
+        time.sleep(3)
+        assert "running" not in states(), states()
+        _, err = runner.communicate(timeout=60)
+    finally:
+        runner.kill()
+    assert runner.returncode == 130, err[-3000:]
+    assert states() == ["interrupted", "interrupted"]
+    assert sorted(r["status"] for r in runs_in_store(db)) == ["KILLED", "KILLED"], "resumable, not left RUNNING"
+    assert "leaked semaphore" not in err and "Traceback" not in err, err[-3000:]
+    assert "scenebench: interrupted" in err

@@ -61,6 +61,12 @@ def test_two_checkouts_on_one_server_train_every_run_exactly_once(server, smoke_
     for p, (out, err) in zip(procs, outs, strict=True):
         assert p.returncode == 0, out[-2000:] + err[-3000:]
         assert "Traceback" not in err, err[-3000:]
+        # a quiet terminal: MLflow's two links per ended run (claims included) are off, the
+        # runner prints a training run's page once, in its "done" line
+        assert "View run" not in out + err and "View experiment" not in out + err, out[-2000:]
+        assert "RuntimeWarning" not in err, err[-2000:]
+        done = [ln for ln in out.splitlines() if ": done in " in ln]
+        assert all(f"({server}/#/experiments/" in ln for ln in done if " seed 0: done" in ln), done
     runs = _runs(server, "team")
     finished = sorted(r.data.tags["row"] for r in runs if r.info.status == "FINISHED")
     assert finished == sorted(r["row"] for r in rows), finished  # each run once, whoever trained it

@@ -1,0 +1,116 @@
+"""Run costs and time estimates (benchmark/costs.py): the layout of runs on runners, the rows that
+get no estimate and why, the scaling by the machines' matmul rates, and resumed runs' costs; then
+on real runners: the estimate printed before the first run against the time the runs took."""
+from __future__ import annotations
+
+import re
+import time
+from types import SimpleNamespace
+
+import pandas as pd
+import pytest
+
+from benchmark import costs
+from tests.conftest import run_cli
+from tests.reliability.conftest import smoke_cwd, smoke_data, write_experiment  # noqa: F401 - fixtures
+
+DATA = {"source": "synthetic", "fingerprint": "f00d"}
+
+
+def _spec(row: str, experiment: str = "table1", data=DATA):
+    return SimpleNamespace(experiment=experiment, row=row, data=dict(data))
+
+
+def _costs(rows, rate=None, device=None):
+    rate = costs.matmul_gflops() if rate is None else rate
+    return pd.DataFrame([{"experiment": "table1", "row": r, "runs": 1, "seconds": s, "device": device or costs.device_kind(),
+                          "matmul_gflops": rate, "data": "f00d"} for r, s in rows.items()], columns=costs.COLUMNS)
+
+
+def test_runs_are_laid_out_on_the_runners_in_order():
+    table = _costs({"long": 100.0, "a": 30.0, "b": 30.0, "c": 40.0})
+    specs = [_spec(r) for r in ("long", "a", "b", "c")]
+    assert costs.estimate(specs, table, 1) == (pytest.approx(200.0), {})
+    # two runners: long | a, b, c -> 100 against 100
+    assert costs.estimate(specs, table, 2)[0] == pytest.approx(100.0)
+    assert costs.estimate(specs, table, 4)[0] == pytest.approx(100.0), "no faster than the longest run"
+    # a running run that holds a runner for 50 s more
+    assert costs.estimate([_spec("a")], table, 1, busy=[50.0])[0] == pytest.approx(80.0)
+
+
+def test_a_slower_machine_scales_the_costs_by_the_matmul_rates():
+    rate = costs.matmul_gflops()
+    seconds, _ = costs.estimate([_spec("a")], _costs({"a": 60.0}, rate=2 * rate), 1)
+    assert seconds == pytest.approx(120.0), "costs made on a machine twice as fast take twice as long here"
+
+
+def test_rows_without_a_measured_cost_get_no_estimate_and_are_named():
+    other = "cuda" if costs.device_kind() == "cpu" else "cpu"
+    table = pd.concat([_costs({"a": 10.0}), _costs({"gpu_row": 5.0}, device=other)])
+    specs = [_spec("a"), _spec("mine"), _spec("gpu_row"), _spec("a", data={"fingerprint": "beef"})]
+    seconds, missing = costs.estimate(specs, table, 1)
+    assert seconds == pytest.approx(10.0)
+    assert missing == {"mine": "no measured cost", "gpu_row": f"measured on {other}, this machine is {costs.device_kind()}",
+                       "a": "measured on other data"}
+    text = costs.eta_text(specs[:3], table, 2, costs.costs_path("quick"))
+    assert text.startswith("about 10 s with JOBS=2 on this machine for 1 of these; no estimate for 2 runs (mine: ")
+    assert costs.eta_text(specs, None, 2, costs.costs_path("quick")) == \
+        "no estimate (no measured costs in results/quick/costs.csv)"
+
+
+def test_a_resumed_run_costs_its_last_attempt_scaled_to_all_epochs():
+    def run(**metrics):
+        return SimpleNamespace(data=SimpleNamespace(metrics=metrics))
+
+    assert costs.run_cost(run()) is None, "never measured (a run from before costs were recorded)"
+    assert costs.run_cost(run(**{costs.RUN_S: 50.0})) == 50.0, "a baseline: no epochs"
+    assert costs.run_cost(run(**{costs.RUN_S: 30.0, costs.EPOCHS_RUN: 3.0, costs.MAX_EPOCHS: 12.0})) == 120.0
+    assert costs.run_cost(run(**{costs.RUN_S: 30.0, costs.EPOCHS_RUN: 12.0, costs.MAX_EPOCHS: 12.0})) == 30.0
+
+
+def test_the_matmul_probe_is_quick_and_plausible():
+    costs._RATE.clear()
+    t = time.perf_counter()
+    rate = costs.matmul_gflops()
+    assert time.perf_counter() - t < 5 and 0.5 < rate < 10_000
+    assert costs.matmul_gflops() == rate, "measured once per process"
+
+
+ROWS = [{"row": "pn", "method": "PointNet", "input": "XYZ only", "configs": ["model/pointnet_xyz.yaml"]},
+        {"row": "rn", "method": "ResNet14", "input": "XYZ only", "configs": ["model/resnet14_xyz.yaml"]},
+        {"row": "oracle", "method": "oracle", "baseline": "class_histogram_oracle", "params": {"n_estimators": 10}}]
+
+
+@pytest.mark.slow
+def test_the_estimate_before_the_first_run_is_within_a_factor_of_two_of_the_runs(smoke_cwd):  # noqa: F811
+    """Costs of seed 0's runs (written as a report writes them), then seed 1's runs on the same
+    machine: the estimate printed before their first run against the time they took."""
+    cwd = smoke_cwd
+    exp = write_experiment(cwd / "eta.yaml", "eta", ROWS)
+    store = cwd / "mlflow.db"
+    first = run_cli(["run", str(exp), "--profile", "smoke", "--jobs", "2", "--seeds", "0"], cwd, store)
+    assert first.returncode == 0, first.stdout[-2000:] + first.stderr[-2000:]
+    assert "[eta] 3 runs to train (0 finished): no estimate (no measured costs in results/smoke/costs.csv)" \
+        in first.stdout
+    write = ("import sys; from pathlib import Path; from benchmark.costs import write_costs; "
+             "from benchmark.dataset import data_ref; from benchmark.experiments import run_specs; "
+             "write_costs(run_specs(sys.argv[1], 'smoke', '0', data_ref('smoke').identity()), "
+             "Path('results/smoke/costs.csv'))")
+    import subprocess
+    import sys
+
+    from tests.reliability.conftest import runner_env
+
+    subprocess.run([sys.executable, "-c", write, str(exp)], cwd=cwd, env=runner_env(f"sqlite:///{store}"), check=True)
+    table = pd.read_csv(cwd / "results" / "smoke" / "costs.csv")
+    assert sorted(table["row"]) == ["oracle", "pn", "rn"] and (table["seconds"] > 0).all()
+    t = time.monotonic()
+    second = run_cli(["run", str(exp), "--profile", "smoke", "--jobs", "2", "--seeds", "1"], cwd, store)
+    took = time.monotonic() - t
+    assert second.returncode == 0, second.stdout[-2000:] + second.stderr[-2000:]
+    lines = second.stdout.splitlines()
+    first_run = next(i for i, ln in enumerate(lines) if "] training " in ln or "] baseline " in ln)
+    [eta] = [ln for ln in lines[:first_run] if "runs to train" in ln]
+    m = re.fullmatch(r"\[eta\] 3 runs to train \(0 finished\): about (\d+) s with JOBS=2 on this machine", eta)
+    assert m, eta
+    assert took / 2 <= int(m.group(1)) <= 2 * took, (eta, took)
