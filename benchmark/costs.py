@@ -83,11 +83,9 @@ def run_cost(run) -> float | None:
 
 def cost_frame(specs: list) -> pd.DataFrame:
     """Per (experiment, row) of ``specs``: the median cost of its finished, measured runs."""
-    from benchmark.experiments import finished_run
-
     rows = {}
     for spec in specs:
-        run = finished_run(spec)
+        run = tracking.finished(spec.experiment, **{tracking.RUN_KEY: spec.run_key})
         seconds = None if run is None else run_cost(run)
         if seconds is None:
             continue
