@@ -432,7 +432,7 @@ def announce(name: str, specs: list[RunSpec], profile: str, jobs: int) -> None:
     if not todo:
         return
     where = costs_path(profile)
-    print(f"[{name}] {len(todo)} runs to train ({len(specs) - len(todo)} finished): "
+    print(f"[{name}] {len(todo)} run{'s' * (len(todo) != 1)} to train ({len(specs) - len(todo)} finished): "
           f"{eta_text(todo, load_costs(where), jobs, where)}", flush=True)
 
 

@@ -32,8 +32,8 @@ def test_table1_smoke_end_to_end_then_nothing_to_train(smoke_table1):
     assert [ln for ln in lines[:start] if ln.startswith("[table1] 12 runs to train (0 finished): ")], \
         "the estimate comes before the first run"
     assert "RuntimeWarning" not in first.stderr, first.stderr[-2000:]
-    bars = [ln for ln in first.stderr.splitlines() if "prepare:" in ln]
-    assert len(bars) <= 1, "the cache is built once; runners and runs that find it current show no bar"
+    bars = first.stderr.count("prepare:   0%")  # a bar redraws itself with carriage returns
+    assert bars <= 1, "the cache is built once; runners and runs that find it current show no bar"
     rep = run_cli(["report", "table1", "--profile", "smoke"], tmp_path, store)
     assert rep.returncode == 0, rep.stderr[-3000:]
     out = tmp_path / "results" / "smoke"
