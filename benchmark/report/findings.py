@@ -1,13 +1,17 @@
 """The paper's qualitative claims, checked on our runs: one line per claim with its evidence in the
 paper, our numbers with their uncertainty and a verdict.
 
-Uncertainty has two sources, both reported: the seeds (mean and standard deviation of each row's
-accuracy over its runs) and the evaluation scans (a paired bootstrap: the evaluation scans are
-resampled with replacement, the same draw for every row, and each row's accuracy is the mean
-over its seeds of the per-scan correctness on the draw). A claim is a statement about a number
-``d`` (a difference of accuracies, in points) against a threshold; its verdict:
+Uncertainty has two sources, and every interval holds both: the seeds (which training runs were
+made) and the evaluation scans (which scans were drawn). ``ours`` gives each row's accuracy as
+mean ± standard deviation over its seeds; ``[ci_low, ci_high]`` is the seed-aware 95 % interval of
+:mod:`benchmark.report.uncertainty` (a t interval on the delta method's variance: the seeds' part,
+pooled over the claim's rows, plus the shared scans' part; ``se_seed`` and ``se_scan`` are the
+two parts' standard errors). Columns that evaluate the same checkpoints (the crop ratios and
+removed classes of one model, a predicted histogram and the net whose labels it reads) share
+their seeds' effects. A claim is a statement about a number ``d`` (a difference of accuracies, in
+points) against a threshold; its verdict:
 
-- **holds**: the 95 % bootstrap interval of ``d`` lies on the claim's side of the threshold;
+- **holds**: the 95 % interval of ``d`` lies on the claim's side of the threshold;
 - **does not hold**: the interval lies on the other side;
 - **inconclusive**: the interval straddles the threshold;
 - **not run**: a study the claim needs has no finished runs.
@@ -26,9 +30,8 @@ import pandas as pd
 
 from benchmark.dataset import DataRef
 from benchmark.report.frames import finished_runs_by_spec, identity, is_missing, run_predictions
+from benchmark.report.uncertainty import LEVEL, Interval, interval
 
-BOOTSTRAP = 2000
-LEVEL = 0.95
 BASELINES = ("colour_hist", "class_hist_pred", "class_hist_oracle")  # Table 1's geometry-free rows
 
 
@@ -44,6 +47,13 @@ class Claim:
     low: float = np.nan
     high: float = np.nan
     ours: str = ""
+    se_seed: float = np.nan
+    se_scan: float = np.nan
+
+    def set_interval(self, iv: Interval, threshold: float, above: bool) -> None:
+        self.estimate, self.low, self.high, self.se_seed, self.se_scan = iv.estimate, iv.low, iv.high, iv.se_seed, \
+            iv.se_scan
+        self.verdict = verdict(iv.low, iv.high, threshold, above) if np.isfinite(iv.low) else "inconclusive"
 
 
 CLAIMS = [
@@ -81,42 +91,26 @@ CLAIMS = [
 ]
 
 
-# --- per-scan correctness and the paired bootstrap ---------------------------------------------
+# --- per-scan correctness, a column per seed ---------------------------------------------------
 def _scored(run) -> pd.DataFrame:
     p = run_predictions(run)
     return p[p["target"] > 0]
 
 
-def correctness(runs: list) -> pd.Series:
-    """scene id -> mean over the runs (seeds) of 1 if the run's best-epoch prediction is right."""
-    cols = []
+def by_seed(runs: list) -> pd.DataFrame:
+    """scene id x seed: 1 where the run of that seed predicted the scan's type (best epoch)."""
+    cols = {}
     for run in runs:
         p = _scored(run)
-        cols.append(pd.Series((p["prediction"] == p["target"]).astype(float).values, index=p["scene_id"]))
-    return pd.concat(cols, axis=1).mean(axis=1)
+        cols[int(run.data.tags.get("seed", len(cols)))] = pd.Series(
+            (p["prediction"] == p["target"]).astype(float).values, index=p["scene_id"])
+    return pd.DataFrame(cols)
 
 
 def scan_types(runs: list) -> pd.Series:
     """scene id -> its ground-truth scene type id (1..21), from the first run's predictions."""
     p = _scored(runs[0])
     return pd.Series(p["target"].values, index=p["scene_id"])
-
-
-def _draws(n: int, seed: int = 0) -> np.ndarray:
-    return np.random.default_rng(seed).integers(0, n, (BOOTSTRAP, n))
-
-
-def bootstrap(table: pd.DataFrame, stat) -> tuple[float, float, float]:
-    """(estimate, low, high) of ``stat(mean accuracy per column, in %)`` on the scans of ``table``
-    (rows: scans, columns: rows of the table) and on its bootstrap resamples."""
-    table = table.dropna()
-    x = table.to_numpy(dtype=float)
-    point = float(stat(dict(zip(table.columns, 100 * x.mean(0)))))
-    idx = _draws(len(x))
-    means = 100 * x[idx].mean(1)  # (B, columns)
-    stats = np.array([stat(dict(zip(table.columns, m))) for m in means], dtype=float)
-    lo, hi = np.quantile(stats, [(1 - LEVEL) / 2, (1 + LEVEL) / 2])
-    return point, float(lo), float(hi)
 
 
 def verdict(low: float, high: float, threshold: float, above: bool) -> str:
@@ -137,8 +131,8 @@ def _table1(claims: dict[str, Claim], runs: dict[str, list]) -> None:
     from benchmark.report.paper import TABLE1
 
     # the paper's rows only: PointNeXt-S and the user's own rows are not part of its claims
-    have = {r: correctness(rs) for r, rs in runs.items() if rs and r in TABLE1}
-    table = pd.DataFrame(have)
+    have = {r: by_seed(rs) for r, rs in runs.items() if rs and r in TABLE1}
+    groups = {r: "multitask_color" if r == "class_hist_pred" else r for r in have}  # its labels: the net's
     # C1's rivals are the networks: the paper calls the three histogram rows sanity-check baselines,
     # and the oracle one an upper bound that reads the ground-truth labels of the scan it classifies
     others = [r for r in have if r != "multitask_color" and r not in BASELINES]
@@ -149,8 +143,7 @@ def _table1(claims: dict[str, Claim], runs: dict[str, list]) -> None:
             c.verdict = "not run"
             c.ours = "missing rows: " + ", ".join(r for r in rows if r not in have)
             return
-        c.estimate, c.low, c.high = bootstrap(table[list(rows)], stat)
-        c.verdict = verdict(c.low, c.high, threshold, above)
+        c.set_interval(interval({r: have[r] for r in rows}, stat, groups), threshold, above)
         c.ours = "; ".join(_seed_text(r, runs[r]) for r in rows)
 
     check("C1", ["multitask_color", *others], lambda a: a["multitask_color"] - max(a[r] for r in others), 0, True)
@@ -184,7 +177,7 @@ def _by_value(name: str, profile: str, seeds, data) -> dict[tuple[str, object], 
 
 def _study_text(table: pd.DataFrame, models: list[str], values) -> str:
     """``model: value: acc, ...`` from the per-scan correctness columns ``model@value``."""
-    return "; ".join(f"{m}: " + ", ".join(f"{v}: {100 * table[f'{m}@{v}'].mean():.1f}" for v in values
+    return "; ".join(f"{m}: " + ", ".join(f"{v}: {100 * np.nanmean(table[f'{m}@{v}'].to_numpy()):.1f}" for v in values
                                           if f"{m}@{v}" in table) for m in models)
 
 
@@ -197,7 +190,7 @@ def _sparsity(c: Claim, profile: str, seeds, data) -> None:
         c.verdict, c.ours = "not run", f"point counts {counts}: need 128, 512 and at least 1024"
         return
     models = sorted({m for m, _ in runs})
-    table = pd.DataFrame({f"{m}@{v}": correctness(rs) for (m, v), rs in runs.items() if v is not None})
+    table = {f"{m}@{v}": by_seed(rs) for (m, v), rs in runs.items() if v is not None}  # each its own training
     big = [v for v in counts if v >= 1024]
 
     def stat(a):
@@ -209,8 +202,7 @@ def _sparsity(c: Claim, profile: str, seeds, data) -> None:
             worst.append(max(top - a[f"{m}@512"], a[f"{m}@{max(big)}"] - a[f"{m}@128"] - 10))
         return max(worst)
 
-    c.estimate, c.low, c.high = bootstrap(table, stat)
-    c.verdict = verdict(c.low, c.high, 3, False)
+    c.set_interval(interval(table, stat), 3, False)
     c.ours = _study_text(table, models, counts)
 
 
@@ -219,10 +211,10 @@ def _crop(c: Claim, profile: str, seeds, data) -> None:
     models = sorted({m for m, v in runs if v == 1.0 and (m, 0.5) in runs and (m, 0.8) in runs})
     if not models:
         return
-    table = pd.DataFrame({f"{m}@{v}": correctness(runs[(m, v)]) for m in models for v in (1.0, 0.8, 0.5)})
-    c.estimate, c.low, c.high = bootstrap(table, lambda a: np.mean(
-        [(a[f"{m}@1.0"] - a[f"{m}@0.5"]) - (a[f"{m}@1.0"] - a[f"{m}@0.8"]) for m in models]))
-    c.verdict = verdict(c.low, c.high, 10, True)
+    table = {f"{m}@{v}": by_seed(runs[(m, v)]) for m in models for v in (1.0, 0.8, 0.5)}
+    groups = {f"{m}@{v}": m for m in models for v in (1.0, 0.8, 0.5)}  # one model's checkpoints, cropped
+    c.set_interval(interval(table, lambda a: np.mean(
+        [(a[f"{m}@1.0"] - a[f"{m}@0.5"]) - (a[f"{m}@1.0"] - a[f"{m}@0.8"]) for m in models]), groups), 10, True)
     c.ours = _study_text(table, models, (1.0, 0.8, 0.5))
 
 
@@ -235,29 +227,28 @@ def _class_removal(c: Claim, profile: str, seeds, data) -> None:
         return
     models = sorted({m for m, _ in pairs})
     cols = [(m, None) for m in models] + pairs
-    table = pd.DataFrame({k: correctness(runs[k]) for k in cols}).dropna()
-    x = table.to_numpy(dtype=float)  # scans x evaluations: correctness, mean over seeds
-    types = scan_types(runs[cols[0]]).reindex(table.index).to_numpy()
-    onehot = (types[:, None] == np.array(BENCHMARK_SCENE_TYPES)[None]).astype(float)  # recall's 13 types
+    seeded = {k: by_seed(runs[k]) for k in cols}
+    common = sorted(set.intersection(*(set(t.dropna().index) for t in seeded.values())))
+    types = scan_types(runs[cols[0]]).reindex(common).to_numpy()
+    present = [t for t in BENCHMARK_SCENE_TYPES if (types == t).any()]
+    # A recall is a mean over the scans of its type: as a column, each scan's correctness times
+    # N / n_type on its type's scans and 0 elsewhere, so that its mean over all scans is the recall.
+    # The models and removed classes are the study's fixed design; the scans and seeds are drawn.
+    table, groups = {}, {}
+    for m, v in cols:
+        x = seeded[(m, v)].loc[common]
+        for t in present:
+            on = (types == t).astype(float)
+            table[(m, v, t)] = x.mul(on * len(common) / on.sum(), axis=0)
+            groups[(m, v, t)] = m
+
+    def mean_abs_change(a) -> float:
+        return float(np.mean([abs(a[(m, v, t)] - a[(m, None, t)]) for m, v in pairs for t in present]))
+
+    c.set_interval(interval(table, mean_abs_change, groups), 5, False)
+    x = np.column_stack([seeded[k].loc[common].mean(axis=1).to_numpy() for k in cols])
     base = [cols.index((m, None)) for m, _ in pairs]
     removed = [cols.index(p) for p in pairs]
-    per_type = (onehot[:, :, None] * x[:, None, :]).reshape(len(x), -1)
-
-    def mean_abs_change(weights: np.ndarray) -> np.ndarray:
-        """(B, scans) scan multiplicities -> (B,) mean |recall change| in pp over types and pairs."""
-        with np.errstate(invalid="ignore", divide="ignore"):
-            recall = (weights @ per_type).reshape(len(weights), onehot.shape[1], -1) / (weights @ onehot)[..., None]
-        change = np.abs(recall[..., removed] - recall[..., base])
-        return 100 * np.nanmean(change.reshape(len(weights), -1), axis=1)
-
-    # The paired bootstrap over evaluation scans, as for the other claims: the models and the
-    # removed classes are the study's fixed design (every class, the chosen models), not a sample,
-    # so it is the finite set of scans behind each recall that makes the mean uncertain.
-    draws = _draws(len(x))
-    weights = np.stack([np.bincount(d, minlength=len(x)) for d in draws]).astype(float)
-    c.estimate = float(mean_abs_change(np.ones((1, len(x))))[0])
-    c.low, c.high = (float(q) for q in np.quantile(mean_abs_change(weights), [(1 - LEVEL) / 2, (1 + LEVEL) / 2]))
-    c.verdict = verdict(c.low, c.high, 5, False)
     acc = 100 * x.mean(0)
     c.ours = (f"{len(pairs)} evaluations ({len(models)} models x {len({v for _, v in pairs})} classes); "
               f"mean |acc change| {np.mean(np.abs(acc[removed] - acc[base])):.2f} pp")
@@ -270,9 +261,8 @@ def _histograms_128(c: Claim, profile: str, seeds, data) -> None:
     rows = ["class_hist_oracle_128", "class_hist_pred_128"]
     if not all(runs.get(r) for r in rows):
         return
-    table = pd.DataFrame({r: correctness(runs[r]) for r in rows})
-    c.estimate, c.low, c.high = bootstrap(table, lambda a: a[rows[0]] - a[rows[1]])
-    c.verdict = verdict(c.low, c.high, 20, True)
+    table = {r: by_seed(runs[r]) for r in rows}
+    c.set_interval(interval(table, lambda a: a[rows[0]] - a[rows[1]]), 20, True)
     c.ours = "; ".join(_seed_text(r, runs[r]) for r in rows)
 
 
@@ -297,7 +287,7 @@ def findings(profile: str, seeds: str | None = None, data: DataRef | None = None
     _class_removal(claims["C11"], profile, seeds, data)
     return pd.DataFrame([{"claim": c.id, "statement": c.statement, "paper": c.evidence, "test": c.threshold,
                           "ours": c.ours, "d": c.estimate, "ci_low": c.low, "ci_high": c.high,
-                          "verdict": c.verdict} for c in claims.values()])
+                          "se_seed": c.se_seed, "se_scan": c.se_scan, "verdict": c.verdict} for c in claims.values()])
 
 
 BEYOND = [("pointnext_xyz", "pointnet2_xyz", "PointNeXt-S - PointNet++, XYZ only"),
@@ -306,15 +296,14 @@ BEYOND = [("pointnext_xyz", "pointnet2_xyz", "PointNeXt-S - PointNet++, XYZ only
 
 def beyond_the_paper(runs: dict[str, list]) -> pd.DataFrame:
     """Rows that are not the paper's against their paper counterpart (PointNeXt-S vs PointNet++),
-    from Table 1's finished runs: the same paired bootstrap, no verdict (the paper claims nothing
+    from Table 1's finished runs: the same seed-aware interval, no verdict (the paper claims nothing
     about them)."""
     lines = []
     for ours, base, what in BEYOND:
         if not runs.get(ours) or not runs.get(base):
             continue
-        table = pd.DataFrame({r: correctness(runs[r]) for r in (ours, base)})
-        d, lo, hi = bootstrap(table, lambda a, o=ours, b=base: a[o] - a[b])
-        lines.append({"comparison": what, "d": d, "ci_low": lo, "ci_high": hi,
+        iv = interval({r: by_seed(runs[r]) for r in (ours, base)}, lambda a, o=ours, b=base: a[o] - a[b])
+        lines.append({"comparison": what, "d": iv.estimate, "ci_low": iv.low, "ci_high": iv.high,
                       "ours": "; ".join(_seed_text(r, runs[r]) for r in (ours, base))})
     return pd.DataFrame(lines)
 
@@ -336,8 +325,8 @@ def write_findings(df: pd.DataFrame, out_dir: Path, profile: str, inflation: pd.
     held = int((df["verdict"] == "holds").sum())
     lines = [f"# Findings ({profile} profile): {held} of {len(df)} claims of the paper hold", "",
              ("d: the claim's number in percentage points (module docstring of benchmark/report/findings.py); "
-              f"[low, high]: {int(LEVEL * 100)} % paired bootstrap interval over the evaluation scans "
-              f"({BOOTSTRAP} resamples); ours: accuracy per row, mean ± std over seeds."), ""]
+              f"[low, high]: its {int(LEVEL * 100)} % interval, seed-aware (the seeds' and the scans' parts, "
+              "benchmark/report/uncertainty.py); ours: accuracy per row, mean ± std over seeds."), ""]
     for _, r in df.iterrows():
         ci = "-" if not np.isfinite(r["d"]) else f"{r['d']:.1f} [{r['ci_low']:.1f}, {r['ci_high']:.1f}]"
         lines += [f"## {r['claim']}: {r['verdict']}", "", f"- claim: {r['statement']}", f"- paper: {r['paper']}",
@@ -350,7 +339,7 @@ def write_findings(df: pd.DataFrame, out_dir: Path, profile: str, inflation: pd.
                    "minus acc on the room-disjoint split, same scans, same settings."), "",
                   _shown(inflation).to_markdown(index=False, floatfmt=".1f", missingval="-"), ""]
     if beyond is not None and not beyond.empty:
-        lines += ["## Beyond the paper", "", "Accuracy differences (pp) with the same paired bootstrap; not claims of the paper.", ""]
+        lines += ["## Beyond the paper", "", "Accuracy differences (pp) with the same seed-aware interval; not claims of the paper.", ""]
         lines += [f"- {r['comparison']}: {r['d']:.1f} [{r['ci_low']:.1f}, {r['ci_high']:.1f}] ({r['ours']})"
                   for _, r in beyond.iterrows()]
         lines.append("")

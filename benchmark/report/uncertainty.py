@@ -34,8 +34,8 @@ seeds are trained independently of the other rows'):
   claim's under the room-disjoint protocol (the same rows and recipes, with their seeds), with its
   degrees of freedom; without one the interval is undefined (NaN: the verdict says so).
 
-The gradient of ``f`` is taken by central differences at the estimate (the claims' statistics are
-differences, means, maxima and absolute values: linear between kinks). tests/benchmark/
+The gradient of ``f`` is taken by forward differences at the estimate (the claims' statistics are
+differences, means, maxima and absolute values: linear between kinks; ``_gradient``). tests/benchmark/
 test_uncertainty.py checks the coverage by simulation.
 """
 from __future__ import annotations
@@ -46,7 +46,7 @@ import numpy as np
 import pandas as pd
 
 LEVEL = 0.95
-STEP = 1e-3  # percentage points, for the central differences
+STEP = 1e-3  # percentage points, for the forward differences
 
 
 @dataclass
@@ -71,12 +71,14 @@ def align(columns: dict[str, pd.DataFrame]) -> dict[str, np.ndarray]:
 
 
 def _gradient(stat, point: dict[str, float]) -> dict[str, float]:
-    g = {}
+    """Forward differences: exact where ``stat`` is linear; at the kink of an absolute value or a
+    tied maximum they give each column the full slope (a central difference would give |x| at 0 a
+    slope of 0, and so no uncertainty at all), which widens the interval there."""
+    base, g = stat(point), {}
     for k in point:
-        up, down = dict(point), dict(point)
+        up = dict(point)
         up[k] += STEP
-        down[k] -= STEP
-        g[k] = (stat(up) - stat(down)) / (2 * STEP)
+        g[k] = (stat(up) - base) / STEP
     return g
 
 

@@ -340,7 +340,7 @@ def test_crop_ratio_one_reproduces_the_source_runs_metrics_and_predictions(point
 
 
 # --- beyond the paper ----------------------------------------------------------------------------
-def test_pointnext_is_compared_with_pointnet2_by_the_paired_bootstrap(store, tmp_path):
+def test_pointnext_is_compared_with_pointnet2_by_the_seed_aware_interval(store, tmp_path):
     from benchmark.report.findings import beyond_the_paper, table1_runs, write_findings
 
     ref = DataRef("synthetic", tmp_path / "data")
@@ -385,9 +385,10 @@ def test_c1_ranks_the_multitask_net_among_the_networks_not_the_baselines(store, 
     assert df.loc["C8", "verdict"] == "not run"
 
 
-def test_c11_is_the_paired_bootstrap_over_scans_of_the_benchmark_types_recall_change(store, tmp_path):
+def test_c11_is_the_seed_aware_interval_of_the_benchmark_types_recall_change(store, tmp_path):
     """C11 from the per-scan predictions of the class-removal evaluations: recall per benchmark scene
-    type on the same resample of scans for a model with and without a class, |change| averaged."""
+    type for a model with and without a class, |change| averaged, with the scans' and the seeds'
+    uncertainty (the evaluations of one model share its seeds)."""
     from benchmark.report.findings import findings
     from datamodules.scannet import BENCHMARK_SCENE_TYPES
 
@@ -408,6 +409,6 @@ def test_c11_is_the_paired_bootstrap_over_scans_of_the_benchmark_types_recall_ch
     c11 = findings("quick", data=ref).set_index("claim").loc["C11"]
     # 13 types x 2 removed classes; the closet scans change acc, not the benchmark recall
     assert c11["d"] == pytest.approx((100 + 25) / 26)
-    assert c11["ci_low"] < c11["d"] < c11["ci_high"], "resampling the scans moves each recall"
+    assert c11["ci_low"] < c11["d"] < c11["ci_high"], "the drawn scans make each recall uncertain"
     assert c11["ours"].startswith("2 evaluations (1 models x 2 classes)")
     assert c11["ci_high"] > 5 and c11["verdict"] == "inconclusive", "two scans a type: too few to tell"
