@@ -10,6 +10,7 @@ model, in models/multitask.py).
 """
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 
@@ -17,6 +18,7 @@ import torch
 from lightning.pytorch import Callback
 from lightning.pytorch.utilities import rank_zero_only
 
+from benchmark import timing
 from benchmark.provenance import ScenebenchLogger, write_predictions
 
 
@@ -187,6 +189,9 @@ def peak_memory_gib() -> dict[str, float]:
     return out
 
 
+TIME_PARTS = ("train_steps", "validation", "test", "checkpoint", "tracking")
+
+
 class CostMeter(Callback):
     """Seconds per training batch (a micro-batch when gradients accumulate), network inputs (points
     or voxels) per scene, seconds of validation per scene and peak memory, logged once at the end
@@ -194,6 +199,7 @@ class CostMeter(Callback):
     (allocator, lazy initialisation) is logged apart from the steady ones."""
 
     def __init__(self):
+        self._fit_t0, self.startup_s = time.perf_counter(), float("nan")
         self.batch_s: list[float] = []
         self.inputs = self.scenes = self.val_scenes = 0
         self.val_s = 0.0
@@ -205,18 +211,38 @@ class CostMeter(Callback):
         if pl_module.device.type == "cuda":
             torch.cuda.synchronize(pl_module.device)
 
+    def on_fit_start(self, trainer, pl_module) -> None:
+        timing.reset()
+        self._fit_t0 = time.perf_counter()
+        t0 = os.environ.get(timing.RUN_T0_ENV)  # set by the runner when it starts the fit's process
+        self.startup_s = max(0.0, time.time() - float(t0)) if t0 else float("nan")
+
     def on_train_start(self, trainer, pl_module) -> None:
         self.first_epoch = trainer.current_epoch
 
     def on_train_batch_start(self, trainer, pl_module, batch, batch_idx: int) -> None:
         self._sync(pl_module)
         self._t = time.perf_counter()
+        timing.start("train_steps")
 
     def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx: int) -> None:
         self._sync(pl_module)
+        timing.stop("train_steps")
         self.batch_s.append(time.perf_counter() - self._t)
         self.inputs += len(batch.xyz)
         self.scenes += batch.batch_size
+
+    def on_validation_epoch_start(self, trainer, pl_module) -> None:
+        timing.start("validation")
+
+    def on_validation_epoch_end(self, trainer, pl_module) -> None:
+        timing.stop("validation")
+
+    def on_test_epoch_start(self, trainer, pl_module) -> None:
+        timing.start("test")
+
+    def on_test_epoch_end(self, trainer, pl_module) -> None:
+        timing.stop("test")
 
     def on_validation_batch_start(self, trainer, pl_module, batch, batch_idx: int, dataloader_idx: int = 0) -> None:
         self._sync(pl_module)
@@ -245,4 +271,17 @@ class CostMeter(Callback):
         if self.val_scenes:
             metrics["workload/val_s_per_scene"] = self.val_s / self.val_scenes
         metrics.update({f"workload/{k}": v for k, v in peak_memory_gib().items()})
+        metrics.update(self.time_split())
         trainer.logger.log_metrics(metrics, step=trainer.current_epoch)
+
+    def time_split(self) -> dict[str, float]:
+        """``workload/time/*``: this fit's wall seconds by part (benchmark/timing.py); ``other`` is
+        the fit's time that no part claims (data loading, Lightning's loop)."""
+        fit = time.perf_counter() - self._fit_t0
+        parts = {p: timing.PARTS.get(p, 0.0) for p in TIME_PARTS}
+        out = {f"workload/time/{p}": v for p, v in parts.items()}
+        out["workload/time/fit"] = fit
+        out["workload/time/other"] = max(0.0, fit - sum(parts.values()))
+        if self.startup_s == self.startup_s:  # not NaN: the runner started this process
+            out["workload/time/startup"] = self.startup_s
+        return out

@@ -8,8 +8,9 @@ its cost is that attempt's seconds scaled to all epochs (``workload/epochs_run``
 ``workload/max_epochs``, logged by benchmark.callbacks.CostMeter).
 
 Every report writes ``results/<profile>/costs.csv`` (``write_costs``): per experiment and row, the
-median cost of its finished runs, the device they ran on, their median matmul rate and the data
-they read. Before a ``run`` trains anything it prints the runs to train and their expected wall
+median cost of its finished runs, the device they ran on, their median matmul rate, the data they
+read, and where the seconds went (``<part>_s``: training steps, validation, test, checkpointing,
+tracking, the rest of the fit, start-up, the final upload and the runner's own; benchmark/timing.py). Before a ``run`` trains anything it prints the runs to train and their expected wall
 time (``eta_line``): each run's measured cost scaled by the ratio of the two machines' matmul rates,
 laid out on ``--jobs`` runners in the runner's order. A run whose row has no measured cost, one
 measured on another kind of device or on other data, gets no estimate; it is named instead.
@@ -28,7 +29,10 @@ from benchmark import tracking
 RUN_S, MATMUL, EPOCHS_RUN, MAX_EPOCHS = ("workload/run_s", "workload/matmul_gflops", "workload/epochs_run",
                                          "workload/max_epochs")
 DEVICE_TAG = "machine.device"
-COLUMNS = ["experiment", "row", "runs", "seconds", "device", "matmul_gflops", "data"]
+# where a run's seconds go (benchmark/timing.py): the fit's parts, its start-up and its upload at the
+# end, and ``runner``: what the runner spent around the fit's process (claims, look-ups, its exit)
+SPLIT = ("train_steps", "validation", "test", "checkpoint", "tracking", "other", "startup", "finalize", "runner")
+COLUMNS = ["experiment", "row", "runs", "seconds", "device", "matmul_gflops", "data", *(f"{p}_s" for p in SPLIT)]
 
 
 def device_kind() -> str:
@@ -67,18 +71,27 @@ def record(run_id: str, seconds: float) -> None:
     c.log_metric(run_id, RUN_S, float(seconds))
     c.log_metric(run_id, MATMUL, matmul_gflops())
     c.set_tag(run_id, DEVICE_TAG, device_kind())
+    m = c.get_run(run_id).data.metrics
+    if "workload/time/fit" in m:  # a training run: the rest of the runner's seconds are its own
+        inside = sum(m.get(f"workload/time/{p}", 0.0) for p in ("fit", "startup", "finalize"))
+        c.log_metric(run_id, "workload/time/runner", max(0.0, float(seconds) - inside))
+
+
+def _scale(m: dict) -> float:
+    done, total = m.get(EPOCHS_RUN), m.get(MAX_EPOCHS)
+    return total / done if done and total and done < total else 1.0
 
 
 def run_cost(run) -> float | None:
     """A finished run's seconds for all its epochs (module docstring), None when never measured."""
-    m = run.data.metrics
-    seconds = m.get(RUN_S)
-    if seconds is None:
-        return None
-    done, total = m.get(EPOCHS_RUN), m.get(MAX_EPOCHS)
-    if done and total and done < total:
-        seconds *= total / done
-    return float(seconds)
+    seconds = run.data.metrics.get(RUN_S)
+    return None if seconds is None else float(seconds) * _scale(run.data.metrics)
+
+
+def run_split(run) -> dict[str, float]:
+    """part -> seconds of a finished run (scaled like its cost); NaN where the run has no record."""
+    m, scale = run.data.metrics, _scale(run.data.metrics)
+    return {p: float(m[f"workload/time/{p}"]) * scale if f"workload/time/{p}" in m else float("nan") for p in SPLIT}
 
 
 def cost_frame(specs: list) -> pd.DataFrame:
@@ -89,15 +102,17 @@ def cost_frame(specs: list) -> pd.DataFrame:
         seconds = None if run is None else run_cost(run)
         if seconds is None:
             continue
-        r = rows.setdefault((spec.experiment, spec.row), {"seconds": [], "rate": [], "device": set()})
+        r = rows.setdefault((spec.experiment, spec.row), {"seconds": [], "rate": [], "device": set(), "split": []})
         r["seconds"].append(seconds)
+        r["split"].append(run_split(run))
         r["rate"].append(run.data.metrics.get(MATMUL, float("nan")))
         r["device"].add(run.data.tags.get(DEVICE_TAG, "?"))
         r["data"] = spec.data.get("fingerprint", "")
     out = [{"experiment": e, "row": row, "runs": len(r["seconds"]),
             "seconds": round(float(pd.Series(r["seconds"]).median()), 1),
             "device": "+".join(sorted(r["device"])),
-            "matmul_gflops": round(float(pd.Series(r["rate"]).median()), 2), "data": r["data"]}
+            "matmul_gflops": round(float(pd.Series(r["rate"]).median()), 2), "data": r["data"],
+            **{f"{p}_s": round(float(pd.DataFrame(r["split"])[p].median()), 1) for p in SPLIT}}
            for (e, row), r in rows.items()]
     return pd.DataFrame(out, columns=COLUMNS)
 
@@ -122,7 +137,7 @@ def load_costs(path: Path) -> pd.DataFrame | None:
         df = pd.read_csv(path, dtype={"data": str})
     except (OSError, ValueError):  # missing, or not a costs file: no estimate
         return None
-    return df if set(COLUMNS) <= set(df.columns) else None
+    return df if set(COLUMNS[:7]) <= set(df.columns) else None  # the split is for reading, not needed
 
 
 def estimate(specs: list, costs: pd.DataFrame | None, jobs: int, busy: list[float] | None = None,

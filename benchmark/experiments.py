@@ -28,6 +28,7 @@ from benchmark import tracking
 from benchmark.config import config_layers, configs_dir, dry_run, dry_run_layers, packaged, parse_yaml_file, resolve
 from benchmark.errors import RunTakenOver, UsageError
 from benchmark.fit_process import FitProcess, forkable
+from benchmark.timing import RUN_T0_ENV
 
 
 @dataclass
@@ -293,12 +294,13 @@ def _train(spec: RunSpec, data_root: Path, devices: str | None, label: str = "",
     cmd = fit_command(spec, data_root, devices)
     print(f"{_head(spec, label)} training {spec.row} seed {spec.seed}", flush=True)
     t0 = time.time()
+    started = {RUN_T0_ENV: f"{time.time():.3f}"}  # the fit's start-up part (benchmark/timing.py)
     if sys.platform == "linux" and forkable(cmd):
-        proc = FitProcess(cmd, spec.python_path)  # a user's own backbone: its folders on the child's path
+        proc = FitProcess(cmd, spec.python_path, env=started)  # a user's own backbone: its folders on the path
     else:
-        env = None
+        env = dict(os.environ, **started)
         if spec.python_path:
-            env = dict(os.environ, PYTHONPATH=os.pathsep.join([*spec.python_path, os.environ.get("PYTHONPATH", "")]))
+            env["PYTHONPATH"] = os.pathsep.join([*spec.python_path, os.environ.get("PYTHONPATH", "")])
         proc = subprocess.Popen([sys.executable, "-m", "benchmark.cli", *cmd], env=env, stderr=subprocess.PIPE,
                                 text=True, errors="replace",
                                 preexec_fn=_die_with_parent() if sys.platform == "linux" else None)  # noqa: PLW1509 - the child only calls prctl

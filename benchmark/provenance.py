@@ -3,8 +3,10 @@ fingerprint), the resolved config, predictions files. The store itself is benchm
 """
 from __future__ import annotations
 
+import contextlib
 import platform
 import tempfile
+import time
 from pathlib import Path
 
 import lightning
@@ -13,6 +15,7 @@ import torch
 from lightning.pytorch.loggers import MLFlowLogger
 from lightning.pytorch.utilities import rank_zero_only
 
+from benchmark import timing
 from benchmark.identity import config_hash, data_fingerprint, flatten, git_state  # noqa: F401 - the run's identity
 from datamodules.scannet import NUM_SCENE_TYPES, SCENE_TYPES
 
@@ -52,10 +55,15 @@ class ScenebenchLogger(MLFlowLogger):
         to every dict it logs), so MLflow's charts and compare view read against the epoch."""
         if "epoch" in metrics:
             step = int(metrics["epoch"])
-        super().log_metrics(metrics, step)
+        with timing.spent("tracking"):
+            super().log_metrics(metrics, step)
 
     @rank_zero_only
     def log_config(self, flat: dict[str, str], config_yaml: str) -> None:
+        with timing.spent("tracking"):
+            self._log_config(flat, config_yaml)
+
+    def _log_config(self, flat: dict[str, str], config_yaml: str) -> None:
         run = self.experiment.get_run(self.run_id)
         todo = {k: v[:6000] for k, v in flat.items() if k not in run.data.params}
         items = list(todo.items())
@@ -66,16 +74,29 @@ class ScenebenchLogger(MLFlowLogger):
 
     @rank_zero_only
     def set_tags(self, tags: dict[str, str]) -> None:
-        for k, v in tags.items():
-            self.experiment.set_tag(self.run_id, k, str(v))
+        with timing.spent("tracking"):
+            for k, v in tags.items():
+                self.experiment.set_tag(self.run_id, k, str(v))
 
     @rank_zero_only
     def log_text(self, name: str, text: str) -> None:
-        self.experiment.log_text(self.run_id, text, name)
+        with timing.spent("tracking"):
+            self.experiment.log_text(self.run_id, text, name)
 
     @rank_zero_only
     def log_file(self, path: Path, artifact_path: str | None = None) -> None:
-        self.experiment.log_artifact(self.run_id, str(path), artifact_path)
+        with timing.spent("tracking"):
+            self.experiment.log_artifact(self.run_id, str(path), artifact_path)
+
+    @rank_zero_only
+    def finalize(self, status: str = "success") -> None:
+        """The checkpoints' upload (``log_model``) and the run's end, timed as
+        ``workload/time/finalize``: after the fit, so outside ``workload/time/fit``."""
+        t = time.perf_counter()
+        super().finalize(status)
+        if getattr(self, "_run_id", None):
+            with contextlib.suppress(Exception):  # a run that was never started has nothing to time
+                self.experiment.log_metric(self.run_id, "workload/time/finalize", time.perf_counter() - t)
 
 
 def predictions_frame(rows: list):

@@ -32,7 +32,8 @@ from benchmark.report.frames import (
 )
 from benchmark.report.paper import TABLE1 as PAPER_TABLE1
 from benchmark.report.paper import TABLE2_RECALL as PAPER_TABLE2_RECALL
-from benchmark.report.tables import atomic_write_text, copy_predictions, copy_text_artifact, write_table
+from benchmark.report.predictions import write_predictions
+from benchmark.report.tables import atomic_write_text, copy_text_artifact, write_table
 
 __all__ = ["PAPER_TABLE1", "PAPER_TABLE2_RECALL", "REPORTS", "atomic_write_text", "best_model", "build_report",
            "study_frame", "table1_frame", "write_table"]
@@ -54,6 +55,13 @@ def log_report_run(name: str, profile: str, files: list[Path], data: DataRef | N
 
 
 BY_SCAN = "table1-by-scan"  # Table 1 on the by-scan split (the paper's protocol), beside the default
+STUDIES = ("sparsity-curve", "crop-curve", "class-removal", "class-histograms-128")  # the findings read their runs
+
+
+def study_predictions(name: str, profile: str, seeds: str | None, data: DataRef | None, out_dir: Path) -> Path:
+    """A study's runs' predictions under results/ (benchmark/report/predictions.py)."""
+    return write_predictions(name, finished_runs_by_spec(run_specs(name, profile, seeds, identity(profile, data))),
+                             out_dir)
 
 
 def profile_note(profile: str) -> str:
@@ -96,8 +104,8 @@ def report_table1(name: str, profile: str, out: Path, seeds: str | None = None, 
         files += [out_dir / f"{stem}.{ext}" for ext in ("csv", "md", "tex")]
         specs = run_specs(exp, profile, seeds, identity(profile, data))
         runs = finished_runs_by_spec(specs)
+        write_predictions(exp, runs, out_dir, keep=STUDIES)
         if exp == name:
-            copy_predictions(runs, out_dir)
             missing = df[df["seeds"] == 0]["row"].tolist()
         data_curves = curves.curves(runs, specs)
         if data_curves:
@@ -119,6 +127,7 @@ def report_sparsity(name: str, profile: str, out: Path, seeds: str | None = None
     table = df[["method", "input", "num_points", "acc", "miou", "seeds", "run_ids"]]
     write_table(table, out_dir, "sparsity", f"Accuracy vs number of input points ({profile} profile), best epoch.",
                 note=profile_note(profile))
+    study_predictions(name, profile, seeds, data, out_dir)
     files = [out_dir / "sparsity.csv", *figures.sparsity_figures(df, out_dir, profile, data),
              *update_findings(profile, out_dir, seeds, data)]
     log_report_run(name, profile, files, data)
@@ -129,6 +138,7 @@ def report_sparsity(name: str, profile: str, out: Path, seeds: str | None = None
 def report_crop(name: str, profile: str, out: Path, seeds: str | None = None, data: DataRef | None = None) -> int:
     out_dir = out / profile
     df = study_frame(name, profile, seeds, require=True, data=data).rename(columns={"value": "crop_ratio"})
+    study_predictions(name, profile, seeds, data, out_dir)
     write_table(df[["method", "input", "crop_ratio", "acc", "miou", "seeds", "run_ids"]], out_dir, "crop",
                 f"Accuracy vs crop ratio of the evaluation scenes ({profile} profile); models trained on complete scenes.",
                 note=profile_note(profile))
@@ -142,6 +152,7 @@ def report_class_removal(name: str, profile: str, out: Path, seeds: str | None =
                          data: DataRef | None = None) -> int:
     out_dir = out / profile
     res = class_removal_frame(study_frame(name, profile, seeds, require=True, data=data))
+    study_predictions(name, profile, seeds, data, out_dir)
     atomic_write_text(out_dir / "class_removal.csv", res.to_csv(index=False, float_format="%.3f"))
     files = [out_dir / "class_removal.csv"]
     if not res.empty:
@@ -160,6 +171,7 @@ def report_histograms_128(name: str, profile: str, out: Path, seeds: str | None 
     """The "Geometry or semantics?" study: class histograms of 128 points, oracle vs predicted."""
     out_dir = out / profile
     df = study_frame(name, profile, seeds, require=True, data=data)
+    study_predictions(name, profile, seeds, data, out_dir)
     write_table(df[["method", "input", "acc", "miou", "seeds", "run_ids"]], out_dir, "class_histograms_128",
                 f"Scene type from 128 points ({profile} profile): the multi-task net trained on 128-point clouds, "
                 f"and Random Forests on the oracle and on its predicted class histograms of the same points.",

@@ -91,26 +91,65 @@ CLAIMS = [
 ]
 
 
-# --- per-scan correctness, a column per seed ---------------------------------------------------
-def _scored(run) -> pd.DataFrame:
+# --- what the claims read: each run's predictions, from the store or from results/ ---------------
+@dataclass
+class Scored:
+    """One run as the claims see it: its seed and its predictions on the scans with a known type."""
+    seed: int
+    predictions: pd.DataFrame  # scene_id, target, prediction (ScanNet ids), target > 0
+
+    @property
+    def acc(self) -> float:
+        return 100 * float((self.predictions["prediction"] == self.predictions["target"]).mean())
+
+
+def scored(run) -> Scored:
+    """An MLflow run's best-epoch predictions."""
     p = run_predictions(run)
-    return p[p["target"] > 0]
+    return Scored(int(run.data.tags.get("seed", 0)), p[p["target"] > 0].reset_index(drop=True))
 
 
-def by_seed(runs: list) -> pd.DataFrame:
-    """scene id x seed: 1 where the run of that seed predicted the scan's type (best epoch)."""
-    cols = {}
-    for run in runs:
-        p = _scored(run)
-        cols[int(run.data.tags.get("seed", len(cols)))] = pd.Series(
-            (p["prediction"] == p["target"]).astype(float).values, index=p["scene_id"])
-    return pd.DataFrame(cols)
+def by_seed(runs: list[Scored]) -> pd.DataFrame:
+    """scene id x seed: 1 where the run of that seed predicted the scan's type."""
+    return pd.DataFrame({r.seed: pd.Series((r.predictions["prediction"] == r.predictions["target"]).astype(float).values,
+                                           index=r.predictions["scene_id"]) for r in runs})
 
 
-def scan_types(runs: list) -> pd.Series:
+def scan_types(runs: list[Scored]) -> pd.Series:
     """scene id -> its ground-truth scene type id (1..21), from the first run's predictions."""
-    p = _scored(runs[0])
+    p = runs[0].predictions
     return pd.Series(p["target"].values, index=p["scene_id"])
+
+
+class StoreSource:
+    """The claims' runs from the tracking store: Table 1's rows and the studies' (model, value)."""
+
+    def __init__(self, profile: str, seeds: str | None = None, data: DataRef | None = None,
+                 table1: dict[str, list] | None = None):
+        self.profile, self.seeds, self.data, self._table1 = profile, seeds, data, table1
+
+    def table1(self) -> dict[str, list[Scored]]:
+        return self._table1 if self._table1 is not None else table1_runs(self.profile, self.seeds, self.data)
+
+    def rows(self, name: str) -> dict[str, list[Scored]]:
+        from benchmark.experiments import run_specs
+
+        found = finished_runs_by_spec(run_specs(name, self.profile, self.seeds, identity(self.profile, self.data)))
+        return {row: [scored(r) for r in rs] for row, rs in found.items()}
+
+    def study(self, name: str) -> dict[tuple[str, object], list[Scored]]:
+        """(model row, value) -> its runs, for a study experiment."""
+        from benchmark.experiments import run_specs
+
+        specs = run_specs(name, self.profile, self.seeds, identity(self.profile, self.data))
+        found = finished_runs_by_spec(specs)
+        out: dict = {}
+        for s in specs:
+            for r in found.get(s.row, []):
+                if r.data.tags.get("seed") == str(s.seed):
+                    v = s.params.get("value")
+                    out.setdefault((s.params.get("base_row", s.row), None if is_missing(v) else v), []).append(scored(r))
+        return out
 
 
 def verdict(low: float, high: float, threshold: float, above: bool) -> str:
@@ -119,8 +158,8 @@ def verdict(low: float, high: float, threshold: float, above: bool) -> str:
     return "holds" if high < threshold else "does not hold" if low > threshold else "inconclusive"
 
 
-def _seed_text(name: str, runs: list, key: str = "val_best/acc") -> str:
-    acc = np.array([100 * r.data.metrics.get(key, np.nan) for r in runs])
+def _seed_text(name: str, runs: list[Scored]) -> str:
+    acc = np.array([r.acc for r in runs])
     if len(acc) > 1:
         return f"{name} {np.nanmean(acc):.1f} ± {np.nanstd(acc, ddof=1):.1f} ({len(acc)} seeds)"
     return f"{name} {acc[0]:.1f} (1 seed)" if len(acc) else f"{name} -"
@@ -160,29 +199,13 @@ def _table1(claims: dict[str, Claim], runs: dict[str, list]) -> None:
     check("C7", ["class_hist_oracle", "colour_hist"], lambda a: a["class_hist_oracle"] - a["colour_hist"], 15, True)
 
 
-def _by_value(name: str, profile: str, seeds, data) -> dict[tuple[str, object], list]:
-    """(model row, value) -> its finished runs, for a study experiment."""
-    from benchmark.experiments import run_specs
-
-    specs = run_specs(name, profile, seeds, identity(profile, data))
-    found = finished_runs_by_spec(specs)
-    out: dict = {}
-    for s in specs:
-        for r in found.get(s.row, []):
-            if r.data.tags.get("seed") == str(s.seed):
-                v = s.params.get("value")
-                out.setdefault((s.params.get("base_row", s.row), None if is_missing(v) else v), []).append(r)
-    return out
-
-
 def _study_text(table: pd.DataFrame, models: list[str], values) -> str:
     """``model: value: acc, ...`` from the per-scan correctness columns ``model@value``."""
     return "; ".join(f"{m}: " + ", ".join(f"{v}: {100 * np.nanmean(table[f'{m}@{v}'].to_numpy()):.1f}" for v in values
                                           if f"{m}@{v}" in table) for m in models)
 
 
-def _sparsity(c: Claim, profile: str, seeds, data) -> None:
-    runs = _by_value("sparsity-curve", profile, seeds, data)
+def _sparsity(c: Claim, runs: dict) -> None:
     if not runs:
         return
     counts = sorted({v for _, v in runs if v is not None})
@@ -206,8 +229,7 @@ def _sparsity(c: Claim, profile: str, seeds, data) -> None:
     c.ours = _study_text(table, models, counts)
 
 
-def _crop(c: Claim, profile: str, seeds, data) -> None:
-    runs = _by_value("crop-curve", profile, seeds, data)
+def _crop(c: Claim, runs: dict) -> None:
     models = sorted({m for m, v in runs if v == 1.0 and (m, 0.5) in runs and (m, 0.8) in runs})
     if not models:
         return
@@ -218,10 +240,9 @@ def _crop(c: Claim, profile: str, seeds, data) -> None:
     c.ours = _study_text(table, models, (1.0, 0.8, 0.5))
 
 
-def _class_removal(c: Claim, profile: str, seeds, data) -> None:
+def _class_removal(c: Claim, runs: dict) -> None:
     from datamodules.scannet import BENCHMARK_SCENE_TYPES
 
-    runs = _by_value("class-removal", profile, seeds, data)
     pairs = [(m, v) for m, v in runs if v is not None and (m, None) in runs]
     if not pairs:
         return
@@ -254,10 +275,7 @@ def _class_removal(c: Claim, profile: str, seeds, data) -> None:
               f"mean |acc change| {np.mean(np.abs(acc[removed] - acc[base])):.2f} pp")
 
 
-def _histograms_128(c: Claim, profile: str, seeds, data) -> None:
-    from benchmark.experiments import run_specs
-
-    runs = finished_runs_by_spec(run_specs("class-histograms-128", profile, seeds, identity(profile, data)))
+def _histograms_128(c: Claim, runs: dict) -> None:
     rows = ["class_hist_oracle_128", "class_hist_pred_128"]
     if not all(runs.get(r) for r in rows):
         return
@@ -266,25 +284,28 @@ def _histograms_128(c: Claim, profile: str, seeds, data) -> None:
     c.ours = "; ".join(_seed_text(r, runs[r]) for r in rows)
 
 
-def table1_runs(profile: str, seeds: str | None = None, data: DataRef | None = None) -> dict[str, list]:
+def table1_runs(profile: str, seeds: str | None = None, data: DataRef | None = None) -> dict[str, list[Scored]]:
     """row -> finished runs of Table 1 (room-disjoint split), what the claims and the comparisons read."""
     from benchmark.experiments import run_specs
 
-    return finished_runs_by_spec(run_specs("table1", profile, seeds, identity(profile, data)))
+    found = finished_runs_by_spec(run_specs("table1", profile, seeds, identity(profile, data)))
+    return {row: [scored(r) for r in rs] for row, rs in found.items()}
 
 
 def findings(profile: str, seeds: str | None = None, data: DataRef | None = None,
-             runs: dict[str, list] | None = None) -> pd.DataFrame:
-    """One line per claim (module docstring), from every study that has finished runs (``runs``:
-    Table 1's, from :func:`table1_runs`, when the caller has them)."""
+             runs: dict[str, list[Scored]] | None = None, source=None) -> pd.DataFrame:
+    """One line per claim (module docstring), from every study that has finished runs: read from
+    the store (``runs``: Table 1's, from :func:`table1_runs`, when the caller has them), or from
+    ``source`` (benchmark.report.predictions.FilesSource: the files under results/ alone)."""
     claims = {c.id: dataclasses.replace(c) for c in CLAIMS}  # fresh copies: the results are set on them
-    runs = table1_runs(profile, seeds, data) if runs is None else runs
-    if runs:
-        _table1(claims, runs)
-    _sparsity(claims["C8"], profile, seeds, data)
-    _histograms_128(claims["C9"], profile, seeds, data)
-    _crop(claims["C10"], profile, seeds, data)
-    _class_removal(claims["C11"], profile, seeds, data)
+    source = source or StoreSource(profile, seeds, data, runs)
+    table1 = source.table1()
+    if table1:
+        _table1(claims, table1)
+    _sparsity(claims["C8"], source.study("sparsity-curve"))
+    _histograms_128(claims["C9"], source.rows("class-histograms-128"))
+    _crop(claims["C10"], source.study("crop-curve"))
+    _class_removal(claims["C11"], source.study("class-removal"))
     return pd.DataFrame([{"claim": c.id, "statement": c.statement, "paper": c.evidence, "test": c.threshold,
                           "ours": c.ours, "d": c.estimate, "ci_low": c.low, "ci_high": c.high,
                           "se_seed": c.se_seed, "se_scan": c.se_scan, "verdict": c.verdict} for c in claims.values()])

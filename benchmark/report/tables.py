@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import os
-import shutil
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
@@ -61,21 +60,6 @@ def write_table(df: pd.DataFrame, out_dir: Path, stem: str, caption: str, floatf
     atomic_write_text(out_dir / f"{stem}.tex", df.drop(columns=[c for c in ("run_ids", "row") if c in df.columns])
                       .to_latex(index=False, float_format=f"%{floatfmt}", na_rep="-", caption=full_caption,
                                 label=f"tab:{stem}"))
-
-
-def copy_predictions(runs: dict[str, list], out_dir: Path) -> None:
-    """Each row's predictions.csv (best epoch, first seed) -> results/<profile>/predictions/<row>.csv."""
-    client = tracking.client()
-    dest = out_dir / "predictions"
-    dest.mkdir(parents=True, exist_ok=True)
-    for row, rs in runs.items():
-        with tempfile.TemporaryDirectory() as tmp:
-            try:
-                path = client.download_artifacts(rs[0].info.run_id, "predictions.csv", tmp)
-            except Exception as e:  # noqa: BLE001 - a run without predictions is reported, not fatal
-                print(f"scenebench: {row}: no predictions.csv ({type(e).__name__})")
-                continue
-            atomic_write(dest / f"{row}.csv", lambda tmp, src=path: shutil.copyfile(src, tmp))
 
 
 def copy_text_artifact(run_id: str, name: str, dest: Path) -> str | None:

@@ -2,9 +2,11 @@
 its default JOBS=2) on a fresh data dir, then every other experiment and report on that store."""
 import sqlite3
 
+import numpy as np
 import pandas as pd
 import pytest
 
+from benchmark.costs import SPLIT
 from benchmark.report import PAPER_TABLE1
 from tests.conftest import fork_cli, run_cli
 
@@ -47,7 +49,7 @@ def test_table1_smoke_end_to_end_then_nothing_to_train(smoke_table1):
     for _, r in deep.iterrows():
         assert abs(r["params_m"] - PAPER_TABLE1[r["row"]][2]) / PAPER_TABLE1[r["row"]][2] < 0.01, r["row"]
     for row in df["row"]:
-        pred = pd.read_csv(out / "predictions" / f"{row}.csv")
+        pred = pd.read_csv(out / "predictions" / "val" / row / "seed0.csv")
         assert list(pred.columns[:3]) == ["scene_id", "target", "prediction"] and len(pred) > 0
     md = (out / "table1.md").read_text()
     assert md.count("\n") >= 14 and "SMOKE PROFILE" in md and "pipeline check" in md, "smoke is not results"
@@ -73,6 +75,10 @@ def test_table1_smoke_end_to_end_then_nothing_to_train(smoke_table1):
     assert _report_runs(store, "table1") == 1
     costs = pd.read_csv(out / "costs.csv")
     assert len(costs[costs["experiment"] == "table1"]) == 12 and (costs["seconds"] > 0).all()
+    deep = costs.set_index("row").loc[["pointnet_xyz", "multitask_color"]]
+    split = deep[[f"{p}_s" for p in SPLIT]]
+    assert (deep["train_steps_s"] > 0).all() and (deep["startup_s"] > 0).all()
+    assert (split.sum(axis=1) - deep["seconds"]).abs().max() < 1.0, "the parts add up to the run's seconds (0.1 s each)"
 
     by_scan = run_cli(["run", "table1-by-scan", "--profile", "smoke"], tmp_path, store, timeout=1800)
     assert by_scan.returncode == 0, by_scan.stdout[-2000:] + by_scan.stderr[-3000:]
@@ -143,3 +149,39 @@ def test_every_study_runs_and_reports_from_the_table1_store(smoke_table1):
     sp = pd.read_csv(out / "sparsity.csv")
     assert len(sp) == 4 and sorted(sp["num_points"].astype(int).unique()) == [32, 128]
     assert sp["acc"].between(0, 100).all()
+    _recomputed_from_files_alone(out)
+
+
+RECOMPUTE = """
+import sys
+sys.modules["mlflow"] = None  # no store: any use of MLflow fails
+from pathlib import Path
+from benchmark.report.findings import findings
+from benchmark.report.predictions import FilesSource, table1_from_files
+out = Path(sys.argv[1])
+table1_from_files(out).to_csv(out / "recomputed_table1.csv", index=False)
+findings("smoke", source=FilesSource(out)).to_csv(out / "recomputed_findings.csv", index=False, float_format="%.2f")
+"""
+
+
+def _recomputed_from_files_alone(out):
+    """table1.csv's numbers and findings.csv, again from results/smoke/predictions/ with MLflow
+    unimportable: the files under results/ are enough."""
+    import subprocess
+    import sys
+
+    from tests.reliability.conftest import REPO
+
+    done = subprocess.run([sys.executable, "-c", RECOMPUTE, str(out)], cwd=out, capture_output=True, text=True,
+                          env={"PATH": "/usr/bin:/bin", "PYTHONPATH": str(REPO)}, check=False)
+    assert done.returncode == 0, done.stderr[-3000:]
+    table = pd.read_csv(out / "table1.csv").set_index("row")
+    again = pd.read_csv(out / "recomputed_table1.csv").set_index("row")
+    assert sorted(again.index) == sorted(table[table["seeds"] > 0].index)
+    for col in ("acc", "miou", "acc_std", "miou_std", "seeds"):
+        a, b = table.loc[again.index, col].to_numpy(float), again[col].to_numpy(float)
+        assert np.allclose(a, b, atol=0.002, equal_nan=True), (col, a, b)  # 4 decimals; the metrics are float32
+    report = pd.read_csv(out / "findings.csv", dtype=str, keep_default_na=False)
+    files = pd.read_csv(out / "recomputed_findings.csv", dtype=str, keep_default_na=False)
+    cols = ["claim", "ours", "d", "ci_low", "ci_high", "se_seed", "se_scan", "verdict"]
+    assert report[cols].equals(files[cols]), pd.concat([report[cols], files[cols]], axis=1).to_string()

@@ -75,6 +75,14 @@ def test_fit_learns_and_records_everything(train_dataset, tmp_path):
     assert (pred["prediction_name"] == [SCENE_TYPES[p - 1] for p in pred["prediction"]]).all()
     assert abs(pred[[f"prob_{i}" for i in range(1, 22)]].sum(axis=1) - 1).max() < 1e-4
     assert len(pred) == r["metrics.val/num_scans"]
+    # where the fit's time went (benchmark/timing.py): every part measured, together within the fit
+    parts = {p: r[f"metrics.workload/time/{p}"] for p in ("train_steps", "validation", "test", "checkpoint",
+                                                          "tracking", "other")}
+    assert parts["train_steps"] > 0 and parts["validation"] > 0 and parts["checkpoint"] > 0 and parts["tracking"] > 0
+    assert parts["test"] == 0, "no test split in this fit"
+    assert sum(parts.values()) == pytest.approx(r["metrics.workload/time/fit"], rel=1e-6)
+    assert r["metrics.workload/time/finalize"] >= 0
+    assert "metrics.workload/time/startup" not in r, "a fit started by hand, not by a runner"
 
 
 def test_same_seed_same_numbers_and_kill_resume_equals_straight(train_dataset, tmp_path):

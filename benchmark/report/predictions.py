@@ -1,0 +1,143 @@
+"""Every finished run's predictions under results/<profile>/predictions/, so that the tables and
+the findings can be recomputed from results/ alone, without the tracking store.
+
+Layout (one file a run, its best epoch's ``predictions.csv`` as MLflow holds it, byte for byte)::
+
+    predictions/val/<row>/seed<k>.csv                 Table 1, the room-disjoint validation split
+    predictions/by_scan/<row>/seed<k>.csv             Table 1 on the by-scan split (the paper's protocol)
+    predictions/val/<experiment>/<row>/seed<k>.csv    a study's runs (row: ``model@value``, as in MLflow)
+
+Each report rewrites its experiment's files (``write_predictions``): a row folder is replaced
+whole, so a seed that is no longer run leaves no file behind. ``FilesSource`` reads them back in
+the shape the findings read from the store (benchmark.report.findings.StoreSource), and
+``table1_from_files`` recomputes Table 1's accuracy and mIoU columns from them.
+"""
+from __future__ import annotations
+
+import re
+import shutil
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from benchmark import tracking
+
+TABLE1_SPLITS = {"table1": "val", "table1-by-scan": "by_scan"}
+_SEED = re.compile(r"^seed(\d+)\.csv$")
+
+
+def folder(out_dir: Path, experiment: str) -> Path:
+    """Where an experiment's files go (module docstring)."""
+    if experiment in TABLE1_SPLITS:
+        return out_dir / "predictions" / TABLE1_SPLITS[experiment]
+    return out_dir / "predictions" / "val" / experiment
+
+
+def write_predictions(experiment: str, runs: dict[str, list], out_dir: Path, keep: tuple[str, ...] = ()) -> Path:
+    """Each row's runs (row -> its finished MLflow runs, one per seed) -> ``<row>/seed<k>.csv``
+    under the experiment's folder; folders of rows that are not in ``runs`` are removed, except
+    the names in ``keep`` (the studies' folders inside Table 1's ``val``)."""
+    from benchmark.report.tables import atomic_write
+
+    root = folder(out_dir, experiment)
+    root.mkdir(parents=True, exist_ok=True)
+    for f in (out_dir / "predictions").glob("*.csv"):  # the layout before: a row's first seed, flat
+        f.unlink()
+    client = tracking.client()
+    for row, rs in runs.items():
+        staged = Path(tempfile.mkdtemp(dir=root, prefix=f".{row}."))
+        try:
+            for run in rs:
+                with tempfile.TemporaryDirectory() as tmp:
+                    src = client.download_artifacts(run.info.run_id, "predictions.csv", tmp)
+                    dest = staged / f"seed{int(run.data.tags.get('seed', 0))}.csv"
+                    atomic_write(dest, lambda t, s=src: shutil.copyfile(s, t))
+            staged.chmod(0o755)
+            old = root / row
+            if old.exists():
+                shutil.rmtree(old)
+            staged.rename(old)
+        finally:
+            shutil.rmtree(staged, ignore_errors=True)
+    for d in root.iterdir():
+        if d.is_dir() and not d.name.startswith(".") and d.name not in runs and d.name not in keep:
+            shutil.rmtree(d)
+    return root
+
+
+def read_rows(root: Path) -> dict[str, dict[int, pd.DataFrame]]:
+    """row -> seed -> its predictions, from one experiment's folder (rows with no file left out)."""
+    out: dict[str, dict[int, pd.DataFrame]] = {}
+    if not root.is_dir():
+        return out
+    for d in sorted(root.iterdir()):
+        files = sorted((int(m.group(1)), f) for f in d.glob("seed*.csv") if (m := _SEED.match(f.name))) \
+            if d.is_dir() else []
+        if files:
+            out[d.name] = {seed: pd.read_csv(f) for seed, f in files}
+    return out
+
+
+def _value(label: str):
+    """A study row's value as ``run_specs`` gave it (``full`` is no value)."""
+    if label == "full":
+        return None
+    for cast in (int, float):
+        try:
+            return cast(label)
+        except ValueError:
+            continue
+    return label
+
+
+class FilesSource:
+    """What the findings read, from results/<profile>/predictions/ alone."""
+
+    def __init__(self, out_dir: Path):
+        self.out_dir = Path(out_dir)
+
+    @staticmethod
+    def _scored(by_seed: dict[int, pd.DataFrame]) -> list:
+        from benchmark.report.findings import Scored
+
+        return [Scored(seed, p[p["target"] > 0].reset_index(drop=True)) for seed, p in sorted(by_seed.items())]
+
+    def table1(self) -> dict[str, list]:
+        return {row: self._scored(s) for row, s in read_rows(folder(self.out_dir, "table1")).items()}
+
+    def rows(self, name: str) -> dict[str, list]:
+        return {row: self._scored(s) for row, s in read_rows(folder(self.out_dir, name)).items()}
+
+    def study(self, name: str) -> dict[tuple[str, object], list]:
+        out = {}
+        for row, s in read_rows(folder(self.out_dir, name)).items():
+            model, _, label = row.partition("@")
+            out[(model, _value(label))] = self._scored(s)
+        return out
+
+
+def scores(p: pd.DataFrame) -> tuple[float, float]:
+    """(accuracy, official mIoU) in % of one run's predictions, as its MLflow metrics were computed
+    (models.metrics: the 21 x 21 confusion matrix of the scans with a known type)."""
+    import torch
+
+    from models.metrics import confusion_matrix, scene_type_scores
+
+    p = p[p["target"] > 0]
+    cm = confusion_matrix(torch.as_tensor(p["target"].to_numpy() - 1), torch.as_tensor(p["prediction"].to_numpy() - 1))
+    s = scene_type_scores(cm)
+    return 100 * float(s["acc"]), 100 * float(s["miou"])
+
+
+def table1_from_files(out_dir: Path, experiment: str = "table1") -> pd.DataFrame:
+    """Table 1's recomputable columns from the prediction files alone: per row the mean and
+    standard deviation over seeds of accuracy and mIoU, and the number of seeds."""
+    lines = []
+    for row, by_seed in read_rows(folder(out_dir, experiment)).items():
+        acc, miou = np.array([scores(p) for _, p in sorted(by_seed.items())]).T
+        lines.append({"row": row, "acc": acc.mean(), "miou": miou.mean(),
+                      "acc_std": acc.std(ddof=1) if len(acc) > 1 else np.nan,
+                      "miou_std": miou.std(ddof=1) if len(miou) > 1 else np.nan, "seeds": len(acc)})
+    return pd.DataFrame(lines)
