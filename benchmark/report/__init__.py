@@ -79,12 +79,14 @@ def update_findings(profile: str, out_dir: Path, seeds: str | None, data: DataRe
     Table 1 frames (experiment -> table1_frame) when the caller has read them already."""
     frames = frames or {}
     rooms = frames.get("table1")
-    rooms = table1_frame("table1", profile, seeds, data) if rooms is None else rooms
+    rooms = convergence(table1_frame("table1", profile, seeds, data)) if rooms is None else rooms
     scans = frames.get(BY_SCAN)
     scans = table1_frame(BY_SCAN, profile, seeds, data) if scans is None else scans
     inflation = protocol_inflation(rooms, scans) if (scans["seeds"] > 0).any() else None
     runs = table1_runs(profile, seeds, data)  # read once: the claims and the comparisons use them
-    return write_findings(findings(profile, seeds, data, runs), out_dir, profile, inflation, beyond_the_paper(runs))
+    undertrained = set(rooms.loc[rooms["undertrained"], "row"]) if "undertrained" in rooms else set()
+    return write_findings(findings(profile, seeds, data, runs), out_dir, profile, inflation,
+                          beyond_the_paper(runs, undertrained))
 
 
 def report_table1(name: str, profile: str, out: Path, seeds: str | None = None, data: DataRef | None = None) -> int:
@@ -96,10 +98,11 @@ def report_table1(name: str, profile: str, out: Path, seeds: str | None = None, 
         df = frames[exp] = table1_frame(exp, profile, seeds, data)
         if exp == BY_SCAN and not (df["seeds"] > 0).any():
             continue
-        df = convergence(df)
+        df = frames[exp] = convergence(df)
         caption = (f"Table 1 ({profile} profile): scene-type accuracy and mIoU (%) on {what}, best epoch "
                    f"(paper protocol); acc_last = last epoch; late_gain = accuracy gained over the last quarter "
-                   f"of the epochs; seg_miou = best validation segmentation mIoU; paper_* = the paper's numbers.")
+                   f"of the epochs; undertrained = a late gain above 1 pp; seg_miou = best validation segmentation mIoU; "
+                   f"paper_* = the paper's numbers.")
         write_table(df, out_dir, stem, caption, note=profile_note(profile))
         files += [out_dir / f"{stem}.{ext}" for ext in ("csv", "md", "tex")]
         specs = run_specs(exp, profile, seeds, identity(profile, data))

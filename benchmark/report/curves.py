@@ -27,6 +27,9 @@ def history(run_id: str, key: str) -> pd.Series:
     return pd.Series(points, dtype=float).sort_index()
 
 
+CONVERGED_PP = 1.0  # the suite's convergence rule: a row that still gains more is undertrained
+
+
 def late_gain(val_acc: pd.Series) -> float:
     """Best accuracy (%) in the last quarter of the epochs minus the best before it."""
     if len(val_acc) < 2:

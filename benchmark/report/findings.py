@@ -315,13 +315,19 @@ BEYOND = [("pointnext_xyz", "pointnet2_xyz", "PointNeXt-S - PointNet++, XYZ only
           ("pointnext_color", "pointnet2_color", "PointNeXt-S - PointNet++, XYZ+colour")]
 
 
-def beyond_the_paper(runs: dict[str, list]) -> pd.DataFrame:
+def beyond_the_paper(runs: dict[str, list], undertrained: set[str] = frozenset()) -> pd.DataFrame:
     """Rows that are not the paper's against their paper counterpart (PointNeXt-S vs PointNet++),
     from Table 1's finished runs: the same seed-aware interval, no verdict (the paper claims nothing
-    about them)."""
+    about them). A row that is ``undertrained`` (it still gained at the end: Table 1's column) is
+    not compared: its number says more about the budget than about the network."""
     lines = []
     for ours, base, what in BEYOND:
         if not runs.get(ours) or not runs.get(base):
+            continue
+        if ours in undertrained or base in undertrained:
+            lines.append({"comparison": what, "d": np.nan, "ci_low": np.nan, "ci_high": np.nan,
+                          "ours": "not compared: " + ", ".join(r for r in (ours, base) if r in undertrained)
+                          + " undertrained (late gain above 1 pp)"})
             continue
         iv = interval({r: by_seed(runs[r]) for r in (ours, base)}, lambda a, o=ours, b=base: a[o] - a[b])
         lines.append({"comparison": what, "d": iv.estimate, "ci_low": iv.low, "ci_high": iv.high,
@@ -361,8 +367,8 @@ def write_findings(df: pd.DataFrame, out_dir: Path, profile: str, inflation: pd.
                   _shown(inflation).to_markdown(index=False, floatfmt=".1f", missingval="-"), ""]
     if beyond is not None and not beyond.empty:
         lines += ["## Beyond the paper", "", "Accuracy differences (pp) with the same seed-aware interval; not claims of the paper.", ""]
-        lines += [f"- {r['comparison']}: {r['d']:.1f} [{r['ci_low']:.1f}, {r['ci_high']:.1f}] ({r['ours']})"
-                  for _, r in beyond.iterrows()]
+        lines += [f"- {r['comparison']}: " + (f"{r['d']:.1f} [{r['ci_low']:.1f}, {r['ci_high']:.1f}] ({r['ours']})"
+                                              if np.isfinite(r["d"]) else r["ours"]) for _, r in beyond.iterrows()]
         lines.append("")
     atomic_write_text(out_dir / "findings.md", "\n".join(lines) + "\n")
     return [out_dir / "findings.csv", out_dir / "findings.md"]

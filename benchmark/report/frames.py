@@ -72,8 +72,9 @@ def table1_frame(name: str, profile: str, seeds: str | None = None, data: DataRe
 def convergence(df: pd.DataFrame) -> pd.DataFrame:
     """Table 1's frame with ``late_gain`` (pp the row still gained over the last quarter of its
     epochs, mean over seeds; benchmark.report.curves) and ``seg_miou`` (the multi-task net's best
-    validation segmentation mIoU, %)."""
-    from benchmark.report.curves import history, late_gain
+    validation segmentation mIoU, %) and ``undertrained`` (a late gain above the convergence rule's
+    1 pp, benchmark.report.curves)."""
+    from benchmark.report.curves import CONVERGED_PP, history, late_gain
 
     gains, seg = [], []
     for ids in df["run_ids"]:
@@ -83,7 +84,8 @@ def convergence(df: pd.DataFrame) -> pd.DataFrame:
         s = [history(r, "val/seg_miou").max() for r in runs]
         s = [x for x in s if np.isfinite(x)]
         seg.append(100 * float(np.mean(s)) if s else np.nan)
-    out = df.assign(late_gain=gains, seg_miou=seg)
+    out = df.assign(late_gain=gains, seg_miou=seg,
+                    undertrained=[bool(g > CONVERGED_PP) if np.isfinite(g) else False for g in gains])
     return out[[c for c in out.columns if c != "run_ids"] + ["run_ids"]]
 
 

@@ -356,6 +356,8 @@ def test_pointnext_is_compared_with_pointnet2_by_the_seed_aware_interval(store, 
     line = df.iloc[0]
     assert line["d"] == pytest.approx(50.0) and line["ci_low"] <= 50.0 <= line["ci_high"] < 100
     assert "pointnext_xyz 100.0 ± 0.0 (2 seeds)" in line["ours"]
+    [skipped] = beyond_the_paper(table1_runs("quick", data=ref), {"pointnext_xyz"}).to_dict("records")
+    assert np.isnan(skipped["d"]) and skipped["ours"].startswith("not compared: pointnext_xyz undertrained")
     write_findings(pd.DataFrame(columns=["claim", "statement", "paper", "test", "ours", "d", "ci_low", "ci_high",
                                          "verdict"]), tmp_path, "quick", beyond=df)
     assert "## Beyond the paper" in (tmp_path / "findings.md").read_text()
