@@ -17,7 +17,14 @@ from benchmark.dataset import DataRef, data_ref
 from benchmark.errors import UsageError
 from benchmark.experiments import load_experiment, run_specs
 from benchmark.report import curves, figures
-from benchmark.report.findings import beyond_the_paper, findings, protocol_inflation, table1_runs, write_findings
+from benchmark.report.findings import (
+    BY_SCAN,
+    beyond_the_paper,
+    findings,
+    protocol_inflation,
+    table1_runs,
+    write_findings,
+)
 from benchmark.report.frames import (
     best_model,
     class_removal_frame,
@@ -54,7 +61,6 @@ def log_report_run(name: str, profile: str, files: list[Path], data: DataRef | N
                 client.log_artifact(run_id, str(f))
 
 
-BY_SCAN = "table1-by-scan"  # Table 1 on the by-scan split (the paper's protocol), beside the default
 STUDIES = ("sparsity-curve", "crop-curve", "class-removal", "class-histograms-128")  # the findings read their runs
 
 

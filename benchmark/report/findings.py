@@ -33,6 +33,7 @@ from benchmark.report.frames import finished_runs_by_spec, identity, is_missing,
 from benchmark.report.uncertainty import LEVEL, Interval, interval
 
 BASELINES = ("colour_hist", "class_hist_pred", "class_hist_oracle")  # Table 1's geometry-free rows
+BY_SCAN = "table1-by-scan"  # Table 1 on the by-scan split: the paper's protocol
 
 
 @dataclass
@@ -128,8 +129,10 @@ class StoreSource:
                  table1: dict[str, list] | None = None):
         self.profile, self.seeds, self.data, self._table1 = profile, seeds, data, table1
 
-    def table1(self) -> dict[str, list[Scored]]:
-        return self._table1 if self._table1 is not None else table1_runs(self.profile, self.seeds, self.data)
+    def table1(self, experiment: str = "table1") -> dict[str, list[Scored]]:
+        if experiment == "table1" and self._table1 is not None:
+            return self._table1
+        return table1_runs(self.profile, self.seeds, self.data, experiment)
 
     def rows(self, name: str) -> dict[str, list[Scored]]:
         from benchmark.experiments import run_specs
@@ -166,8 +169,12 @@ def _seed_text(name: str, runs: list[Scored]) -> str:
 
 
 # --- the claims ------------------------------------------------------------------------------------
-def _table1(claims: dict[str, Claim], runs: dict[str, list]) -> None:
+def _table1(claims: dict[str, Claim], runs: dict[str, list], fallback: dict | None = None) -> dict:
+    """C1-C7 from Table 1's runs; returns each claim's pooled seed variance (a ``fallback`` for the
+    same claim on the by-scan split, whose rows may have one seed)."""
     from benchmark.report.paper import TABLE1
+
+    pools = {}
 
     # the paper's rows only: PointNeXt-S and the user's own rows are not part of its claims
     have = {r: by_seed(rs) for r, rs in runs.items() if rs and r in TABLE1}
@@ -182,8 +189,11 @@ def _table1(claims: dict[str, Claim], runs: dict[str, list]) -> None:
             c.verdict = "not run"
             c.ours = "missing rows: " + ", ".join(r for r in rows if r not in have)
             return
-        c.set_interval(interval({r: have[r] for r in rows}, stat, groups), threshold, above)
+        iv = interval({r: have[r] for r in rows}, stat, groups, fallback=(fallback or {}).get(cid))
+        c.set_interval(iv, threshold, above)
         c.ours = "; ".join(_seed_text(r, runs[r]) for r in rows)
+        if np.isfinite(iv.seed_unit):
+            pools[cid] = (iv.seed_unit, iv.seed_dof)
 
     check("C1", ["multitask_color", *others], lambda a: a["multitask_color"] - max(a[r] for r in others), 0, True)
     check("C2", ["multitask_color", "resnet14_color"], lambda a: a["multitask_color"] - a["resnet14_color"], 0, True)
@@ -197,6 +207,7 @@ def _table1(claims: dict[str, Claim], runs: dict[str, list]) -> None:
     check("C6", ["class_hist_oracle", "class_hist_pred"], lambda a: a["class_hist_oracle"] - a["class_hist_pred"],
           5, False)
     check("C7", ["class_hist_oracle", "colour_hist"], lambda a: a["class_hist_oracle"] - a["colour_hist"], 15, True)
+    return pools
 
 
 def _study_text(table: pd.DataFrame, models: list[str], values) -> str:
@@ -284,11 +295,13 @@ def _histograms_128(c: Claim, runs: dict) -> None:
     c.ours = "; ".join(_seed_text(r, runs[r]) for r in rows)
 
 
-def table1_runs(profile: str, seeds: str | None = None, data: DataRef | None = None) -> dict[str, list[Scored]]:
-    """row -> finished runs of Table 1 (room-disjoint split), what the claims and the comparisons read."""
+def table1_runs(profile: str, seeds: str | None = None, data: DataRef | None = None,
+                experiment: str = "table1") -> dict[str, list[Scored]]:
+    """row -> finished runs of Table 1 (the room-disjoint split, or ``table1-by-scan``), what the
+    claims and the comparisons read."""
     from benchmark.experiments import run_specs
 
-    found = finished_runs_by_spec(run_specs("table1", profile, seeds, identity(profile, data)))
+    found = finished_runs_by_spec(run_specs(experiment, profile, seeds, identity(profile, data)))
     return {row: [scored(r) for r in rs] for row, rs in found.items()}
 
 
@@ -297,18 +310,32 @@ def findings(profile: str, seeds: str | None = None, data: DataRef | None = None
     """One line per claim (module docstring), from every study that has finished runs: read from
     the store (``runs``: Table 1's, from :func:`table1_runs`, when the caller has them), or from
     ``source`` (benchmark.report.predictions.FilesSource: the files under results/ alone)."""
-    claims = {c.id: dataclasses.replace(c) for c in CLAIMS}  # fresh copies: the results are set on them
     source = source or StoreSource(profile, seeds, data, runs)
+    rooms = {c.id: dataclasses.replace(c) for c in CLAIMS}  # fresh copies: the results are set on them
     table1 = source.table1()
-    if table1:
-        _table1(claims, table1)
-    _sparsity(claims["C8"], source.study("sparsity-curve"))
-    _histograms_128(claims["C9"], source.rows("class-histograms-128"))
-    _crop(claims["C10"], source.study("crop-curve"))
-    _class_removal(claims["C11"], source.study("class-removal"))
-    return pd.DataFrame([{"claim": c.id, "statement": c.statement, "paper": c.evidence, "test": c.threshold,
-                          "ours": c.ours, "d": c.estimate, "ci_low": c.low, "ci_high": c.high,
-                          "se_seed": c.se_seed, "se_scan": c.se_scan, "verdict": c.verdict} for c in claims.values()])
+    pools = _table1(rooms, table1) if table1 else {}
+    _sparsity(rooms["C8"], source.study("sparsity-curve"))
+    _histograms_128(rooms["C9"], source.rows("class-histograms-128"))
+    _crop(rooms["C10"], source.study("crop-curve"))
+    _class_removal(rooms["C11"], source.study("class-removal"))
+    # the paper's protocol: Table 1 again on the by-scan split; the studies run room-disjoint only
+    scans = {c.id: dataclasses.replace(c) for c in CLAIMS}
+    by_scan = source.table1(BY_SCAN)
+    if by_scan:
+        _table1(scans, by_scan, pools)
+    for cid in ("C8", "C9", "C10", "C11"):
+        scans[cid].ours = "the studies run on the room-disjoint split only"
+    return pd.DataFrame([{"claim": c.id, "protocol": protocol, "statement": c.statement, "paper": c.evidence,
+                          "test": c.threshold, "ours": c.ours, "d": c.estimate, "ci_low": c.low, "ci_high": c.high,
+                          "se_seed": c.se_seed, "se_scan": c.se_scan, "verdict": c.verdict}
+                         for cid in rooms for protocol, c in (("rooms", rooms[cid]), ("by_scan", scans[cid]))])
+
+
+def changed_by_protocol(df: pd.DataFrame) -> list[str]:
+    """The claims whose verdict differs between the two protocols (both run)."""
+    v = df.pivot(index="claim", columns="protocol", values="verdict").reindex([c.id for c in CLAIMS])
+    ran = (v["rooms"] != "not run") & (v["by_scan"] != "not run")
+    return [cid for cid in v.index[ran & (v["rooms"] != v["by_scan"])]]
 
 
 BEYOND = [("pointnext_xyz", "pointnet2_xyz", "PointNeXt-S - PointNet++, XYZ only"),
@@ -349,15 +376,33 @@ def write_findings(df: pd.DataFrame, out_dir: Path, profile: str, inflation: pd.
     from benchmark.report.tables import atomic_write_text
 
     atomic_write_text(out_dir / "findings.csv", df.to_csv(index=False, float_format="%.2f"))
-    held = int((df["verdict"] == "holds").sum())
-    lines = [f"# Findings ({profile} profile): {held} of {len(df)} claims of the paper hold", "",
+    rooms = df[df["protocol"] == "rooms"] if "protocol" in df else df
+    scans = df[df["protocol"] == "by_scan"] if "protocol" in df else df.iloc[:0]
+    held = int((rooms["verdict"] == "holds").sum())
+    head = f"# Findings ({profile} profile): {held} of {len(rooms)} claims of the paper hold"
+    if (scans["verdict"] != "not run").any():
+        changed = changed_by_protocol(df)
+        head += (f" (room-disjoint split); {int((scans['verdict'] == 'holds').sum())} of {len(scans)} under the "
+                 f"paper's by-scan protocol")
+    lines = [head, "",
              ("d: the claim's number in percentage points (module docstring of benchmark/report/findings.py); "
               f"[low, high]: its {int(LEVEL * 100)} % interval, seed-aware (the seeds' and the scans' parts, "
               "benchmark/report/uncertainty.py); ours: accuracy per row, mean ± std over seeds."), ""]
-    for _, r in df.iterrows():
-        ci = "-" if not np.isfinite(r["d"]) else f"{r['d']:.1f} [{r['ci_low']:.1f}, {r['ci_high']:.1f}]"
+    if (scans["verdict"] != "not run").any():
+        lines += [("The protocol changes the verdict of " + ", ".join(changed) + "." if changed else
+                   "The protocol changes no verdict."), ""]
+
+    def ci(r) -> str:
+        return "-" if not np.isfinite(r["d"]) else f"{r['d']:.1f} [{r['ci_low']:.1f}, {r['ci_high']:.1f}]"
+
+    for _, r in rooms.iterrows():
         lines += [f"## {r['claim']}: {r['verdict']}", "", f"- claim: {r['statement']}", f"- paper: {r['paper']}",
-                  f"- test: {r['test']}", f"- d: {ci}", f"- ours: {r['ours'] or '-'}", ""]
+                  f"- test: {r['test']}", f"- d: {ci(r)}", f"- ours: {r['ours'] or '-'}"]
+        other = scans[scans["claim"] == r["claim"]]
+        if len(other) and other.iloc[0]["verdict"] != "not run":
+            o = other.iloc[0]
+            lines += [f"- by-scan protocol: {o['verdict']}, d {ci(o)}; {o['ours'] or '-'}"]
+        lines.append("")
     if inflation is not None and not inflation.empty:
         from benchmark.report.tables import _shown
 

@@ -379,7 +379,7 @@ def test_c1_ranks_the_multitask_net_among_the_networks_not_the_baselines(store, 
         pred = predictions(scans, targets).assign(prediction=[t if i < n else 21 for i, t in enumerate(targets)])
         for seed in (0, 1):
             log_run(store, specs[(row, seed)], {"val_best/acc": n / 40}, predictions=pred, tmp=tmp_path / "a")
-    df = findings("quick", data=ref).set_index("claim")
+    df = findings("quick", data=ref).query("protocol == 'rooms'").set_index("claim")
     assert df.loc["C1", "d"] == pytest.approx(25.0), "against DGCNN colour (50 %), not the oracle (100 %)"
     assert df.loc["C1", "verdict"] == "holds" and df.loc["C1", "ci_low"] > 0
     assert df.loc["C2", "d"] == pytest.approx(50.0) and df.loc["C2", "verdict"] == "holds"
@@ -408,7 +408,7 @@ def test_c11_is_the_seed_aware_interval_of_the_benchmark_types_recall_change(sto
             pred = predictions(scans, targets).assign(prediction=[21 if i in bad else t for i, t in enumerate(targets)])
             log_run(store, specs[("pointnet2_xyz", value, seed)], {"val/acc": 1 - len(bad) / len(targets)},
                     predictions=pred, tmp=tmp_path / "a")
-    c11 = findings("quick", data=ref).set_index("claim").loc["C11"]
+    c11 = findings("quick", data=ref).query("protocol == 'rooms'").set_index("claim").loc["C11"]
     # 13 types x 2 removed classes; the closet scans change acc, not the benchmark recall
     assert c11["d"] == pytest.approx((100 + 25) / 26)
     assert c11["ci_low"] < c11["d"] < c11["ci_high"], "the drawn scans make each recall uncertain"

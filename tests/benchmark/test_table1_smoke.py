@@ -56,8 +56,11 @@ def test_table1_smoke_end_to_end_then_nothing_to_train(smoke_table1):
     assert "\\begin{tabular}" in (out / "table1.tex").read_text()
     assert {"late_gain", "seg_miou"} <= set(df.columns) and df["seg_miou"].notna().sum() == 1, "multi-task only"
     assert (out / "learning_curves.png").stat().st_size > 0
-    findings = pd.read_csv(out / "findings.csv")
-    assert list(findings["claim"]) == [f"C{i}" for i in range(1, 12)]
+    both = pd.read_csv(out / "findings.csv")
+    assert list(both["claim"]) == [f"C{i}" for i in range(1, 12) for _ in range(2)], "a line per claim and protocol"
+    assert list(both["protocol"][:2]) == ["rooms", "by_scan"]
+    assert (both.query("protocol == 'by_scan'")["verdict"] == "not run").all(), "no by-scan runs yet"
+    findings = both.query("protocol == 'rooms'")
     assert set(findings["verdict"]) <= {"holds", "does not hold", "inconclusive", "not run"}
     assert (findings.set_index("claim").loc[["C8", "C9", "C10", "C11"], "verdict"] == "not run").all()
     ran = findings.set_index("claim").loc[["C1", "C2", "C3", "C4", "C5", "C6", "C7"]]
@@ -86,6 +89,9 @@ def test_table1_smoke_end_to_end_then_nothing_to_train(smoke_table1):
     scans = pd.read_csv(out / "table1_by_scan.csv").set_index("row")
     assert scans.loc[["colour_hist", "pointnet_xyz"], "seeds"].tolist() == [1, 1]
     assert "by-scan split inflates" in (out / "findings.md").read_text()
+    both = pd.read_csv(out / "findings.csv").set_index(["claim", "protocol"])
+    assert both.loc[("C4", "by_scan"), "verdict"] == "not run", "smoke's by-scan split has PointNet xyz only"
+    assert both.loc[("C8", "by_scan"), "ours"] == "the studies run on the room-disjoint split only"
 
 
 def _all_runs(store) -> int:
@@ -144,7 +150,7 @@ def test_every_study_runs_and_reports_from_the_table1_store(smoke_table1):
     assert t2.loc[0, ["bathroom", "kitchen", "office"]].between(0, 1).all()
     h128 = pd.read_csv(out / "class_histograms_128.csv")
     assert len(h128) == 3 and h128["acc"].between(0, 100).all()
-    c9 = pd.read_csv(out / "findings.csv").set_index("claim").loc["C9"]
+    c9 = pd.read_csv(out / "findings.csv").query("protocol == 'rooms'").set_index("claim").loc["C9"]
     assert c9["verdict"] != "not run" and "class_hist_pred_128" in c9["ours"]
     sp = pd.read_csv(out / "sparsity.csv")
     assert len(sp) == 4 and sorted(sp["num_points"].astype(int).unique()) == [32, 128]
@@ -183,5 +189,5 @@ def _recomputed_from_files_alone(out):
         assert np.allclose(a, b, atol=0.002, equal_nan=True), (col, a, b)  # 4 decimals; the metrics are float32
     report = pd.read_csv(out / "findings.csv", dtype=str, keep_default_na=False)
     files = pd.read_csv(out / "recomputed_findings.csv", dtype=str, keep_default_na=False)
-    cols = ["claim", "ours", "d", "ci_low", "ci_high", "se_seed", "se_scan", "verdict"]
+    cols = ["claim", "protocol", "ours", "d", "ci_low", "ci_high", "se_seed", "se_scan", "verdict"]
     assert report[cols].equals(files[cols]), pd.concat([report[cols], files[cols]], axis=1).to_string()
