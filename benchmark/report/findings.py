@@ -16,6 +16,12 @@ points) against a threshold; its verdict:
 - **inconclusive**: the interval straddles the threshold;
 - **not run**: a study the claim needs has no finished runs.
 
+Every claim is judged twice, a line each in findings.csv (``protocol``): on the room-disjoint
+split (``rooms``: the suite's Table 1) and on the by-scan split (``by_scan``: the paper's own
+protocol, with re-scans of training rooms in validation); findings.md says for which claims the
+protocol changes the verdict. The studies (C8-C11) run on the room-disjoint split only. A by-scan
+row with one seed borrows the seed variance of the same claim on the room-disjoint split.
+
 C9 reads the ``class-histograms-128`` study (a segmentation network trained on 128-point clouds
 and the oracle and predicted class histograms of the same 128 points).
 """
