@@ -39,6 +39,7 @@ from benchmark.report.frames import (
 )
 from benchmark.report.paper import TABLE1 as PAPER_TABLE1
 from benchmark.report.paper import TABLE2_RECALL as PAPER_TABLE2_RECALL
+from benchmark.report.predictions import folder as predictions_folder
 from benchmark.report.predictions import write_predictions
 from benchmark.report.tables import atomic_write_text, copy_text_artifact, write_table
 
@@ -66,8 +67,8 @@ STUDIES = ("sparsity-curve", "crop-curve", "class-removal", "class-histograms-12
 
 def study_predictions(name: str, profile: str, seeds: str | None, data: DataRef | None, out_dir: Path) -> Path:
     """A study's runs' predictions under results/ (benchmark/report/predictions.py)."""
-    return write_predictions(name, finished_runs_by_spec(run_specs(name, profile, seeds, identity(profile, data))),
-                             out_dir)
+    root = predictions_folder(out_dir, load_experiment(name).get("name", name))
+    return write_predictions(root, finished_runs_by_spec(run_specs(name, profile, seeds, identity(profile, data))))
 
 
 def profile_note(profile: str) -> str:
@@ -113,7 +114,7 @@ def report_table1(name: str, profile: str, out: Path, seeds: str | None = None, 
         files += [out_dir / f"{stem}.{ext}" for ext in ("csv", "md", "tex")]
         specs = run_specs(exp, profile, seeds, identity(profile, data))
         runs = finished_runs_by_spec(specs)
-        write_predictions(exp, runs, out_dir, keep=STUDIES)
+        write_predictions(predictions_folder(out_dir, "table1" if exp == name else BY_SCAN), runs, keep=STUDIES)
         if exp == name:
             missing = df[df["seeds"] == 0]["row"].tolist()
         data_curves = curves.curves(runs, specs)

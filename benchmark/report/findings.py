@@ -56,11 +56,15 @@ class Claim:
     ours: str = ""
     se_seed: float = np.nan
     se_scan: float = np.nan
+    note: str = ""  # why there is no interval
 
     def set_interval(self, iv: Interval, threshold: float, above: bool) -> None:
         self.estimate, self.low, self.high, self.se_seed, self.se_scan = iv.estimate, iv.low, iv.high, iv.se_seed, \
             iv.se_scan
-        self.verdict = verdict(iv.low, iv.high, threshold, above) if np.isfinite(iv.low) else "inconclusive"
+        if np.isfinite(iv.low):
+            self.verdict = verdict(iv.low, iv.high, threshold, above)
+        else:  # one seed a row, and no other protocol's to borrow: the seeds' part is unknown
+            self.verdict, self.note = "inconclusive", "one seed a row: no seed variance, no interval"
 
 
 CLAIMS = [
@@ -332,7 +336,7 @@ def findings(profile: str, seeds: str | None = None, data: DataRef | None = None
     for cid in ("C8", "C9", "C10", "C11"):
         scans[cid].ours = "the studies run on the room-disjoint split only"
     return pd.DataFrame([{"claim": c.id, "protocol": protocol, "statement": c.statement, "paper": c.evidence,
-                          "test": c.threshold, "ours": c.ours, "d": c.estimate, "ci_low": c.low, "ci_high": c.high,
+                          "test": c.threshold, "ours": c.ours + (f" ({c.note})" if c.note else ""), "d": c.estimate, "ci_low": c.low, "ci_high": c.high,
                           "se_seed": c.se_seed, "se_scan": c.se_scan, "verdict": c.verdict}
                          for cid in rooms for protocol, c in (("rooms", rooms[cid]), ("by_scan", scans[cid]))])
 

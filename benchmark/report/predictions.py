@@ -35,34 +35,41 @@ def folder(out_dir: Path, experiment: str) -> Path:
     return out_dir / "predictions" / "val" / experiment
 
 
-def write_predictions(experiment: str, runs: dict[str, list], out_dir: Path, keep: tuple[str, ...] = ()) -> Path:
-    """Each row's runs (row -> its finished MLflow runs, one per seed) -> ``<row>/seed<k>.csv``
-    under the experiment's folder; folders of rows that are not in ``runs`` are removed, except
-    the names in ``keep`` (the studies' folders inside Table 1's ``val``)."""
+def write_predictions(root: Path, runs: dict[str, list], keep: tuple[str, ...] = ()) -> Path:
+    """Each row's runs (row -> its finished MLflow runs, one per seed) -> ``root/<row>/seed<k>.csv``
+    (``root``: the experiment's ``folder``); folders of rows that have no file now are removed,
+    except the names in ``keep`` (the studies' folders inside Table 1's ``val``). A run without a
+    predictions file is named on stdout and left out."""
     from benchmark.report.tables import atomic_write
 
-    root = folder(out_dir, experiment)
     root.mkdir(parents=True, exist_ok=True)
-    for f in (out_dir / "predictions").glob("*.csv"):  # the layout before: a row's first seed, flat
+    for f in root.parent.glob("*.csv"):  # the layout before: a row's first seed, flat in predictions/
         f.unlink()
     client = tracking.client()
+    written = set()
     for row, rs in runs.items():
         staged = Path(tempfile.mkdtemp(dir=root, prefix=f".{row}."))
         try:
             for run in rs:
                 with tempfile.TemporaryDirectory() as tmp:
-                    src = client.download_artifacts(run.info.run_id, "predictions.csv", tmp)
+                    try:
+                        src = client.download_artifacts(run.info.run_id, "predictions.csv", tmp)
+                    except Exception as e:  # noqa: BLE001 - a run without predictions is reported, not fatal
+                        print(f"scenebench: {row}: no predictions.csv ({type(e).__name__})")
+                        continue
                     dest = staged / f"seed{int(run.data.tags.get('seed', 0))}.csv"
                     atomic_write(dest, lambda t, s=src: shutil.copyfile(s, t))
-            staged.chmod(0o755)
             old = root / row
             if old.exists():
                 shutil.rmtree(old)
-            staged.rename(old)
+            if any(staged.iterdir()):
+                staged.chmod(0o755)
+                staged.rename(old)
+                written.add(row)
         finally:
             shutil.rmtree(staged, ignore_errors=True)
     for d in root.iterdir():
-        if d.is_dir() and not d.name.startswith(".") and d.name not in runs and d.name not in keep:
+        if d.is_dir() and not d.name.startswith(".") and d.name not in written and d.name not in keep:
             shutil.rmtree(d)
     return root
 

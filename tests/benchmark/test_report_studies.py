@@ -152,7 +152,7 @@ def test_table1_frame_of_other_data_reads_only_its_runs(table1_store, tmp_path):
     assert np.allclose(df["acc"], 5.0) and np.allclose(df["params_m"], 9.99)
 
 
-def test_report_table1_writes_the_tables_and_the_first_seeds_predictions(table1_store, tmp_path, capsys):
+def test_report_table1_writes_the_tables_and_every_seeds_predictions(table1_store, tmp_path, capsys):
     exp, ref, ids = table1_store
     assert report_table1(str(exp), "smoke", tmp_path / "results", data=ref) == 0
     out = tmp_path / "results" / "smoke"
@@ -168,11 +168,14 @@ def test_report_table1_writes_the_tables_and_the_first_seeds_predictions(table1_
     assert "62.0" in md and "10.5" in md and ids[0] not in md
     tex = (out / "table1.tex").read_text()
     assert "62.0" in tex and "\\begin{tabular}" in tex
-    pred = pd.read_csv(out / "predictions" / "pointnet_xyz.csv")
+    seeds = sorted(p.name for p in (out / "predictions" / "val" / "pointnet_xyz").iterdir())
+    assert seeds == ["seed0.csv"], "every seed's predictions: only seed 0's run logged a file"
+    pred = pd.read_csv(out / "predictions" / "val" / "pointnet_xyz" / "seed0.csv")
     pd.testing.assert_frame_equal(pred, predictions(["scene0000_00", "scene0100_00"], [2, 18]))
-    assert not (out / "predictions" / "my_hist.csv").exists(), "its run logged no predictions"
+    assert not (out / "predictions" / "val" / "my_hist").exists(), "its run logged no predictions"
     printed = capsys.readouterr().out
     assert "my_hist: no predictions.csv" in printed and "rows without runs: pointnet_color" in printed
+    assert printed.count("pointnet_xyz: no predictions.csv") == 2, "seeds 1 and 2 are named"
 
 
 # --- class removal -------------------------------------------------------------------------------

@@ -64,7 +64,9 @@ def test_table1_smoke_end_to_end_then_nothing_to_train(smoke_table1):
     assert set(findings["verdict"]) <= {"holds", "does not hold", "inconclusive", "not run"}
     assert (findings.set_index("claim").loc[["C8", "C9", "C10", "C11"], "verdict"] == "not run").all()
     ran = findings.set_index("claim").loc[["C1", "C2", "C3", "C4", "C5", "C6", "C7"]]
-    assert (ran["verdict"] != "not run").all() and (ran["ci_low"] <= ran["d"]).all() and (ran["d"] <= ran["ci_high"]).all()
+    # smoke trains one seed a row: the seeds' part of the uncertainty is unknown, so no interval
+    assert (ran["verdict"] == "inconclusive").all() and ran["d"].notna().all() and ran["ci_low"].isna().all()
+    assert ran["ours"].str.endswith("(one seed a row: no seed variance, no interval)").all()
     tables = {p.name: p.read_bytes() for p in out.glob("table1.*")}
 
     runs_before = _all_runs(store)
