@@ -13,7 +13,9 @@ read, and where the seconds went (``<part>_s``: training steps, validation, test
 tracking, the rest of the fit, start-up, the final upload and the runner's own; benchmark/timing.py). Before a ``run`` trains anything it prints the runs to train and their expected wall
 time (``eta_line``): each run's measured cost scaled by the ratio of the two machines' matmul rates,
 laid out on ``--jobs`` runners in the runner's order. A run whose row has no measured cost, one
-measured on another kind of device or on other data, gets no estimate; it is named instead.
+measured on another kind of device or on other data, gets no estimate; it is named instead. The
+runners' own start-up (imports and the data check, about 10-20 s each on the 2-core machine) is
+not counted: nothing beside minutes-long runs.
 """
 from __future__ import annotations
 

@@ -187,7 +187,7 @@ def _table1(claims: dict[str, Claim], runs: dict[str, list], fallback: dict | No
     pools = {}
 
     # the paper's rows only: PointNeXt-S and the user's own rows are not part of its claims
-    have = {r: by_seed(rs) for r, rs in runs.items() if rs and r in TABLE1}
+    have = {r: by_seed(runs[r]) for r in TABLE1 if runs.get(r)}  # the paper's order, whatever the source's
     groups = {r: "multitask_color" if r == "class_hist_pred" else r for r in have}  # its labels: the net's
     # C1's rivals are the networks: the paper calls the three histogram rows sanity-check baselines,
     # and the oracle one an upper bound that reads the ground-truth labels of the scan it classifies

@@ -76,8 +76,11 @@ def test_the_matmul_probe_is_quick_and_plausible():
     assert costs.matmul_gflops() == rate, "measured once per process"
 
 
-ROWS = [{"row": "pn", "method": "PointNet", "input": "XYZ only", "configs": ["model/pointnet_xyz.yaml"]},
-        {"row": "rn", "method": "ResNet14", "input": "XYZ only", "configs": ["model/resnet14_xyz.yaml"]},
+# Runs of 12 epochs, so that the runs and not the runners' start-up (imports, about 10 s a runner,
+# which the estimate does not count) make most of the time, as in every real profile.
+LONGER = ["--trainer.max_epochs", "12"]
+ROWS = [{"row": "pn", "method": "PointNet", "input": "XYZ only", "configs": ["model/pointnet_xyz.yaml"], "overrides": LONGER},
+        {"row": "rn", "method": "ResNet14", "input": "XYZ only", "configs": ["model/resnet14_xyz.yaml"], "overrides": LONGER},
         {"row": "oracle", "method": "oracle", "baseline": "class_histogram_oracle", "params": {"n_estimators": 10}}]
 
 
