@@ -120,12 +120,17 @@ def cost_frame(specs: list) -> pd.DataFrame:
 
 
 def write_costs(specs: list, path: Path) -> Path | None:
-    """``costs.csv`` of the measured runs among ``specs`` (nothing written when none is)."""
+    """``costs.csv`` with the measured runs among ``specs``: their experiments' lines replaced, the
+    other experiments' kept (nothing written when no run is measured)."""
     from benchmark.report.tables import atomic_write_text
 
     df = cost_frame(specs)
     if df.empty:
         return None
+    old = load_costs(path)
+    if old is not None:
+        keep = old[~old["experiment"].isin({s.experiment for s in specs})]
+        df = pd.concat([keep.reindex(columns=COLUMNS), df], ignore_index=True)
     atomic_write_text(path, df.to_csv(index=False))
     return path
 

@@ -18,6 +18,7 @@ from benchmark.errors import UsageError
 from benchmark.experiments import load_experiment, run_specs
 from benchmark.report import curves, figures
 from benchmark.report.findings import (
+    BEYOND,
     BY_SCAN,
     beyond_the_paper,
     findings,
@@ -86,7 +87,9 @@ def update_findings(profile: str, out_dir: Path, seeds: str | None, data: DataRe
     Table 1 frames (experiment -> table1_frame) when the caller has read them already."""
     frames = frames or {}
     rooms = frames.get("table1")
-    rooms = convergence(table1_frame("table1", profile, seeds, data)) if rooms is None else rooms
+    if rooms is None:  # a study's report: the learning curves of the compared rows only
+        rooms = table1_frame("table1", profile, seeds, data)
+        rooms = convergence(rooms[rooms["row"].isin({r for pair in BEYOND for r in pair[:2]})])
     scans = frames.get(BY_SCAN)
     scans = table1_frame(BY_SCAN, profile, seeds, data) if scans is None else scans
     inflation = protocol_inflation(rooms, scans) if (scans["seeds"] > 0).any() else None
@@ -252,15 +255,17 @@ def build_report(name: str, profile: str, out: Path = Path("results"), data: str
         raise UsageError(f"no report for experiment {name!r} yet; available: {', '.join(REPORTS)}")
     ref = data_ref(profile, data, scannet_root)
     status = REPORTS[name](name, profile, out, seeds, ref)
-    update_costs(profile, out / profile, seeds, ref)
+    update_costs([name, BY_SCAN] if name == "table1" else [name], profile, out / profile, seeds, ref)
     return status
 
 
-def update_costs(profile: str, out_dir: Path, seeds: str | None, data: DataRef | None) -> Path | None:
-    """costs.csv: what every row of every experiment cost (benchmark/costs.py), which the next
-    ``run`` reads for its time estimate; each report rewrites it from the store."""
+def update_costs(experiments: list[str], profile: str, out_dir: Path, seeds: str | None,
+                 data: DataRef | None) -> Path | None:
+    """costs.csv: what the rows of these experiments cost (benchmark/costs.py), which the next
+    ``run`` reads for its time estimate; each report rewrites its experiments' lines from the store
+    and keeps the others'."""
     from benchmark.costs import write_costs
 
     ident = identity(profile, data)
-    specs = [s for exp in [*REPORTS, BY_SCAN] for s in run_specs(exp, profile, seeds, ident)]
-    return write_costs(specs, out_dir / "costs.csv")
+    return write_costs([s for exp in experiments for s in run_specs(exp, profile, seeds, ident)],
+                       out_dir / "costs.csv")

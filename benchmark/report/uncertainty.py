@@ -62,7 +62,13 @@ class Interval:
 
 
 def align(columns: dict[str, pd.DataFrame]) -> dict[str, np.ndarray]:
-    """column -> (scans, seeds) array of 0/1 correctness on the scans every column has."""
+    """column -> (scans, seeds) array of 0/1 correctness on the scans every column has (arrays of
+    that shape, rows the same scans, pass as they are)."""
+    if all(isinstance(v, np.ndarray) for v in columns.values()):
+        return {k: v.astype(float, copy=False) for k, v in columns.items()}
+    frames = list(columns.values())
+    if all(df.index.equals(frames[0].index) for df in frames) and not any(df.isna().to_numpy().any() for df in frames):
+        return {k: df[sorted(df.columns)].to_numpy(dtype=float) for k, df in columns.items()}  # the usual case
     common = None
     for df in columns.values():
         idx = df.dropna().index
@@ -105,7 +111,7 @@ def _scan_part(x: dict[str, np.ndarray], g: dict[str, float], groups: dict[str, 
     return max(total, 0.0)
 
 
-def interval(columns: dict[str, pd.DataFrame], stat, groups: dict[str, str] | None = None,
+def interval(columns: dict[str, pd.DataFrame | np.ndarray], stat, groups: dict[str, str] | None = None,
              fallback: tuple[float, float] | None = None, level: float = LEVEL) -> Interval:
     """The seed-aware interval of ``stat`` (a function of {column: accuracy in %}).
 

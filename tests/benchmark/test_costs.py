@@ -117,3 +117,20 @@ def test_the_estimate_before_the_first_run_is_within_a_factor_of_two_of_the_runs
     m = re.fullmatch(r"\[eta\] 3 runs to train \(0 finished\): about (\d+) s with JOBS=2 on this machine", eta)
     assert m, eta
     assert took / 2 <= int(m.group(1)) <= 2 * took, (eta, took)
+
+
+def test_a_report_rewrites_its_experiments_lines_and_keeps_the_others(tmp_path, monkeypatch):
+    path = tmp_path / "costs.csv"
+
+    def frame(specs):
+        return pd.DataFrame([{"experiment": s.experiment, "row": s.row, "runs": 1, "seconds": s.data["s"],
+                              "device": "cpu", "matmul_gflops": 50.0, "data": "f00d"} for s in specs],
+                            columns=costs.COLUMNS)
+
+    monkeypatch.setattr(costs, "cost_frame", frame)
+    costs.write_costs([_spec("a", "table1", {"s": 10}), _spec("b", "table1", {"s": 20})], path)
+    costs.write_costs([_spec("pn@128", "sparsity-curve", {"s": 5})], path)
+    costs.write_costs([_spec("a", "table1", {"s": 11})], path)  # table1 again: b's run is gone
+    df = costs.load_costs(path)
+    assert sorted(zip(df["experiment"], df["row"], df["seconds"])) == [("sparsity-curve", "pn@128", 5.0),
+                                                                       ("table1", "a", 11.0)]

@@ -13,15 +13,13 @@ from benchmark.report.uncertainty import interval, scans_only
 EXPERIMENTS = 2000  # a coverage of 0.95 is then measured to about +-0.5 pp (one standard error)
 
 
-def _runs(rng, accuracy: float, seeds: int, scans: np.ndarray, sd_seed: float, shift=None) -> pd.DataFrame:
-    """One row's per-scan correctness, a column per seed: each seed's model is ``accuracy`` plus
-    its own seed effect; a scan's difficulty (``scans``) is shared by every row and seed."""
-    cols = {}
-    for s in range(seeds):
-        effect = rng.normal(0, sd_seed) if shift is None else shift[s]
-        p = np.clip(accuracy + effect + scans, 0, 1)
-        cols[s] = (rng.uniform(size=len(scans)) < p).astype(float)
-    return pd.DataFrame(cols, index=[f"scene{i:04d}_00" for i in range(len(scans))])
+def _runs(rng, accuracy: float, seeds: int, scans: np.ndarray, sd_seed: float, shift=None) -> np.ndarray:
+    """One row's per-scan correctness (scans x seeds): each seed's model is ``accuracy`` plus its
+    own seed effect; a scan's difficulty (``scans``) is shared by every row and seed. As arrays
+    (the thousands of simulated experiments); the reports pass frames indexed by scene id."""
+    effects = rng.normal(0, sd_seed, seeds) if shift is None else np.asarray(shift)
+    p = np.clip(accuracy + effects[None, :] + scans[:, None], 0, 1)
+    return (rng.uniform(size=p.shape) < p).astype(float)
 
 
 def _coverage(make, stat, truth: float, **kw) -> tuple[float, float]:
@@ -86,9 +84,11 @@ def test_one_seed_rows_borrow_the_seed_variance_of_another_protocol_or_say_they_
     two = {"a": _runs(rng, 0.72, 2, scans, 0.03), "b": _runs(rng, 0.69, 2, scans, 0.03)}
     full = interval(two, lambda a: a["a"] - a["b"])
     assert full.seed_dof == 2 and full.seed_unit > 0
-    one = {k: v[[0]] for k, v in two.items()}
+    frames = {k: pd.DataFrame(v, index=[f"scene{i:04d}_00" for i in range(len(v))]) for k, v in two.items()}
+    assert interval(frames, lambda a: a["a"] - a["b"]) == full, "frames and arrays alike"
+    one = {k: v[:, [0]] for k, v in two.items()}
     assert np.isnan(interval(one, lambda a: a["a"] - a["b"]).low), "no seed variance: no interval"
     borrowed = interval(one, lambda a: a["a"] - a["b"], fallback=(full.seed_unit, full.seed_dof))
     assert borrowed.low < borrowed.estimate < borrowed.high
     assert borrowed.high - borrowed.low > full.high - full.low, "one seed a row knows less than two"
-    assert borrowed.estimate == pytest.approx(100 * (one["a"].mean().item() - one["b"].mean().item()))
+    assert borrowed.estimate == pytest.approx(100 * (one["a"].mean() - one["b"].mean()))
