@@ -14,8 +14,9 @@ tracking, the rest of the fit, start-up, the final upload and the runner's own; 
 time (``eta_line``): each run's measured cost scaled by the ratio of the two machines' matmul rates,
 laid out on ``--jobs`` runners in the runner's order. A run whose row has no measured cost, one
 measured on another kind of device or on other data, gets no estimate; it is named instead. The
-runners' own start-up (imports and the data check, about 10-20 s each on the 2-core machine) is
-not counted: nothing beside minutes-long runs.
+runners' own start-up (imports and the data check, about 10-20 s each on the 2-core machine,
+recorded as ``workload/runner_startup_s`` on a runner's first run; the ``runner_startup_s`` column)
+comes first on each runner, which start 2 s apart.
 """
 from __future__ import annotations
 
@@ -24,6 +25,7 @@ import os
 import time
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from benchmark import tracking
@@ -34,7 +36,9 @@ DEVICE_TAG = "machine.device"
 # where a run's seconds go (benchmark/timing.py): the fit's parts, its start-up and its upload at the
 # end, and ``runner``: what the runner spent around the fit's process (claims, look-ups, its exit)
 SPLIT = ("train_steps", "validation", "test", "checkpoint", "tracking", "other", "startup", "finalize", "runner")
-COLUMNS = ["experiment", "row", "runs", "seconds", "device", "matmul_gflops", "data", *(f"{p}_s" for p in SPLIT)]
+STARTUP = "workload/runner_startup_s"  # on a runner's first run: its process start to that run's start
+COLUMNS = ["experiment", "row", "runs", "seconds", "device", "matmul_gflops", "data", *(f"{p}_s" for p in SPLIT),
+           "runner_startup_s"]
 
 
 def device_kind() -> str:
@@ -67,10 +71,13 @@ def matmul_gflops() -> float:
     return _RATE[0]
 
 
-def record(run_id: str, seconds: float) -> None:
-    """The cost of a run the runner has just finished, in its MLflow run."""
+def record(run_id: str, seconds: float, startup: float | None = None) -> None:
+    """The cost of a run the runner has just finished, in its MLflow run (``startup``: the runner's
+    own, on its first run)."""
     c = tracking.client()
     c.log_metric(run_id, RUN_S, float(seconds))
+    if startup is not None:
+        c.log_metric(run_id, STARTUP, float(startup))
     c.log_metric(run_id, MATMUL, matmul_gflops())
     c.set_tag(run_id, DEVICE_TAG, device_kind())
     m = c.get_run(run_id).data.metrics
@@ -107,6 +114,7 @@ def cost_frame(specs: list) -> pd.DataFrame:
         r = rows.setdefault((spec.experiment, spec.row), {"seconds": [], "rate": [], "device": set(), "split": []})
         r["seconds"].append(seconds)
         r["split"].append(run_split(run))
+        r.setdefault("startup", []).append(run.data.metrics.get(STARTUP, float("nan")))
         r["rate"].append(run.data.metrics.get(MATMUL, float("nan")))
         r["device"].add(run.data.tags.get(DEVICE_TAG, "?"))
         r["data"] = spec.data.get("fingerprint", "")
@@ -114,7 +122,8 @@ def cost_frame(specs: list) -> pd.DataFrame:
             "seconds": round(float(pd.Series(r["seconds"]).median()), 1),
             "device": "+".join(sorted(r["device"])),
             "matmul_gflops": round(float(pd.Series(r["rate"]).median()), 2), "data": r["data"],
-            **{f"{p}_s": round(float(pd.DataFrame(r["split"])[p].median()), 1) for p in SPLIT}}
+            **{f"{p}_s": round(float(pd.DataFrame(r["split"])[p].median()), 1) for p in SPLIT},
+            "runner_startup_s": round(float(pd.Series(r["startup"]).median()), 1)}
            for (e, row), r in rows.items()]
     return pd.DataFrame(out, columns=COLUMNS)
 
@@ -160,7 +169,11 @@ def _layout(specs: list, costs: pd.DataFrame | None, jobs: int, busy: list[float
     the given order, each on the runner that is free first."""
     by_key = {} if costs is None else {(r.experiment, r.row): r for r in costs.itertuples()}
     rate, kind = None, device_kind()
-    free = sorted(busy or [])[:jobs] + [0.0] * max(0, jobs - len(busy or []))
+    start = 0.0  # runners about to start: their start-up first (imports, the data check), 2 s apart
+    if busy is None and costs is not None and "runner_startup_s" in costs and specs:
+        start = float(costs.loc[costs["experiment"] == specs[0].experiment, "runner_startup_s"].median())
+        start = 0.0 if np.isnan(start) else start  # never measured
+    free = sorted(busy or [])[:jobs] + [start + 2.0 * i for i in range(max(0, jobs - len(busy or [])))]
     heapq.heapify(free)
     missing: dict[str, str] = {}
     placed = 0

@@ -28,7 +28,7 @@ from benchmark import tracking
 from benchmark.config import config_layers, configs_dir, dry_run, dry_run_layers, packaged, parse_yaml_file, resolve
 from benchmark.errors import RunTakenOver, UsageError
 from benchmark.fit_process import FitProcess, forkable
-from benchmark.timing import RUN_T0_ENV
+from benchmark.timing import RUN_T0_ENV, process_age
 
 
 @dataclass
@@ -332,13 +332,13 @@ def _train(spec: RunSpec, data_root: Path, devices: str | None, label: str = "",
 _LAST_ERROR: dict[str, str] = {}  # run key -> the last stderr line of its failed fit
 
 
-def _record_cost(spec: RunSpec, seconds: float) -> None:
+def _record_cost(spec: RunSpec, seconds: float, startup: float | None = None) -> None:
     from benchmark.costs import record
 
     run = finished_run(spec)
     if run is not None:
         with contextlib.suppress(Exception):  # a store hiccup costs the estimate one run, not the run
-            record(run.info.run_id, seconds)
+            record(run.info.run_id, seconds, startup)
 
 
 def _taken_over(spec: RunSpec, t0: float) -> None:
@@ -457,6 +457,7 @@ def run_experiment(name: str, profile: str, data: str = "synthetic", scannet_roo
             return status
     pending = runner_order(specs)
     failures: dict[str, int] = {}
+    first_run = True
     progress = Progress(specs)
     already = progress.done()
     if already == len(specs):
@@ -480,6 +481,7 @@ def run_experiment(name: str, profile: str, data: str = "synthetic", scannet_roo
                         mine.skipped = True
                     continue  # another runner trains it: look again on the next pass
                 label, t0 = progress.label(), time.time()
+                startup, first_run = (process_age() if first_run else None), False  # the runner's own start-up
                 if spec.is_evaluation:
                     ok = _evaluate(spec, data_root, label, held=mine)
                 elif spec.baseline:
@@ -488,7 +490,7 @@ def run_experiment(name: str, profile: str, data: str = "synthetic", scannet_roo
                     ok = _train(spec, data_root, devices, label, held=mine)
                 progress.finished(time.time() - t0)
                 if ok:
-                    _record_cost(spec, time.time() - t0)
+                    _record_cost(spec, time.time() - t0, startup)
                 mine.ok, mine.error = ok, "" if ok else _LAST_ERROR.get(spec.run_key, "failed")
                 if mine.lost.is_set():  # not a failure: the taker trains it, this runner waits for it
                     progressed = True

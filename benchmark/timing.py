@@ -22,6 +22,23 @@ PARTS: dict[str, float] = defaultdict(float)  # part -> seconds, this process
 _stack: list[list] = []  # [part, since]: the running spans, innermost last
 
 
+_IMPORTED = time.time()
+
+
+def process_age() -> float:
+    """Seconds since this process started (Linux: from /proc; elsewhere since this module's import)."""
+    import os
+    from pathlib import Path
+
+    try:
+        ticks = int(Path("/proc/self/stat").read_text().rsplit(")", 1)[1].split()[19])  # field 22: starttime
+        boot = next(float(ln.split()[1]) for ln in Path("/proc/stat").read_text().splitlines()
+                    if ln.startswith("btime"))
+        return max(0.0, time.time() - (boot + ticks / os.sysconf("SC_CLK_TCK")))
+    except (OSError, ValueError, IndexError, StopIteration):
+        return time.time() - _IMPORTED
+
+
 def start(part: str) -> None:
     now = time.perf_counter()
     if _stack:  # the enclosing part pauses

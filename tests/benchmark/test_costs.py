@@ -31,11 +31,15 @@ def test_runs_are_laid_out_on_the_runners_in_order():
     table = _costs({"long": 100.0, "a": 30.0, "b": 30.0, "c": 40.0})
     specs = [_spec(r) for r in ("long", "a", "b", "c")]
     assert costs.estimate(specs, table, 1) == (pytest.approx(200.0), {})
-    # two runners: long | a, b, c -> 100 against 100
-    assert costs.estimate(specs, table, 2)[0] == pytest.approx(100.0)
+    # two runners, the second started 2 s after the first: long | a, b, c -> 100 against 102
+    assert costs.estimate(specs, table, 2)[0] == pytest.approx(102.0)
     assert costs.estimate(specs, table, 4)[0] == pytest.approx(100.0), "no faster than the longest run"
     # a running run that holds a runner for 50 s more
     assert costs.estimate([_spec("a")], table, 1, busy=[50.0])[0] == pytest.approx(80.0)
+    # runners about to start: their measured start-up first, 2 s apart
+    table["runner_startup_s"] = [10.0, float("nan"), float("nan"), float("nan")]
+    assert costs.estimate(specs, table, 2)[0] == pytest.approx(112.0)  # long from 10 | a, b, c from 12
+    assert costs.estimate(specs, table, 1)[0] == pytest.approx(210.0)
 
 
 def test_a_slower_machine_scales_the_costs_by_the_matmul_rates():
@@ -76,11 +80,9 @@ def test_the_matmul_probe_is_quick_and_plausible():
     assert costs.matmul_gflops() == rate, "measured once per process"
 
 
-# Runs of 12 epochs, so that the runs and not the runners' start-up (imports, about 10 s a runner,
-# which the estimate does not count) make most of the time, as in every real profile.
-LONGER = ["--trainer.max_epochs", "12"]
-ROWS = [{"row": "pn", "method": "PointNet", "input": "XYZ only", "configs": ["model/pointnet_xyz.yaml"], "overrides": LONGER},
-        {"row": "rn", "method": "ResNet14", "input": "XYZ only", "configs": ["model/resnet14_xyz.yaml"], "overrides": LONGER},
+# smoke's few-second runs: the runners' own start-up is much of the time, and the estimate counts it
+ROWS = [{"row": "pn", "method": "PointNet", "input": "XYZ only", "configs": ["model/pointnet_xyz.yaml"]},
+        {"row": "rn", "method": "ResNet14", "input": "XYZ only", "configs": ["model/resnet14_xyz.yaml"]},
         {"row": "oracle", "method": "oracle", "baseline": "class_histogram_oracle", "params": {"n_estimators": 10}}]
 
 
@@ -107,6 +109,7 @@ def test_the_estimate_before_the_first_run_is_within_a_factor_of_two_of_the_runs
     subprocess.run([sys.executable, "-c", write, str(exp)], cwd=cwd, env=runner_env(f"sqlite:///{store}"), check=True)
     table = pd.read_csv(cwd / "results" / "smoke" / "costs.csv")
     assert sorted(table["row"]) == ["oracle", "pn", "rn"] and (table["seconds"] > 0).all()
+    assert table["runner_startup_s"].notna().sum() == 2, "each runner's first run records its start-up"
     t = time.monotonic()
     second = run_cli(["run", str(exp), "--profile", "smoke", "--jobs", "2", "--seeds", "1"], cwd, store)
     took = time.monotonic() - t
