@@ -10,6 +10,7 @@ model, in models/multitask.py).
 """
 from __future__ import annotations
 
+import math
 import os
 import time
 from pathlib import Path
@@ -282,6 +283,6 @@ class CostMeter(Callback):
         out = {f"workload/time/{p}": v for p, v in parts.items()}
         out["workload/time/fit"] = fit
         out["workload/time/other"] = max(0.0, fit - sum(parts.values()))
-        if self.startup_s == self.startup_s:  # not NaN: the runner started this process
+        if not math.isnan(self.startup_s):  # the runner started this process
             out["workload/time/startup"] = self.startup_s
         return out

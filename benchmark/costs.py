@@ -10,8 +10,9 @@ its cost is that attempt's seconds scaled to all epochs (``workload/epochs_run``
 Every report writes ``results/<profile>/costs.csv`` (``write_costs``): per experiment and row, the
 median cost of its finished runs, the device they ran on, their median matmul rate, the data they
 read, and where the seconds went (``<part>_s``: training steps, validation, test, checkpointing,
-tracking, the rest of the fit, start-up, the final upload and the runner's own; benchmark/timing.py). Before a ``run`` trains anything it prints the runs to train and their expected wall
-time (``eta_line``): each run's measured cost scaled by the ratio of the two machines' matmul rates,
+tracking, the rest of the fit, start-up, the final upload and the runner's own; benchmark/timing.py).
+Before a ``run`` trains anything it prints the runs to train and their expected wall time
+(``eta_text``): each run's measured cost scaled by the ratio of the two machines' matmul rates,
 laid out on ``--jobs`` runners in the runner's order. A run whose row has no measured cost, one
 measured on another kind of device or on other data, gets no estimate; it is named instead. The
 runners' own start-up (imports and the data check, about 10-20 s each on the 2-core machine,
@@ -55,7 +56,6 @@ def matmul_gflops() -> float:
     products (about 0.2 s), measured once per process. One thread, whatever the runner's share of
     the cores, so that rates compare between machines and JOBS settings."""
     if not _RATE:
-        import numpy as np
         from threadpoolctl import threadpool_limits
 
         a = np.random.default_rng(0).standard_normal((256, 256), dtype=np.float32)
@@ -111,10 +111,11 @@ def cost_frame(specs: list) -> pd.DataFrame:
         seconds = None if run is None else run_cost(run)
         if seconds is None:
             continue
-        r = rows.setdefault((spec.experiment, spec.row), {"seconds": [], "rate": [], "device": set(), "split": []})
+        r = rows.setdefault((spec.experiment, spec.row),
+                            {"seconds": [], "rate": [], "device": set(), "split": [], "startup": []})
         r["seconds"].append(seconds)
         r["split"].append(run_split(run))
-        r.setdefault("startup", []).append(run.data.metrics.get(STARTUP, float("nan")))
+        r["startup"].append(run.data.metrics.get(STARTUP, float("nan")))
         r["rate"].append(run.data.metrics.get(MATMUL, float("nan")))
         r["device"].add(run.data.tags.get(DEVICE_TAG, "?"))
         r["data"] = spec.data.get("fingerprint", "")
@@ -189,7 +190,7 @@ def _layout(specs: list, costs: pd.DataFrame | None, jobs: int, busy: list[float
             missing[spec.row] = "measured on other data"
             continue
         rate = rate or matmul_gflops()
-        scale = c.matmul_gflops / rate if c.matmul_gflops == c.matmul_gflops else 1.0  # NaN: not measured
+        scale = 1.0 if np.isnan(c.matmul_gflops) else c.matmul_gflops / rate  # NaN: not measured
         heapq.heappush(free, heapq.heappop(free) + c.seconds * scale)
         placed += 1
     return (max(free) if placed or busy else None), missing, placed

@@ -294,7 +294,7 @@ def _train(spec: RunSpec, data_root: Path, devices: str | None, label: str = "",
     cmd = fit_command(spec, data_root, devices)
     print(f"{_head(spec, label)} training {spec.row} seed {spec.seed}", flush=True)
     t0 = time.time()
-    started = {RUN_T0_ENV: f"{time.time():.3f}"}  # the fit's start-up part (benchmark/timing.py)
+    started = {RUN_T0_ENV: f"{t0:.3f}"}  # the fit's start-up part (benchmark/timing.py)
     if sys.platform == "linux" and forkable(cmd):
         proc = FitProcess(cmd, spec.python_path, env=started)  # a user's own backbone: its folders on the path
     else:

@@ -8,6 +8,7 @@ that has converged gains about nothing there.
 """
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
 import numpy as np
@@ -18,13 +19,19 @@ from benchmark import tracking
 
 def history(run_id: str, key: str) -> pd.Series:
     """epoch (1-based) -> the metric's value at the end of that epoch."""
-    client = tracking.client()
-    epochs = {m.step: m.value for m in client.get_metric_history(run_id, "epoch")}
+    epochs = dict(_metric_history(tracking.tracking_uri(), run_id, "epoch"))
     points = {}
-    for m in client.get_metric_history(run_id, key):
-        if m.step in epochs:
-            points[int(epochs[m.step]) + 1] = m.value
+    for step, value in _metric_history(tracking.tracking_uri(), run_id, key):
+        if step in epochs:
+            points[int(epochs[step]) + 1] = value
     return pd.Series(points, dtype=float).sort_index()
+
+
+@functools.lru_cache(maxsize=4096)
+def _metric_history(uri: str, run_id: str, key: str) -> tuple[tuple[int, float], ...]:
+    """(step, value) of a finished run's metric, fetched once per process: Table 1's report reads
+    every run's ``epoch`` and ``val/acc`` for the convergence columns and again for the curves."""
+    return tuple((m.step, m.value) for m in tracking.client().get_metric_history(run_id, key))
 
 
 CONVERGED_PP = 1.0  # the suite's convergence rule: a row that still gains more is undertrained

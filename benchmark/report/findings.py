@@ -145,10 +145,7 @@ class StoreSource:
         return table1_runs(self.profile, self.seeds, self.data, experiment)
 
     def rows(self, name: str) -> dict[str, list[Scored]]:
-        from benchmark.experiments import run_specs
-
-        found = finished_runs_by_spec(run_specs(name, self.profile, self.seeds, identity(self.profile, self.data)))
-        return {row: [scored(r) for r in rs] for row, rs in found.items()}
+        return table1_runs(self.profile, self.seeds, self.data, name)
 
     def study(self, name: str) -> dict[tuple[str, object], list[Scored]]:
         """(model row, value) -> its runs, for a study experiment."""
@@ -185,7 +182,6 @@ def _table1(claims: dict[str, Claim], runs: dict[str, list], fallback: dict | No
     from benchmark.report.paper import TABLE1
 
     pools = {}
-
     # the paper's rows only: PointNeXt-S and the user's own rows are not part of its claims
     have = {r: by_seed(runs[r]) for r in TABLE1 if runs.get(r)}  # the paper's order, whatever the source's
     groups = {r: "multitask_color" if r == "class_hist_pred" else r for r in have}  # its labels: the net's
@@ -307,8 +303,8 @@ def _histograms_128(c: Claim, runs: dict) -> None:
 
 def table1_runs(profile: str, seeds: str | None = None, data: DataRef | None = None,
                 experiment: str = "table1") -> dict[str, list[Scored]]:
-    """row -> finished runs of Table 1 (the room-disjoint split, or ``table1-by-scan``), what the
-    claims and the comparisons read."""
+    """row -> finished runs of Table 1 (the room-disjoint split, or ``table1-by-scan``; or of any
+    experiment whose rows are plain, as class-histograms-128), what the claims and the comparisons read."""
     from benchmark.experiments import run_specs
 
     found = finished_runs_by_spec(run_specs(experiment, profile, seeds, identity(profile, data)))

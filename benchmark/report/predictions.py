@@ -111,11 +111,11 @@ class FilesSource:
 
         return [Scored(seed, p[p["target"] > 0].reset_index(drop=True)) for seed, p in sorted(by_seed.items())]
 
-    def table1(self, experiment: str = "table1") -> dict[str, list]:
-        return {row: self._scored(s) for row, s in read_rows(folder(self.out_dir, experiment)).items()}
-
     def rows(self, name: str) -> dict[str, list]:
         return {row: self._scored(s) for row, s in read_rows(folder(self.out_dir, name)).items()}
+
+    def table1(self, experiment: str = "table1") -> dict[str, list]:
+        return self.rows(experiment)
 
     def study(self, name: str) -> dict[tuple[str, object], list]:
         out = {}
