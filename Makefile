@@ -22,8 +22,8 @@ LAUNCH_ARGS = $(if $(filter slurm,$(LAUNCHER)),--launcher slurm $(SLURM_ARGS))
 # A dry run measures each row's cost: one runner, so no two rows share the cores.
 JOBS_ARG = $(if $(DRYRUN),,$(if $(filter-out 1,$(JOBS)),--jobs $(JOBS)))
 
-.PHONY: help install test test-fast data server table1 table2 sparsity-curve crop-curve class-removal class-histograms-128 figures \
-        all-results bench ui lint clean
+.PHONY: help install test test-fast data server table1 table1-by-scan table2 sparsity-curve crop-curve class-removal class-histograms-128 figures \
+        reproduce all-results bench ui lint clean
 
 help:  ## list every target
 	@grep -E '^[a-zA-Z0-9_-]+:.*## ' $(MAKEFILE_LIST) | sed -E 's/:.*## /\t/' | awk -F'\t' '{printf "  make %-16s %s\n", $$1, $$2}'
@@ -56,9 +56,12 @@ test-fast: install  ## the suite without the slow end-to-end tests (minutes)
 data: install  ## write the embedded synthetic ScanNet-format dataset and its cache for PROFILE
 	$(VENV)/bin/scenebench data $(RUN_ARGS)
 
-table1: install  ## Table 1 on the room-disjoint split and the by-scan protocol, findings, learning curves (DRYRUN=1: a few batches per row and the projected cost)
+table1: install  ## Table 1 on the held-out test rooms (trained room-disjoint), findings, learning curves (DRYRUN=1: a few batches per row and the projected cost)
 	$(VENV)/bin/scenebench run table1 $(RUN_ARGS) $(LAUNCH_ARGS) $(JOBS_ARG)
-	$(if $(DRYRUN),,$(VENV)/bin/scenebench run table1-by-scan $(RUN_ARGS) $(LAUNCH_ARGS) $(JOBS_ARG))
+	$(VENV)/bin/scenebench report table1 $(RUN_ARGS)
+
+table1-by-scan: install  ## Table 1 under the paper's by-scan protocol (all 12 rows), then Table 1's report with both protocols' findings
+	$(VENV)/bin/scenebench run table1-by-scan $(RUN_ARGS) $(LAUNCH_ARGS) $(JOBS_ARG)
 	$(VENV)/bin/scenebench report table1 $(RUN_ARGS)
 
 table2: install  ## Table 2: per-class recall and IoU of the best model
@@ -85,7 +88,11 @@ figures: install  ## the paper's figures (confusion matrix, hard samples, distri
 	$(VENV)/bin/scenebench run figures $(RUN_ARGS) $(LAUNCH_ARGS) $(JOBS_ARG)
 	$(VENV)/bin/scenebench report figures $(RUN_ARGS)
 
-all-results: table1 table2 sparsity-curve crop-curve class-removal class-histograms-128 figures  ## every table and figure
+reproduce: install  ## retrain one committed row from a fresh store, compare its predictions with results/ byte for byte (ROW=resnet14_xyz SEED=0 [EXPERIMENT=table1] [PROFILE=quick])
+	@test -n "$(ROW)" || { echo "make reproduce: set ROW= (a row of results/$(PROFILE)/table1.csv) and SEED=" >&2; exit 2; }
+	$(VENV)/bin/scenebench reproduce $(ROW) --seed $(or $(SEED),0) --profile $(PROFILE) --experiment $(or $(EXPERIMENT),table1) --jobs $(JOBS)
+
+all-results: table1 table1-by-scan table2 sparsity-curve crop-curve class-removal class-histograms-128 figures  ## every table and figure
 
 bench: install  ## performance benchmarks -> results/bench/ (the first run makes ocnn's scratch venv; BENCH_ARGS="--sections compile --out results/bench/compile": one section)
 	$(PY) -m perf.bench $(BENCH_ARGS)

@@ -25,9 +25,11 @@ scikit-learn (docs/facts.md section 10).
 The Random Forest is scikit-learn's default (100 trees), seeded with the run's seed; both
 classifiers can be tuned through a row's ``params`` (``n_estimators``, ``max_depth``).
 The split is the deep models' one: ``ScanNetDataModule`` built from the profile's ``data:``
-settings, fit on ``train``, evaluated on ``data.eval_split`` (``val``). Metrics come from
-:class:`models.metrics.SceneTypeMetrics`, so the numbers mean what they mean for every
-other row; a baseline has no epochs, so ``val_best/*`` = ``val_last/*`` = ``val/*``.
+settings, fit on ``train``, evaluated on ``data.eval_split`` (``val``) and, where the data has a
+labelled test list, on its test scans too (``test/*``, ``test_predictions.csv``, as a deep row's
+test at its best epoch). Metrics come from :class:`models.metrics.SceneTypeMetrics`, so the
+numbers mean what they mean for every other row; a baseline has no epochs, so ``val_best/*`` =
+``val_last/*`` = ``val/*``.
 """
 from __future__ import annotations
 
@@ -49,7 +51,7 @@ COLOUR_BINS_PER_CHANNEL = 10
 COLOUR_FEATURES = 3 * COLOUR_BINS_PER_CHANNEL  # the paper's 30 bins
 DEFAULT_SOURCE_ROW = "multitask_color"
 SPARSE_POINTS = 128  # the paper's "Geometry or semantics?" point count
-_SPLIT_KEYS = ("split", "val_fraction", "split_seed", "cache_dir", "eval_split")
+_SPLIT_KEYS = ("split", "val_fraction", "split_seed", "cache_dir", "eval_split", "test_list")
 
 
 class BaselineError(RuntimeError):
@@ -92,8 +94,9 @@ def data_settings(profile: str, data_root: Path, overrides: list[str] | None = N
     return data
 
 
-def make_split(data: dict) -> tuple[Path, list[str], list[str]]:
-    """(cache dir, train ids, evaluation ids) exactly as ScanNetDataModule splits them."""
+def make_split(data: dict) -> tuple[Path, list[str], list[str], list[str]]:
+    """(cache dir, train ids, evaluation ids, labelled test ids or none) exactly as
+    ScanNetDataModule splits them."""
     from datamodules.datamodule import ScanNetDataModule
 
     kw = {k: data[k] for k in _SPLIT_KEYS if data.get(k) is not None}
@@ -103,7 +106,7 @@ def make_split(data: dict) -> tuple[Path, list[str], list[str]]:
     if not train or not evaluated:
         raise BaselineError(f"split {dm.hparams.split} of {dm.cache_dir} has {len(train)} train and "
                             f"{len(evaluated)} {dm.hparams.eval_split} scans")
-    return dm.cache_dir, list(train), list(evaluated)
+    return dm.cache_dir, list(train), list(evaluated), list(dm.splits["test"]) if dm.labelled_test else []
 
 
 def _load(cache_dir: Path, sid: str) -> dict:
@@ -174,6 +177,7 @@ class BaselineResult:
     others: dict[str, Evaluation] = field(default_factory=dict)
     settings: dict = field(default_factory=dict)  # what determined the numbers (logged as params)
     tags: dict = field(default_factory=dict)
+    test: Evaluation | None = None  # the main classifier on the labelled test scans, if any
 
 
 def _evaluate(kind: str, x_train, y_train, x_eval, y_eval, eval_ids, seed, params) -> Evaluation:
@@ -348,12 +352,12 @@ def evaluate_baseline(name: str, data: dict, seed: int, params: dict | None = No
     if name not in BASELINES:
         raise BaselineError(f"unknown baseline {name!r}; choose one of {', '.join(BASELINES)}")
     params = dict(params or {})
-    cache_dir, train_ids, eval_ids = make_split(data)
-    ids = train_ids + eval_ids
+    cache_dir, train_ids, eval_ids, test_ids = make_split(data)
+    ids = train_ids + eval_ids + test_ids
     sparse = name.endswith("_128")
     num_points = int(params.get("num_points", SPARSE_POINTS)) if sparse else params.get("num_points")
     settings = {"baseline": name, "split": data.get("split", "rooms"), "num_points": num_points or "all",
-                "n_train": len(train_ids), "n_eval": len(eval_ids), "seed": seed}
+                "n_train": len(train_ids), "n_eval": len(eval_ids), "n_test": len(test_ids), "seed": seed}
     targets, features = {}, {}
     tags: dict = {}
     if name == "colour_histogram":
@@ -385,16 +389,18 @@ def evaluate_baseline(name: str, data: dict, seed: int, params: dict | None = No
         classifier, compare = params.get("classifier", "rf"), ()
     clf_params = {k: params[k] for k in ("k", "n_estimators", "max_depth") if k in params}
     main, others = histogram_baseline(features, targets, train_ids, eval_ids, seed, classifier, compare, clf_params)
+    test = histogram_baseline(features, targets, train_ids, test_ids, seed, classifier, (), clf_params)[0] \
+        if test_ids else None
     settings.update(classifier=classifier, compare=",".join(compare) or "-",
                     **{f"classifier.{k}": v for k, v in clf_params.items()})
-    return BaselineResult(name, main, others, settings, tags)
+    return BaselineResult(name, main, others, settings, tags, test)
 
 
 # --- MLflow ------------------------------------------------------------------------------------------
-def _log_evaluation(client, run_id: str, ev: Evaluation, tmp: Path, suffix: str = "") -> None:
+def _log_evaluation(client, run_id: str, ev: Evaluation, tmp: Path, suffix: str = "", prefix: str = "") -> None:
     from benchmark.provenance import predictions_frame
 
-    names = [f"predictions{suffix}.csv"] + ([] if suffix else ["predictions_last.csv"])
+    names = [f"{prefix}predictions{suffix}.csv"] + ([] if suffix or prefix else ["predictions_last.csv"])
     for n in names:
         predictions_frame(ev.rows).to_csv(tmp / n, index=False)
         client.log_artifact(run_id, str(tmp / n))
@@ -402,10 +408,10 @@ def _log_evaluation(client, run_id: str, ev: Evaluation, tmp: Path, suffix: str 
         from models.metrics import plot_confusion
     except ImportError:
         return
-    png = plot_confusion(ev.confusion, tmp / f"confusion{suffix}.png", title=f"{ev.classifier}: "
-                         f"{int(ev.confusion.sum())} scans")
+    png = plot_confusion(ev.confusion, tmp / f"confusion{suffix}{'_test' if prefix else ''}.png",
+                         title=f"{ev.classifier}: {int(ev.confusion.sum())} scans")
     client.log_artifact(run_id, str(png))
-    if not suffix:
+    if not suffix and not prefix:
         last = tmp / "confusion_last.png"
         last.write_bytes(png.read_bytes())
         client.log_artifact(run_id, str(last))
@@ -424,6 +430,9 @@ def log_result(client, run_id: str, result: BaselineResult) -> None:
         metrics += [Metric(f"{p}/{k}", v, now, 0) for p in ("val", "val_best", "val_last")]
     for name, ev in result.others.items():
         metrics += [Metric(f"{name}/{k}", v, now, 0) for k, v in ev.metrics.items()]
+    if result.test is not None:
+        metrics += [Metric(f"test/{k}", v, now, 0) for k, v in result.test.metrics.items()]
+        metrics += [Metric(f"test_{k}", result.test.metrics[k], now, 0) for k in ("acc", "miou")]
     params = [Param(f"baseline.{k}", str(v)) for k, v in result.settings.items() if k != "predict_seconds"]
     for i in range(0, len(metrics), 500):
         client.log_batch(run_id, metrics=metrics[i:i + 500])
@@ -436,6 +445,8 @@ def log_result(client, run_id: str, result: BaselineResult) -> None:
         _log_evaluation(client, run_id, result.main, Path(tmp))
         for name, ev in result.others.items():
             _log_evaluation(client, run_id, ev, Path(tmp), suffix=f"_{name}")
+        if result.test is not None:
+            _log_evaluation(client, run_id, result.test, Path(tmp), prefix="test_")
 
 
 def _source(spec) -> tuple[Path, dict, dict, bool]:
@@ -505,6 +516,8 @@ def run_baseline(spec, data_root: Path, lost: Callable[[], bool] | None = None) 
         m = result.main.metrics
         extra = "".join(f", {k} acc {v.metrics['acc']:.3f}" for k, v in result.others.items())
         print(f"[{spec.experiment}] {spec.row}: {result.main.classifier} acc {m['acc']:.3f} miou {m['miou']:.3f}"
-              f"{extra} ({result.settings['n_train']} train / {result.settings['n_eval']} eval scans, "
+              f"{extra}" + (f", test acc {result.test.metrics['acc']:.3f}" if result.test is not None else "")
+              + f" ({result.settings['n_train']} train / {result.settings['n_eval']} eval"
+              + (f" / {result.settings['n_test']} test" if result.test is not None else "") + " scans, "
               f"{time.time() - t0:.1f} s)", flush=True)
     return run_id

@@ -120,7 +120,7 @@ class ProgressLines(Callback):
         self._epoch_t0 = self._last = 0.0
         self._validated = -1  # the epoch of the latest validation
 
-    def _say(self, text: str) -> None:
+    def say(self, text: str) -> None:
         print(f"{self.prefix} {text}", flush=True)
 
     @staticmethod
@@ -145,7 +145,7 @@ class ProgressLines(Callback):
         if now - self._last >= self.every:
             self._last = now
             total = trainer.num_training_batches
-            self._say(f"epoch {trainer.current_epoch + 1}/{trainer.max_epochs}: step {batch_idx + 1}/{total} "
+            self.say(f"epoch {trainer.current_epoch + 1}/{trainer.max_epochs}: step {batch_idx + 1}/{total} "
                       f"({now - self._epoch_t0:.0f} s)")
 
     @rank_zero_only
@@ -153,7 +153,7 @@ class ProgressLines(Callback):
         import time
 
         if not self._epoch_t0:  # resumed from a checkpoint written at this epoch's end: no epoch ran here
-            self._say(f"resumed after epoch {trainer.current_epoch + 1}/{trainer.max_epochs}")
+            self.say(f"resumed after epoch {trainer.current_epoch + 1}/{trainer.max_epochs}")
             return
         parts = [f"epoch {trainer.current_epoch + 1}/{trainer.max_epochs}"]
         loss = self._value(trainer, "train/loss")
@@ -162,7 +162,7 @@ class ProgressLines(Callback):
         acc = self._value(trainer, "val/acc")
         if acc is not None and self._validated == trainer.current_epoch:
             parts.append(f"val/acc {100 * acc:.1f} %")
-        self._say("  ".join(parts) + f"  ({time.time() - self._epoch_t0:.0f} s)")
+        self.say("  ".join(parts) + f"  ({time.time() - self._epoch_t0:.0f} s)")
 
     @rank_zero_only
     def on_fit_end(self, trainer, pl_module) -> None:
@@ -173,7 +173,7 @@ class ProgressLines(Callback):
             text += f": best val/acc {100 * best.best['value']:.1f} % (epoch {best.best['epoch'] + 1})"
         if acc is not None:
             text += f", last {100 * acc:.1f} %"
-        self._say(text)
+        self.say(text)
 
 
 def peak_memory_gib() -> dict[str, float]:

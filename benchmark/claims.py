@@ -180,7 +180,8 @@ class Held:
             return
         self._released = True
         self._stop.set()
-        self._thread.join(timeout=5)
+        if not interrupted:  # a beat in flight could read the new state as a takeover: let it end first
+            self._thread.join(timeout=5)
         if self.lost.is_set():  # the claim is the taker's record now ("expired"): leave it so
             return
         with contextlib.suppress(Exception):  # the claim then expires by itself
@@ -191,6 +192,8 @@ class Held:
             self.client.set_tag(self.claim_id, STATE, state)
             status = "KILLED" if interrupted else "FINISHED" if ok else "FAILED"
             self.client.set_terminated(self.claim_id, status)
+        if interrupted:  # the run is free at once; the training child is stopped after this
+            self._thread.join(timeout=5)
 
     def training_run(self) -> str | None:
         """The MLflow run id of the training run this claim's run folder records, if any."""

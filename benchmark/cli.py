@@ -6,6 +6,7 @@
     scenebench fit --config A.yaml [--config B.yaml] [--profile P] [--key value]
     scenebench run EXPERIMENT --profile P        every missing run of an experiment
     scenebench report EXPERIMENT --profile P     tables and figures from MLflow alone
+    scenebench reproduce ROW --seed K            retrain a committed row afresh, compare its predictions
     scenebench classify SCAN.ply --checkpoint CKPT
 
 Expected faults (bad input, missing data) end with one line on stderr and exit status 2.
@@ -20,7 +21,7 @@ from pathlib import Path
 from benchmark.config import overlays, packaged, profile_config, relative_name
 from benchmark.errors import UsageError
 
-TOOL_VERBS = ("synth", "prepare", "data", "run", "report", "classify", "links", "status", "server")
+TOOL_VERBS = ("synth", "prepare", "data", "run", "report", "reproduce", "classify", "links", "status", "server")
 
 
 def _config_args(argv: list[str]) -> list[tuple[int, str]]:

@@ -4,8 +4,13 @@ A run's numbers depend on its data as much as on its config: the identity of the
 every run key (``benchmark.experiments.RunSpec.run_key``) and so into every report query, so that
 a store filled from the embedded set and from real ScanNet never mixes the two in a table. The
 identity is the data source and the fingerprint of the prepared cache (format, parameters and
-every scan's size and label; no path, so the same data in another folder is the same data).
+every scan's size and label; no path, so the same data in another folder is the same data),
+and the labelled test list (``<root>/test_scans.txt``, datamodules.splits) when there is one.
 The split and the evaluation edits are part of the run's resolved config.
+
+The embedded set of a profile with ``synth.test_scans`` also holds that many held-out test
+scans of new rooms (the generator's second draw, datamodules.synthetic) and lists them in
+``test_scans.txt``: every run is scored once on them (docs/architecture.md, section 6).
 """
 from __future__ import annotations
 
@@ -27,10 +32,24 @@ class DataRef:
     def cache_dir(self) -> Path:
         return self.root / "cache"
 
+    @property
+    def test_list(self) -> Path | None:
+        """The labelled test list the runs of this data are scored on, if any."""
+        from datamodules.splits import TEST_LIST
+
+        path = self.root / TEST_LIST
+        return path if path.is_file() else None
+
     def identity(self) -> dict:
+        import hashlib
+
         from benchmark.identity import data_fingerprint
 
-        return {"source": self.source, "fingerprint": data_fingerprint(self.cache_dir)}
+        out = {"source": self.source, "fingerprint": data_fingerprint(self.cache_dir)}
+        if self.test_list is not None:
+            ids = " ".join(sorted(self.test_list.read_text().split()))
+            out["test"] = hashlib.sha256(ids.encode()).hexdigest()[:16]
+        return out
 
 
 def data_root(profile: str, data: str = "synthetic", scannet_root: str | None = None) -> Path:
@@ -70,7 +89,9 @@ def ensure_data(profile: str, data: str = "synthetic", scannet_root: str | None 
 
 def complete_marker(synth: dict, version: int) -> str:
     """What ``scans/.complete`` holds once a synthetic set of these settings is fully written."""
-    return f"{synth.get('scans')} {synth.get('seed', 0)} {synth.get('scale', 1.0)} v{version}"
+    test = int(synth.get("test_scans") or 0)
+    return f"{synth.get('scans')} {synth.get('seed', 0)} {synth.get('scale', 1.0)} v{version}" + (
+        f" test {test}" if test else "")
 
 
 def _ensure_synthetic(root: Path, s: dict, workers: int) -> None:
@@ -87,7 +108,8 @@ def _ensure_synthetic(root: Path, s: dict, workers: int) -> None:
     import fcntl
     import shutil
 
-    from datamodules.synthetic import generate
+    from datamodules.splits import TEST_LIST
+    from datamodules.synthetic import generate, generate_test
 
     root.mkdir(parents=True, exist_ok=True)
     with open(root / ".synth.lock", "a") as lock:
@@ -97,6 +119,9 @@ def _ensure_synthetic(root: Path, s: dict, workers: int) -> None:
         if stale():
             if done.exists():  # our own synthetic root with other settings: no stale scans may remain
                 shutil.rmtree(root / "scans")
-            generate(root, int(s["scans"]), seed=int(s.get("seed", 0)), scale=float(s.get("scale", 1.0)),
-                     workers=workers)
+            (root / TEST_LIST).unlink(missing_ok=True)
+            seed, scale = int(s.get("seed", 0)), float(s.get("scale", 1.0))
+            generate(root, int(s["scans"]), seed=seed, scale=scale, workers=workers)
+            if s.get("test_scans"):
+                generate_test(root, int(s["test_scans"]), seed=seed, scale=scale, workers=workers)
             done.write_text(want)

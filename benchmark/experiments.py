@@ -280,8 +280,11 @@ def _accuracy(spec: RunSpec) -> str:
     run = finished_run(spec)
     if run is None:
         return ""
-    acc = run.data.metrics.get("val_best/acc", run.data.metrics.get("val/acc"))
+    m = run.data.metrics
+    acc = m.get("val_best/acc", m.get("val/acc", m.get("test/acc")))
     text = f", acc {100 * acc:.1f} %" if acc is not None else ""
+    if "test/acc" in m and "val_best/acc" in m:
+        text += f" (test {100 * m['test/acc']:.1f} %)"
     uri = tracking.tracking_uri()
     if uri.startswith(("http://", "https://")):
         text += f" ({tracking.run_page(uri, run.info.experiment_id, run.info.run_id)})"
@@ -448,7 +451,11 @@ def run_experiment(name: str, profile: str, data: str = "synthetic", scannet_roo
                          f"for other profiles only")
     ref = ensure_data(profile, data, scannet_root)
     data_root = ref.root
-    specs = [s for s in run_specs(name, profile, seeds, ref.identity()) if only_rows is None or s.row in only_rows]
+    every = run_specs(name, profile, seeds, ref.identity())
+    unknown = sorted(set(only_rows or ()) - {s.row for s in every})
+    if unknown:
+        raise UsageError(f"experiment {name!r} has no row {unknown[0]!r} for profile {profile!r}")
+    specs = [s for s in every if only_rows is None or s.row in only_rows]
     exp = load_experiment(name)
     if "source" in exp:  # the trained models come first (they are that experiment's runs)
         rows = {s.params["source_row"] for s in specs}

@@ -22,12 +22,13 @@ from lightning.pytorch.plugins.io import CheckpointIO
 from benchmark import tracking
 from benchmark.callbacks import BestLastTracker, CostMeter, ProgressLines, StepSeeder, ValidateLastEpoch
 from benchmark.checkpoints import AtomicCheckpointIO, check_checkpoint
-from benchmark.provenance import ScenebenchLogger, config_hash, flatten, run_tags
+from benchmark.provenance import ScenebenchLogger, config_hash, flatten, run_tags, write_predictions
 from datamodules.datamodule import ScanNetDataModule
 from datamodules.prepare import write_text_atomic
 from models.lit import SceneModule
 
-SEGMENTATION_CHECKPOINT = "best_seg"  # <run_dir>/best_seg.ckpt: the epoch of the best val/seg_miou
+SEGMENTATION_CHECKPOINT = "best_seg"
+TEST_PREDICTIONS = "test_predictions.csv"  # a run's predictions on the labelled test scans  # <run_dir>/best_seg.ckpt: the epoch of the best val/seg_miou
 
 # Keys that say how or where a run executes, not what it computes: left out of the config hash.
 _RUN_KEYS = ("experiment", "row", "profile", "run_root", "ckpt_path", "config", "seed_everything", "synth", "run_key",
@@ -218,8 +219,39 @@ class SceneCLI(LightningCLI):
             self.config_init[self.subcommand]["ckpt_path"] = str(last)
 
     def after_fit(self) -> None:
+        if self.trainer.interrupted:
+            return
+        if self.datamodule.labelled_test:
+            self._test_best()
         if self.trainer.is_global_zero:
             (self.run_dir() / "finished").write_text(self.trainer.logger.run_id)
+
+    def _test_best(self) -> None:
+        """The held-out test: once, at the best validation epoch's checkpoint (``best.ckpt``),
+        after the last epoch, so that choosing the epoch never sees a test scan. A run killed
+        here resumes at its end and tests again: only a finished run's numbers count. The time
+        split is logged again with the test in it (CostMeter logged it at the end of the fit)."""
+        from benchmark import timing
+
+        best = self.run_dir() / "best.ckpt"
+        with timing.spent("test"):
+            self.trainer.test(self.model, datamodule=self.datamodule, ckpt_path=str(best), verbose=False)
+        logger = self.trainer.logger
+        if not self.trainer.is_global_zero or not isinstance(logger, ScenebenchLogger):
+            return
+        done = self.trainer.callback_metrics
+        logger.log_metrics({f"test_{k}": float(done[f"test/{k}"]) for k in ("acc", "miou") if f"test/{k}" in done},
+                           step=self.trainer.current_epoch)
+        cm = getattr(self.model, "last_confusion", None)
+        write_predictions(logger, self.model.last_predictions.get("test", []),
+                          cm.tolist() if cm is not None else None, TEST_PREDICTIONS, "confusion_test.png")
+        lines = next((c for c in self.trainer.callbacks if isinstance(c, ProgressLines)), None)
+        if lines is not None and "test/acc" in done:
+            lines.say(f"test acc {100 * float(done['test/acc']):.1f} % on {int(done.get('test/num_scans', 0))} "
+                       f"held-out scans (best validation epoch's checkpoint)")
+        meter = next((c for c in self.trainer.callbacks if isinstance(c, CostMeter)), None)
+        if meter is not None and meter.batch_s:
+            logger.log_metrics(meter.time_split(), step=self.trainer.current_epoch)
 
     def before_validate(self) -> None:
         if not _is_main_process():

@@ -1,4 +1,4 @@
-"""The suite's own verbs beside Lightning's: synth, prepare, data, run, report, classify, links,
+"""The suite's own verbs beside Lightning's: synth, prepare, data, run, report, reproduce, classify, links,
 status, server.
 
 Each takes its argv list and returns an exit status; expected faults raise the error types
@@ -18,17 +18,21 @@ def _parser(prog: str, doc: str) -> argparse.ArgumentParser:
 
 
 def synth(argv: list[str]) -> int:
-    from datamodules.synthetic import generate
+    from datamodules.synthetic import generate, generate_test
 
     p = _parser("synth", "write the embedded ScanNet-format synthetic dataset")
     p.add_argument("--out", required=True, type=Path, help="dataset root (scans/ is created in it)")
     p.add_argument("--scans", type=int, default=1513, help="number of scans")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--scale", type=float, default=1.0, help="point-count multiplier (1.0 = ScanNet-like)")
+    p.add_argument("--test-scans", type=int, default=0,
+                   help="held-out test scans of new rooms besides, listed in test_scans.txt (default none)")
     p.add_argument("--workers", type=int, default=2)
     a = p.parse_args(argv)
     ids = generate(a.out, a.scans, seed=a.seed, scale=a.scale, workers=a.workers)
-    print(f"wrote {len(ids)} scans to {a.out / 'scans'}")
+    test = generate_test(a.out, a.test_scans, seed=a.seed, scale=a.scale, workers=a.workers) if a.test_scans else []
+    print(f"wrote {len(ids)} scans to {a.out / 'scans'}"
+          + (f" and {len(test)} test scans of new rooms (listed in {a.out / 'test_scans.txt'})" if test else ""))
     return 0
 
 
@@ -81,6 +85,7 @@ def run(argv: list[str]) -> int:
     _common(p)
     p.add_argument("--jobs", type=int, default=1,
                    help="runners side by side, each with cores/jobs threads (they share the runs through locks)")
+    p.add_argument("--rows", default=None, help="comma-separated rows: train only these (and nothing they wait for)")
     p.add_argument("--launcher", choices=("local", "slurm"), default="local",
                    help="local: train here; slurm: one SLURM job per missing run (submitit), then the report")
     g = p.add_argument_group("SLURM resources (--launcher slurm; default: the profile's slurm: section)")
@@ -107,7 +112,7 @@ def run(argv: list[str]) -> int:
             announce(specs[0].experiment, specs, a.profile, a.jobs)
         return run_parallel(_without_jobs(argv), a.jobs)
     return run_experiment(a.experiment, a.profile, data=a.data, scannet_root=a.scannet_root,
-                          seeds=a.seeds, devices=a.devices)
+                          seeds=a.seeds, devices=a.devices, only_rows=set(a.rows.split(",")) if a.rows else None)
 
 
 def _interrupt_once() -> None:
@@ -241,6 +246,23 @@ def run_parallel(argv: list[str], jobs: int) -> int:
             except subprocess.TimeoutExpired:
                 p.kill()
         raise
+
+
+def reproduce(argv: list[str]) -> int:
+    from benchmark.reproduce import reproduce as run_reproduce
+
+    p = _parser("reproduce", "retrain one committed row from a fresh store and compare its predictions "
+                             "with results/ byte for byte (exit 0: identical)")
+    p.add_argument("row")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--profile", default="quick")
+    p.add_argument("--experiment", default="table1", help="table1 (default), table1-by-scan or a study")
+    p.add_argument("--results", type=Path, default=Path("results"))
+    p.add_argument("--keep", action="store_true", help="keep the retrained run's folder")
+    p.add_argument("--jobs", type=int, default=2,
+                   help="runners the committed run shared the cores with (make table1's JOBS): the same threads")
+    a = p.parse_args(argv)
+    return run_reproduce(a.row, a.seed, a.profile, a.experiment, a.results, a.keep, a.jobs)
 
 
 def report(argv: list[str]) -> int:

@@ -154,6 +154,7 @@ def _check_arguments(a: dict) -> None:
     need(a["remove_class"] is None or a["remove_class"] in range(NUM_SEMANTIC_CLASSES),
          f"remove_class must be a semantic train id 0..{NUM_SEMANTIC_CLASSES - 1} or null")
     need(a["eval_split"] in ("train", "val", "test"), "eval_split must be train, val or test")
+    need(a["test_list"] is None or isinstance(a["test_list"], str), "test_list must be a file, auto or null")
     try:
         build_augmentation(a["augment"])
     except (ValueError, TypeError) as e:
@@ -176,6 +177,9 @@ class ScanNetDataModule(L.LightningDataModule):
         crop_ratio, remove_class: evaluation-scene edits of the crop and class-removal studies.
         voxel_num_points: sparse input of the sparsity study: first this many FPS points, then
             voxelise (the paper: "for Resnet14 we first downsample, then voxelise"); None = all.
+        test_list: labelled test scans held out of train and val (datamodules.splits): a file of
+            scene ids, ``auto`` (the data root's ``test_scans.txt`` when it has one) or null (none:
+            the test part is the unlabelled scans).
     """
 
     def __init__(self, data_root: str = "data/synthetic", cache_dir: str | None = None, split: str = "rooms",
@@ -184,7 +188,7 @@ class ScanNetDataModule(L.LightningDataModule):
                  voxel_size: float | None = None, use_color: bool = False, batch_size: int = 16,
                  num_workers: int = 0, augment: dict | None = None, seed: int = 0,
                  crop_ratio: float = 1.0, remove_class: int | None = None, prepare_workers: int = 2,
-                 eval_split: str = "val", voxel_num_points: int | None = None):
+                 eval_split: str = "val", voxel_num_points: int | None = None, test_list: str | None = "auto"):
         super().__init__()
         _check_arguments(locals())
         self.save_hyperparameters()
@@ -223,11 +227,46 @@ class ScanNetDataModule(L.LightningDataModule):
             raise DataError(f"{manifest}: invalid scan id {odd[0]!r} (rebuild the cache with `scenebench prepare`)")
         return {sid: int(s["scene_type"]) for sid, s in scans.items() if s.get("status") == "ok"}
 
+    @property
+    def test_list_path(self) -> Path | None:
+        """The labelled test list this data module holds out, if any."""
+        from datamodules.splits import TEST_LIST
+
+        if self.hparams.test_list == "auto":
+            path = self.data_root / TEST_LIST
+            return path if path.is_file() else None
+        return Path(self.hparams.test_list) if self.hparams.test_list else None
+
+    @property
+    def labelled_test(self) -> bool:
+        """Whether the test part has labels: runs are then scored on it (benchmark.lightning_cli)."""
+        return self.test_list_path is not None
+
+    def _test_ids(self, available: dict[str, int]) -> list[str] | None:
+        from datamodules.splits import SplitError, read_list
+
+        path = self.test_list_path
+        if path is None:
+            return None
+        try:
+            ids = read_list(path)
+        except SplitError as e:
+            raise DataError(str(e)) from None
+        missing = [sid for sid in ids if sid not in available]
+        if missing:
+            raise DataError(f"{path}: {len(missing)} test scans are not in {self.cache_dir} (first: {missing[0]})")
+        unlabelled = [sid for sid in ids if not available[sid]]
+        if unlabelled:
+            raise DataError(f"{path}: {len(unlabelled)} test scans have no scene type (first: {unlabelled[0]})")
+        return ids
+
     def setup(self, stage: str | None = None) -> None:
         if self.splits:
             return
         hp = self.hparams
-        self.splits = make_split(hp.split, self.available(), seed=hp.split_seed, val_fraction=hp.val_fraction)
+        available = self.available()
+        self.splits = make_split(hp.split, available, seed=hp.split_seed, val_fraction=hp.val_fraction,
+                                 test_ids=self._test_ids(available))
         self.leakage = shared_space_count(self.splits["train"], self.splits["val"])
 
     def _dataset(self, part: str, train: bool) -> SceneDataset:

@@ -7,6 +7,11 @@ type, seeded, for any dataset root. ``scans`` is the paper's protocol for any da
 same scans and the same number of val scans per type as ``rooms``, drawn by scan, so re-scans of
 training rooms land in val (the leakage structure of ``paper``); Table 1 on both says how much
 that leakage inflates each row.
+
+A *labelled test list* (``test_scans.txt`` in the data root, or ``data.test_list``) holds scans out
+of every split: they are neither trained nor validated on, and form the test part, whose labels
+are then known (the embedded data writes one of new rooms; on real ScanNet it is the user's).
+Without one, the test part is the unlabelled scans (ScanNet's benchmark test set).
 """
 from __future__ import annotations
 
@@ -19,6 +24,7 @@ import numpy as np
 
 SPLIT_NAMES = ("official", "paper", "rooms", "scans")
 _LIST_FILES = {"official": "scannetv2_{}.txt", "paper": "paper_{}.txt"}
+TEST_LIST = "test_scans.txt"  # in a data root: its labelled test list
 _SCENE_ID = re.compile(r"^scene\d{4}_\d{2}$")
 
 
@@ -106,12 +112,23 @@ def scans_split(scene_types: dict[str, int], val_fraction: float = 0.3, seed: in
 
 
 def make_split(split: str, available: dict[str, int], seed: int = 0, val_fraction: float = 0.3,
-               strict: bool = True) -> dict[str, list[str]]:
+               strict: bool = True, test_ids: list[str] | None = None) -> dict[str, list[str]]:
     """Scene ids per part. ``available`` maps every scene id present in the cache to its type.
 
     For the list-based splits, ids that are listed but not available raise (``strict``) so a
-    missing scan is never silently skipped.
+    missing scan is never silently skipped. ``test_ids``: a labelled test list, held out of train
+    and val (the rest is split as without it) and the test part.
     """
+    if test_ids is not None:
+        held = set(test_ids)
+        drawn = split in ("rooms", "scans")  # a drawn split is drawn from the rest; a list must not name them
+        out = make_split(split, {k: v for k, v in available.items() if k not in held} if drawn else available,
+                         seed, val_fraction, strict)
+        overlap = [s for s in out["train"] + out["val"] if s in held]
+        if overlap:
+            raise SplitError(f"split {split}: {len(overlap)} scans of the test list are in its train or val "
+                             f"list (first: {overlap[0]})")
+        return {**out, "test": sorted(held)}
     if split == "rooms":
         return rooms_split(available, val_fraction=val_fraction, seed=seed)
     if split == "scans":

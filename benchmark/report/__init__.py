@@ -41,7 +41,7 @@ from benchmark.report.frames import (
 from benchmark.report.paper import TABLE1 as PAPER_TABLE1
 from benchmark.report.paper import TABLE2_RECALL as PAPER_TABLE2_RECALL
 from benchmark.report.predictions import folder as predictions_folder
-from benchmark.report.predictions import write_predictions
+from benchmark.report.predictions import has_test, write_predictions
 from benchmark.report.tables import atomic_write_text, copy_text_artifact, write_table
 
 __all__ = ["PAPER_TABLE1", "PAPER_TABLE2_RECALL", "REPORTS", "atomic_write_text", "best_model", "build_report",
@@ -67,9 +67,21 @@ STUDIES = ("sparsity-curve", "crop-curve", "class-removal", "class-histograms-12
 
 
 def study_predictions(name: str, profile: str, seeds: str | None, data: DataRef | None, out_dir: Path) -> Path:
-    """A study's runs' predictions under results/ (benchmark/report/predictions.py)."""
-    root = predictions_folder(out_dir, load_experiment(name).get("name", name))
-    return write_predictions(root, finished_runs_by_spec(run_specs(name, profile, seeds, identity(profile, data))))
+    """A study's runs' predictions under results/ (benchmark/report/predictions.py): on the held-out
+    test where its runs have it, else on validation."""
+    runs = finished_runs_by_spec(run_specs(name, profile, seeds, identity(profile, data)))
+    split = "test" if runs and all(has_test(r) for rs in runs.values() for r in rs) else "val"
+    return write_predictions(predictions_folder(out_dir, load_experiment(name).get("name", name), split), runs,
+                             split=split)
+
+
+def scored_text(df) -> str:
+    """Which split a study's numbers come from (its frame's ``scored_on``)."""
+    split = set("/".join(df["scored_on"]).split("/")) if "scored_on" in df else {"val"}
+    if split == {"test"}:
+        return "on the held-out test rooms"
+    return "on validation (best epoch; this data has no labelled test list)" if split == {"val"} else \
+        "on test where a run has it, else validation"
 
 
 def profile_note(profile: str) -> str:
@@ -99,25 +111,44 @@ def update_findings(profile: str, out_dir: Path, seeds: str | None, data: DataRe
                           beyond_the_paper(runs, undertrained))
 
 
+def table1_caption(profile: str, df, by_scan: bool) -> str:
+    """What Table 1 (``by_scan``: on the by-scan split) reports, from its frame's ``scored_on``."""
+    test = (df["scored_on"] == "test").any()
+    if by_scan:
+        what = ("the by-scan split (re-scans of training rooms in validation: the paper's protocol), scored "
+                "on that validation at the best epoch" + ("; test_* = the same runs on the held-out test rooms"
+                                                           if "test_acc" in df else ""))
+    elif test:
+        what = ("the held-out test rooms (new rooms of the same generator, scored once at each run's "
+                "best-validation checkpoint); val_* = the best validation epoch on the room-disjoint split "
+                "(the paper's protocol: chosen and scored on the same scans)")
+    else:
+        what = ("the room-disjoint validation split at the best epoch (the paper's protocol): this data has no "
+                "labelled test list, so these numbers are validation, not test")
+    return (f"Table 1 ({profile} profile): scene-type accuracy and mIoU (%), mean and std over seeds, on {what}; "
+            f"scored_on = the split of acc and miou; acc_last = last epoch's validation; late_gain = validation "
+            f"accuracy gained over the last quarter of the epochs; undertrained = a late gain above 1 pp; "
+            f"seg_miou = best validation segmentation mIoU; paper_* = the paper's numbers.")
+
+
 def report_table1(name: str, profile: str, out: Path, seeds: str | None = None, data: DataRef | None = None) -> int:
     out_dir = out / profile
     files, missing, frames = [], [], {}
-    for exp, stem, what in ((name, "table1", "the room-disjoint validation split"),
-                            (BY_SCAN, "table1_by_scan", ("the by-scan split (re-scans of training rooms in "
-                                                         "validation: the paper's protocol)"))):
-        df = frames[exp] = table1_frame(exp, profile, seeds, data)
+    for exp, stem in ((name, "table1"), (BY_SCAN, "table1_by_scan")):
+        df = frames[exp] = table1_frame(exp, profile, seeds, data, scored_on="val" if exp == BY_SCAN else "test")
         if exp == BY_SCAN and not (df["seeds"] > 0).any():
             continue
         df = frames[exp] = convergence(df)
-        caption = (f"Table 1 ({profile} profile): scene-type accuracy and mIoU (%) on {what}, best epoch "
-                   f"(paper protocol); acc_last = last epoch; late_gain = accuracy gained over the last quarter "
-                   f"of the epochs; undertrained = a late gain above 1 pp; seg_miou = best validation segmentation mIoU; "
-                   f"paper_* = the paper's numbers.")
-        write_table(df, out_dir, stem, caption, note=profile_note(profile))
+        write_table(df, out_dir, stem, table1_caption(profile, df, exp == BY_SCAN), note=profile_note(profile))
         files += [out_dir / f"{stem}.{ext}" for ext in ("csv", "md", "tex")]
         specs = run_specs(exp, profile, seeds, identity(profile, data))
         runs = finished_runs_by_spec(specs)
-        write_predictions(predictions_folder(out_dir, "table1" if exp == name else BY_SCAN), runs, keep=STUDIES)
+        where = "table1" if exp == name else BY_SCAN  # `name` may be an experiment file's path
+        if exp == name:
+            tested = {row: [r for r in rs if has_test(r)] for row, rs in runs.items()}
+            write_predictions(predictions_folder(out_dir, where, "test"), {k: v for k, v in tested.items() if v},
+                              keep=STUDIES, split="test")
+        write_predictions(predictions_folder(out_dir, where, "val"), runs, keep=STUDIES)
         if exp == name:
             missing = df[df["seeds"] == 0]["row"].tolist()
         data_curves = curves.curves(runs, specs)
@@ -138,7 +169,7 @@ def report_sparsity(name: str, profile: str, out: Path, seeds: str | None = None
     df = study_frame(name, profile, seeds, require=True, data=data)
     df["num_points"] = [("full" if is_missing(v) else int(v)) for v in df["value"]]
     table = df[["method", "input", "num_points", "acc", "miou", "seeds", "run_ids"]]
-    write_table(table, out_dir, "sparsity", f"Accuracy vs number of input points ({profile} profile), best epoch.",
+    write_table(table, out_dir, "sparsity", f"Accuracy vs number of input points ({profile} profile), {scored_text(df)}.",
                 note=profile_note(profile))
     study_predictions(name, profile, seeds, data, out_dir)
     files = [out_dir / "sparsity.csv", *figures.sparsity_figures(df, out_dir, profile, data),
@@ -153,7 +184,8 @@ def report_crop(name: str, profile: str, out: Path, seeds: str | None = None, da
     df = study_frame(name, profile, seeds, require=True, data=data).rename(columns={"value": "crop_ratio"})
     study_predictions(name, profile, seeds, data, out_dir)
     write_table(df[["method", "input", "crop_ratio", "acc", "miou", "seeds", "run_ids"]], out_dir, "crop",
-                f"Accuracy vs crop ratio of the evaluation scenes ({profile} profile); models trained on complete scenes.",
+                f"Accuracy vs crop ratio of the evaluation scenes ({profile} profile), {scored_text(df)}; models trained "
+                f"on complete scenes.",
                 note=profile_note(profile))
     log_report_run(name, profile, [out_dir / "crop.csv", figures.crop_figure(df, out_dir, profile),
                                    *update_findings(profile, out_dir, seeds, data)], data)
@@ -187,7 +219,8 @@ def report_histograms_128(name: str, profile: str, out: Path, seeds: str | None 
     study_predictions(name, profile, seeds, data, out_dir)
     write_table(df[["method", "input", "acc", "miou", "seeds", "run_ids"]], out_dir, "class_histograms_128",
                 f"Scene type from 128 points ({profile} profile): the multi-task net trained on 128-point clouds, "
-                f"and Random Forests on the oracle and on its predicted class histograms of the same points.",
+                f"and Random Forests on the oracle and on its predicted class histograms of the same points; "
+                f"{scored_text(df)}.",
                 note=profile_note(profile))
     files = [out_dir / f"class_histograms_128.{ext}" for ext in ("csv", "md", "tex")]
     files += update_findings(profile, out_dir, seeds, data)
@@ -199,9 +232,10 @@ def report_histograms_128(name: str, profile: str, out: Path, seeds: str | None 
 def report_table2(name: str, profile: str, out: Path, seeds: str | None = None, data: DataRef | None = None) -> int:
     out_dir = out / profile
     r = best_model(study_frame(name, profile, seeds, require=True, data=data))
+    where = "the held-out test rooms" if r["scored_on"] == "test" else "the validation split (no labelled test list)"
     write_table(table2_frame(r), out_dir, "table2",
                 f"Table 2 ({profile} profile): per-class recall and IoU of the best Table 1 model, {r['method']} "
-                f"({r['input']}, accuracy {r['acc']:.1f} %), on the evaluation split (official ScanNet protocol), "
+                f"({r['input']}, accuracy {r['acc']:.1f} %), on {where}, "
                 f"beside the paper's test-set recall (its multi-task network).", floatfmt=".3f",
                 note=profile_note(profile))
     files = [out_dir / "table2.csv"]

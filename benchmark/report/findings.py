@@ -16,10 +16,13 @@ points) against a threshold; its verdict:
 - **inconclusive**: the interval straddles the threshold;
 - **not run**: a study the claim needs has no finished runs.
 
-Every claim is judged twice, a line each in findings.csv (``protocol``): on the room-disjoint
-split (``rooms``: the suite's Table 1) and on the by-scan split (``by_scan``: the paper's own
-protocol, with re-scans of training rooms in validation); findings.md says for which claims the
-protocol changes the verdict. The studies (C8-C11) run on the room-disjoint split only. A by-scan
+Every claim is judged twice, a line each in findings.csv (``protocol``): trained on the
+room-disjoint split and scored on the held-out test rooms at each run's best-validation
+checkpoint (``rooms``: the suite's Table 1; its validation where the data has no labelled test
+list), and the paper's own protocol (``by_scan``: trained on the by-scan split, with re-scans of
+training rooms in validation, and scored on that validation at its best epoch); findings.md says
+for which claims the protocol changes the verdict. The studies (C8-C11) run on the room-disjoint
+split only, scored on test. A by-scan
 row with one seed borrows the seed variance of the same claim on the room-disjoint split.
 
 C9 reads the ``class-histograms-128`` study (a segmentation network trained on 128-point clouds
@@ -36,10 +39,10 @@ import pandas as pd
 
 from benchmark.dataset import DataRef
 from benchmark.report.frames import finished_runs_by_spec, identity, is_missing, run_predictions
+from benchmark.report.predictions import ARTIFACTS, BY_SCAN, Scored, has_test
 from benchmark.report.uncertainty import LEVEL, Interval, interval
 
 BASELINES = ("colour_hist", "class_hist_pred", "class_hist_oracle")  # Table 1's geometry-free rows
-BY_SCAN = "table1-by-scan"  # Table 1 on the by-scan split: the paper's protocol
 
 
 @dataclass
@@ -103,20 +106,10 @@ CLAIMS = [
 
 
 # --- what the claims read: each run's predictions, from the store or from results/ ---------------
-@dataclass
-class Scored:
-    """One run as the claims see it: its seed and its predictions on the scans with a known type."""
-    seed: int
-    predictions: pd.DataFrame  # scene_id, target, prediction (ScanNet ids), target > 0
-
-    @property
-    def acc(self) -> float:
-        return 100 * float((self.predictions["prediction"] == self.predictions["target"]).mean())
-
-
-def scored(run) -> Scored:
-    """An MLflow run's best-epoch predictions."""
-    p = run_predictions(run)
+def scored(run, split: str = "test") -> Scored:
+    """An MLflow run's predictions on the held-out test (``split`` test, where it has them), else
+    of its best validation epoch."""
+    p = run_predictions(run, ARTIFACTS["test" if split == "test" and has_test(run) else "val"])
     return Scored(int(run.data.tags.get("seed", 0)), p[p["target"] > 0].reset_index(drop=True))
 
 
@@ -308,7 +301,8 @@ def table1_runs(profile: str, seeds: str | None = None, data: DataRef | None = N
     from benchmark.experiments import run_specs
 
     found = finished_runs_by_spec(run_specs(experiment, profile, seeds, identity(profile, data)))
-    return {row: [scored(r) for r in rs] for row, rs in found.items()}
+    split = "val" if experiment == BY_SCAN else "test"  # the paper's protocol: its own validation
+    return {row: [scored(r, split) for r in rs] for row, rs in found.items()}
 
 
 def findings(profile: str, seeds: str | None = None, data: DataRef | None = None,
@@ -369,8 +363,12 @@ def beyond_the_paper(runs: dict[str, list], undertrained: set[str] = frozenset()
 
 
 def protocol_inflation(rooms: pd.DataFrame, scans: pd.DataFrame) -> pd.DataFrame:
-    """Per Table 1 row: accuracy on the room-disjoint split, on the by-scan split, and the difference
-    (frames of :func:`benchmark.report.frames.table1_frame`)."""
+    """Per Table 1 row: best-epoch validation accuracy on the room-disjoint split, on the by-scan
+    split, and the difference: the same protocol on both, so the difference is the leak alone
+    (frames of :func:`benchmark.report.frames.table1_frame`; the room-disjoint frame's ``val_*``
+    where its main numbers are test)."""
+    if "val_acc" in rooms:
+        rooms = rooms.assign(acc=rooms["val_acc"], acc_std=rooms["val_acc_std"])
     both = rooms[["row", "method", "input", "acc", "acc_std"]].merge(
         scans[["row", "acc", "acc_std"]], on="row", suffixes=("_rooms", "_scans"))
     both["inflation"] = both["acc_scans"] - both["acc_rooms"]
@@ -413,8 +411,8 @@ def write_findings(df: pd.DataFrame, out_dir: Path, profile: str, inflation: pd.
         from benchmark.report.tables import _shown
 
         lines += ["## Protocol: how much the by-scan split inflates each row", "",
-                  ("acc on the by-scan split (re-scans of training rooms in validation, the paper's protocol) "
-                   "minus acc on the room-disjoint split, same scans, same settings."), "",
+                  ("best-epoch validation acc on the by-scan split (re-scans of training rooms in validation, "
+                   "the paper's protocol) minus the same on the room-disjoint split: same scans, same settings."), "",
                   _shown(inflation).to_markdown(index=False, floatfmt=".1f", missingval="-"), ""]
     if beyond is not None and not beyond.empty:
         lines += ["## Beyond the paper", "", "Accuracy differences (pp) with the same seed-aware interval; not claims of the paper.", ""]

@@ -44,17 +44,32 @@ def _std(a: np.ndarray) -> float:
     return float(a.std(ddof=1)) if len(a) > 1 else np.nan
 
 
-def table1_frame(name: str, profile: str, seeds: str | None = None, data: DataRef | None = None) -> pd.DataFrame:
-    """One line per Table 1 row: mean and std over seeds of the best-epoch acc and mIoU (%)."""
+SCORES = {"test": "test", "val": "val_best"}  # a split -> the metric prefix of a run's score on it
+
+
+def scored_split(runs: list, want: str = "test") -> str:
+    """``test`` when every run has a held-out test score and ``want`` is test, else ``val``."""
+    return "test" if want == "test" and runs and all("test/acc" in x.data.metrics for x in runs) else "val"
+
+
+def table1_frame(name: str, profile: str, seeds: str | None = None, data: DataRef | None = None,
+                 scored_on: str = "test") -> pd.DataFrame:
+    """One line per Table 1 row: mean and std over seeds of acc and mIoU (%) on ``scored_on``:
+    the held-out test (each run's best-validation checkpoint) where every run of the row has one,
+    else the best validation epoch; ``scored_on`` says which. The other split's numbers follow
+    as ``val_*`` (best validation epoch: the paper's protocol) or ``test_*`` columns, dropped when
+    no row has them."""
     exp = load_experiment(name)
     runs = finished_runs_by_spec(run_specs(name, profile, seeds, identity(profile, data)))
+    other = "val" if scored_on == "test" else "test"
     rows = []
     for r in exp["rows"]:
         if profile not in r.get("profiles", [profile]):  # a row this profile does not run
             continue
         rs = runs.get(r["row"], [])
-        acc = np.array([_metric(x, "val_best/acc") for x in rs]) * 100
-        miou = np.array([_metric(x, "val_best/miou") for x in rs]) * 100
+        main = scored_split(rs, scored_on)
+        acc, miou, o_acc, o_miou = (np.array([_metric(x, f"{SCORES[s]}/{k}") for x in rs]) * 100
+                                    for s, k in ((main, "acc"), (main, "miou"), (other, "acc"), (other, "miou")))
         acc_last = np.array([_metric(x, "val_last/acc") for x in rs]) * 100
         params = rs[0].data.tags.get(tracking.PARAMS_M) if rs else None
         paper = TABLE1.get(r["row"], (np.nan,) * 3)
@@ -62,11 +77,16 @@ def table1_frame(name: str, profile: str, seeds: str | None = None, data: DataRe
             "row": r["row"], "method": r["method"], "input": r.get("input", ""),
             "acc": _mean(acc), "miou": _mean(miou),
             "params_m": float(params) if params not in (None, "", "-") else np.nan,
-            "acc_std": _std(acc), "miou_std": _std(miou), "seeds": len(rs), "acc_last": _mean(acc_last),
+            "acc_std": _std(acc), "miou_std": _std(miou), "seeds": len(rs), "scored_on": main if rs else "",
+            f"{other}_acc": _mean(o_acc), f"{other}_acc_std": _std(o_acc), f"{other}_miou": _mean(o_miou),
+            "acc_last": _mean(acc_last),
             "paper_acc": paper[0], "paper_miou": paper[1], "paper_params_m": paper[2],
             "run_ids": " ".join(x.info.run_id for x in rs),
         })
-    return pd.DataFrame(rows)
+    df = pd.DataFrame(rows)
+    if df.empty or not (df["scored_on"] == scored_on).any() or not df[f"{other}_acc"].notna().any():
+        df = df.drop(columns=[c for c in df.columns if c.startswith(f"{other}_")])  # nothing to add
+    return df
 
 
 def convergence(df: pd.DataFrame) -> pd.DataFrame:
@@ -96,7 +116,8 @@ def is_missing(v) -> bool:
 
 def study_frame(name: str, profile: str, seeds: str | None = None, prefix: str = "val_best",
                 require: bool = False, data: DataRef | None = None) -> pd.DataFrame:
-    """One line per (row, value) with the mean over seeds of acc, miou and every per-class recall.
+    """One line per (row, value) with the mean over seeds of acc, miou and every per-class recall:
+    on the held-out test where a run has it (``scored_on``), else on validation (``prefix``).
 
     ``require``: no finished run at all is a usage error (the experiment has not been run).
     """
@@ -110,11 +131,11 @@ def study_frame(name: str, profile: str, seeds: str | None = None, prefix: str =
             if run.data.tags.get(tracking.SEED) != str(spec.seed):
                 continue
             m = run.data.metrics
-            pre = "val" if spec.is_evaluation else prefix
+            pre = "test" if "test/acc" in m else "val" if spec.is_evaluation else prefix
             line = {"row": spec.row, "model": spec.params.get("base_row", spec.row), "method": spec.method,
                     "input": spec.input, "value": spec.params.get("value"), "seed": spec.seed,
                     "acc": 100 * m.get(f"{pre}/acc", np.nan), "miou": 100 * m.get(f"{pre}/miou", np.nan),
-                    "run_id": run.info.run_id}
+                    "scored_on": pre.split("_")[0], "run_id": run.info.run_id}
             for k, v in m.items():
                 if k.startswith((f"{pre}/recall/", f"{pre}/iou/")):
                     line[k.split("/", 1)[1]] = v
@@ -126,9 +147,11 @@ def study_frame(name: str, profile: str, seeds: str | None = None, prefix: str =
                              f"(run `scenebench run {name} --profile {profile}` first)")
         return df
     keys = ["model", "method", "input", "value"]
-    num = [c for c in df.columns if c not in keys + ["row", "seed", "run_id"]]
+    num = [c for c in df.columns if c not in keys + ["row", "seed", "run_id", "scored_on"]]
     agg = df.groupby(keys, dropna=False, sort=False)[num].mean().reset_index()
     agg["seeds"] = df.groupby(keys, dropna=False, sort=False).size().values
+    agg["scored_on"] = df.groupby(keys, dropna=False, sort=False)["scored_on"].apply(
+        lambda x: "/".join(sorted(set(x)))).values
     agg["run_ids"] = df.groupby(keys, dropna=False, sort=False)["run_id"].apply(" ".join).values
     return agg
 
@@ -174,15 +197,18 @@ def table2_frame(best: pd.Series) -> pd.DataFrame:
         {"": "recall (paper, test set)", **TABLE2_RECALL, "avg recall": TABLE2_AVG_RECALL, "mIoU": TABLE2_MIOU}])
 
 
-def run_predictions(run, name: str = "predictions.csv") -> pd.DataFrame:
-    """A run's (an MLflow run or its id) predictions file as a frame (scene_id, target, prediction,
-    prob_1 .. prob_21)."""
+def run_predictions(run, name: str | None = None) -> pd.DataFrame:
+    """A run's (an MLflow run or its id) predictions file ``name`` as a frame (scene_id, target,
+    prediction, prob_1 .. prob_21); by default those on the held-out test where it has them."""
     import tempfile
 
     from mlflow.artifacts import download_artifacts
 
+    from benchmark.report.predictions import ARTIFACTS, has_test
+
     if isinstance(run, str):
         run = tracking.client().get_run(run)
+    name = name or ARTIFACTS["test" if has_test(run) else "val"]
     # From the run's artifact URI: a ``runs:/`` URI would look the run up again (5x slower here)
     with tempfile.TemporaryDirectory() as tmp:
         return pd.read_csv(download_artifacts(artifact_uri=f"{run.info.artifact_uri}/{name}", dst_path=tmp,

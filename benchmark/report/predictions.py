@@ -1,11 +1,15 @@
 """Every finished run's predictions under results/<profile>/predictions/, so that the tables and
 the findings can be recomputed from results/ alone, without the tracking store.
 
-Layout (one file a run, its best epoch's ``predictions.csv`` as MLflow holds it, byte for byte)::
+Layout (one file a run, byte for byte as MLflow holds it: ``test_predictions.csv``, the held-out
+test scans at the best-validation checkpoint, or ``predictions.csv``, the best validation epoch)::
 
-    predictions/val/<row>/seed<k>.csv                 Table 1, the room-disjoint validation split
-    predictions/by_scan/<row>/seed<k>.csv             Table 1 on the by-scan split (the paper's protocol)
-    predictions/val/<experiment>/<row>/seed<k>.csv    a study's runs (row: ``model@value``, as in MLflow)
+    predictions/test/<row>/seed<k>.csv                 Table 1 on the held-out test rooms
+    predictions/val/<row>/seed<k>.csv                  Table 1, the room-disjoint validation split
+    predictions/by_scan/<row>/seed<k>.csv              Table 1 on the by-scan split's own validation
+                                                       (the paper's protocol)
+    predictions/test/<experiment>/<row>/seed<k>.csv    a study's runs (row: ``model@value``, as in
+                                                       MLflow), under val/ where the data has no test
 
 Each report rewrites its experiment's files (``write_predictions``): a row folder is replaced
 whole, so a seed that is no longer run leaves no file behind. ``FilesSource`` reads them back in
@@ -17,6 +21,7 @@ from __future__ import annotations
 import re
 import shutil
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -24,22 +29,41 @@ import pandas as pd
 
 from benchmark import tracking
 
-TABLE1_SPLITS = {"table1": "val", "table1-by-scan": "by_scan"}
+BY_SCAN = "table1-by-scan"
+ARTIFACTS = {"test": "test_predictions.csv", "val": "predictions.csv"}  # split -> a run's file of it
 _SEED = re.compile(r"^seed(\d+)\.csv$")
 
 
-def folder(out_dir: Path, experiment: str) -> Path:
-    """Where an experiment's files go (module docstring)."""
-    if experiment in TABLE1_SPLITS:
-        return out_dir / "predictions" / TABLE1_SPLITS[experiment]
-    return out_dir / "predictions" / "val" / experiment
+@dataclass
+class Scored:
+    """One run as the claims see it: its seed and its predictions on the scans with a known type."""
+    seed: int
+    predictions: pd.DataFrame  # scene_id, target, prediction (ScanNet ids), target > 0
+
+    @property
+    def acc(self) -> float:
+        return 100 * float((self.predictions["prediction"] == self.predictions["target"]).mean())
 
 
-def write_predictions(root: Path, runs: dict[str, list], keep: tuple[str, ...] = ()) -> Path:
+def folder(out_dir: Path, experiment: str, split: str = "val") -> Path:
+    """Where an experiment's files of ``split`` (test or val) go (module docstring)."""
+    if experiment == BY_SCAN:
+        return out_dir / "predictions" / "by_scan"
+    if experiment == "table1":
+        return out_dir / "predictions" / split
+    return out_dir / "predictions" / split / experiment
+
+
+def has_test(run) -> bool:
+    """Whether a run was scored on held-out test scans (its ``test_predictions.csv``)."""
+    return "test/acc" in run.data.metrics
+
+
+def write_predictions(root: Path, runs: dict[str, list], keep: tuple[str, ...] = (), split: str = "val") -> Path:
     """Each row's runs (row -> its finished MLflow runs, one per seed) -> ``root/<row>/seed<k>.csv``
-    (``root``: the experiment's ``folder``); folders of rows that have no file now are removed,
-    except the names in ``keep`` (the studies' folders inside Table 1's ``val``). A run without a
-    predictions file is named on stdout and left out."""
+    (``root``: the experiment's ``folder``), their file of ``split``; folders of rows that have no
+    file now are removed, except the names in ``keep`` (the studies' folders inside Table 1's).
+    A run without that file is named on stdout and left out."""
     from benchmark.report.tables import atomic_write
 
     root.mkdir(parents=True, exist_ok=True)
@@ -53,9 +77,9 @@ def write_predictions(root: Path, runs: dict[str, list], keep: tuple[str, ...] =
             for run in rs:
                 with tempfile.TemporaryDirectory() as tmp:
                     try:
-                        src = client.download_artifacts(run.info.run_id, "predictions.csv", tmp)
+                        src = client.download_artifacts(run.info.run_id, ARTIFACTS[split], tmp)
                     except Exception as e:  # noqa: BLE001 - a run without predictions is reported, not fatal
-                        print(f"scenebench: {row}: no predictions.csv ({type(e).__name__})")
+                        print(f"scenebench: {row}: no {ARTIFACTS[split]} ({type(e).__name__})")
                         continue
                     dest = staged / f"seed{int(run.data.tags.get('seed', 0))}.csv"
                     atomic_write(dest, lambda t, s=src: shutil.copyfile(s, t))
@@ -107,19 +131,22 @@ class FilesSource:
 
     @staticmethod
     def _scored(by_seed: dict[int, pd.DataFrame]) -> list:
-        from benchmark.report.findings import Scored
-
         return [Scored(seed, p[p["target"] > 0].reset_index(drop=True)) for seed, p in sorted(by_seed.items())]
 
+    def _folder(self, name: str) -> Path:
+        """Test where the report wrote it; by-scan rows are scored on their own validation."""
+        test = folder(self.out_dir, name, "test")
+        return test if name != BY_SCAN and test.is_dir() else folder(self.out_dir, name, "val")
+
     def rows(self, name: str) -> dict[str, list]:
-        return {row: self._scored(s) for row, s in read_rows(folder(self.out_dir, name)).items()}
+        return {row: self._scored(s) for row, s in read_rows(self._folder(name)).items()}
 
     def table1(self, experiment: str = "table1") -> dict[str, list]:
         return self.rows(experiment)
 
     def study(self, name: str) -> dict[tuple[str, object], list]:
         out = {}
-        for row, s in read_rows(folder(self.out_dir, name)).items():
+        for row, s in read_rows(self._folder(name)).items():
             model, _, label = row.partition("@")
             out[(model, _value(label))] = self._scored(s)
         return out
@@ -138,11 +165,11 @@ def scores(p: pd.DataFrame) -> tuple[float, float]:
     return 100 * float(s["acc"]), 100 * float(s["miou"])
 
 
-def table1_from_files(out_dir: Path, experiment: str = "table1") -> pd.DataFrame:
-    """Table 1's recomputable columns from the prediction files alone: per row the mean and
-    standard deviation over seeds of accuracy and mIoU, and the number of seeds."""
+def table1_from_files(out_dir: Path, experiment: str = "table1", split: str = "test") -> pd.DataFrame:
+    """Table 1's recomputable columns from the prediction files of ``split`` alone: per row the
+    mean and standard deviation over seeds of accuracy and mIoU, and the number of seeds."""
     lines = []
-    for row, by_seed in read_rows(folder(out_dir, experiment)).items():
+    for row, by_seed in read_rows(folder(out_dir, experiment, split)).items():
         acc, miou = np.array([scores(p) for _, p in sorted(by_seed.items())]).T
         lines.append({"row": row, "acc": acc.mean(), "miou": miou.mean(),
                       "acc_std": acc.std(ddof=1) if len(acc) > 1 else np.nan,

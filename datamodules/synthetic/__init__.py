@@ -51,6 +51,11 @@ at z = 0, walls parallel to x and y, plan inside [0, W] x [0, D]).
 
 Same seed, same bytes: every random draw comes from a stream seeded by (seed, space[, scan]),
 so the output does not depend on ``workers``.
+
+*Held-out test rooms.* ``generate(..., first_space=TEST_FIRST_SPACE)`` draws another set of
+scans from the same code and settings: its own plan stream, spaces numbered from 5000 (ids
+``scene5000_00`` on), so every test scan is a new room that no training or validation scan
+shares, with the same distributions.
 """
 from __future__ import annotations
 
@@ -71,6 +76,7 @@ from .sensor import capture
 GENERATOR_VERSION = 2  # 2: finishes by room function
 SPACE_SIZES = (1, 2, 3)
 SPACE_SIZE_P = (0.3, 0.45, 0.25)
+TEST_FIRST_SPACE = 5000  # the held-out test rooms' space ids start here (benchmark.dataset)
 
 
 @dataclass(frozen=True)
@@ -104,9 +110,11 @@ def allocate(num_scans: int) -> dict[int, int]:
     return {t: counts[t] + int(e) for t, e in zip(counts, extra)}
 
 
-def plan(num_scans: int, seed: int = 0) -> list[ScanSpec]:
-    """Which scan is which: scene ids, their spaces and scene types (sorted by scene id)."""
-    rng = np.random.default_rng([seed, 0x5CA1])
+def plan(num_scans: int, seed: int = 0, first_space: int = 0) -> list[ScanSpec]:
+    """Which scan is which: scene ids, their spaces and scene types (sorted by scene id).
+
+    ``first_space`` > 0: another draw (its own stream) whose spaces are numbered from there."""
+    rng = np.random.default_rng([seed, 0x5CA1] if first_space == 0 else [seed, 0x5CA1, first_space])
     spaces: list[tuple[int, int]] = []  # (scene type, number of scans)
     for t, count in allocate(num_scans).items():
         left = count
@@ -116,8 +124,10 @@ def plan(num_scans: int, seed: int = 0) -> list[ScanSpec]:
                 k = count - 1
             spaces.append((t, k))
             left -= k
+    if first_space + len(spaces) > 10_000:
+        raise ValueError(f"{num_scans} scans from space {first_space} on do not fit ScanNet's 4-digit scene ids")
     specs = []
-    for space, i in enumerate(rng.permutation(len(spaces))):
+    for space, i in enumerate(rng.permutation(len(spaces)), start=first_space):
         t, k = spaces[i]
         specs += [ScanSpec(f"scene{space:04d}_{r:02d}", space, r, t) for r in range(k)]
     return specs
@@ -176,8 +186,10 @@ def _write(job: tuple[ScanSpec, str, int, float]) -> str:
     return spec.scene_id
 
 
-def generate(out: Path, num_scans: int, seed: int = 0, scale: float = 1.0, workers: int = 1) -> list[str]:
+def generate(out: Path, num_scans: int, seed: int = 0, scale: float = 1.0, workers: int = 1,
+             first_space: int = 0) -> list[str]:
     """Write ``num_scans`` scans to ``out/scans/``; return their scene ids (sorted).
+    ``first_space``: see :func:`plan` (the held-out test rooms).
 
     Existing scans of the same ids are replaced; debris of a killed run is removed. With
     ``workers`` > 1 the scans are written by spawned processes (a calling script needs the
@@ -190,7 +202,7 @@ def generate(out: Path, num_scans: int, seed: int = 0, scale: float = 1.0, worke
     root.mkdir(parents=True, exist_ok=True)
     for stale in [*root.glob(".tmp-*"), *root.glob(".old-*")]:  # left by a killed run
         shutil.rmtree(stale, ignore_errors=True)
-    specs = plan(num_scans, seed)
+    specs = plan(num_scans, seed, first_space)
     jobs = [(s, str(root), seed, float(scale)) for s in specs]
     if workers > 1:
         # spawn: the caller may hold threads (torch) that fork would copy in a locked state
@@ -203,4 +215,17 @@ def generate(out: Path, num_scans: int, seed: int = 0, scale: float = 1.0, worke
     return [s.scene_id for s in specs]
 
 
-__all__ = ["ScanSpec", "SyntheticScan", "allocate", "generate", "make_scan", "plan", "write"]
+def generate_test(out: Path, num_scans: int, seed: int = 0, scale: float = 1.0, workers: int = 1) -> list[str]:
+    """The held-out test rooms: ``num_scans`` scans of new spaces (:data:`TEST_FIRST_SPACE` on) in
+    ``out/scans/``, listed in ``out/test_scans.txt`` (datamodules.splits.TEST_LIST), which is
+    written last: a list names only scans that are all there."""
+    from ..prepare import write_text_atomic
+    from ..splits import TEST_LIST
+
+    (Path(out) / TEST_LIST).unlink(missing_ok=True)
+    ids = generate(out, num_scans, seed, scale, workers, first_space=TEST_FIRST_SPACE)
+    write_text_atomic(Path(out) / TEST_LIST, "".join(f"{sid}\n" for sid in ids))
+    return ids
+
+
+__all__ = ["TEST_FIRST_SPACE", "ScanSpec", "SyntheticScan", "allocate", "generate", "generate_test", "make_scan", "plan", "write"]

@@ -105,12 +105,27 @@ def test_split_is_the_datamodules(dataset):
     from datamodules.splits import shared_space_count
 
     root, types = dataset
-    _cache, train, val = B.make_split(_data(root))
+    _cache, train, val, _test = B.make_split(_data(root))
     dm = ScanNetDataModule(data_root=str(root), split="rooms")
     dm.setup()
     assert (train, val) == (dm.splits["train"], dm.splits["val"])
     assert shared_space_count(train, val) == 0 and sorted(train + val) == sorted(types)
     assert {types[s] for s in val} == set(TYPES)
+
+
+def test_a_labelled_test_list_is_scored_beside_validation(dataset, tmp_path):
+    """The classifier fit on train scores val (the paper's protocol) and the held-out test scans."""
+    root, types = dataset
+    held = sorted(types)[-6:]
+    listed = tmp_path / "held.txt"
+    listed.write_text("\n".join(held) + "\n")
+    data = {**_data(root), "test_list": str(listed)}
+    _cache, train, val, test = B.make_split(data)
+    assert test == held and not set(held) & set(train + val)
+    r = B.evaluate_baseline("class_histogram_oracle", data, seed=3)
+    assert [sid for sid, _, _ in r.test.rows] == held and r.settings["n_test"] == 6
+    assert r.test.metrics["acc"] == pytest.approx(np.mean([int(np.argmax(p)) + 1 == t for _, t, p in r.test.rows]))
+    assert B.evaluate_baseline("class_histogram_oracle", _data(root), seed=3).test is None
 
 
 @pytest.mark.parametrize("name", ["colour_histogram", "class_histogram_oracle", "class_histogram_oracle_128"])

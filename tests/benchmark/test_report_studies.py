@@ -157,8 +157,9 @@ def test_report_table1_writes_the_tables_and_every_seeds_predictions(table1_stor
     assert report_table1(str(exp), "smoke", tmp_path / "results", data=ref) == 0
     out = tmp_path / "results" / "smoke"
     csv = pd.read_csv(out / "table1.csv").set_index("row")
-    assert list(csv.columns[:9]) == ["method", "input", "acc", "miou", "params_m", "acc_std", "miou_std",
-                                     "seeds", "acc_last"]
+    assert list(csv.columns[:10]) == ["method", "input", "acc", "miou", "params_m", "acc_std", "miou_std",
+                                      "seeds", "scored_on", "acc_last"], "no test scores: no val_* columns"
+    assert csv.loc["pointnet_xyz", "scored_on"] == "val" and "validation, not test" in (out / "table1.md").read_text()
     assert csv.loc["pointnet_xyz", "acc"] == pytest.approx(62.0, abs=1e-4)
     assert csv.loc["pointnet_xyz", "acc_std"] == pytest.approx(math.sqrt(111), abs=1e-4)
     assert csv.loc["pointnet_xyz", "run_ids"] == f"{ids[0]} {ids[1]} {ids[2]}"

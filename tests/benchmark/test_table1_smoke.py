@@ -12,7 +12,8 @@ from tests.conftest import fork_cli, run_cli
 
 pytestmark = pytest.mark.slow
 
-COLUMNS = ["row", "method", "input", "acc", "miou", "params_m", "acc_std", "miou_std", "seeds", "acc_last"]
+COLUMNS = ["row", "method", "input", "acc", "miou", "params_m", "acc_std", "miou_std", "seeds", "scored_on", "val_acc",
+           "val_acc_std", "val_miou", "acc_last"]
 
 
 @pytest.fixture(scope="module")
@@ -43,14 +44,20 @@ def test_table1_smoke_end_to_end_then_nothing_to_train(smoke_table1):
     assert list(df.columns[: len(COLUMNS)]) == COLUMNS and "run_ids" in df.columns
     assert list(df["row"]) == list(PAPER_TABLE1), "the paper's rows, in the paper's order"
     assert (df["seeds"] == 1).all()
+    assert (df["scored_on"] == "test").all(), "every row scored on the held-out test rooms"
     assert df["acc"].between(0, 100).all() and df["miou"].between(0, 100).all()
+    assert df["val_acc"].between(0, 100).all() and (df["acc"] != df["val_acc"]).any()
     deep = df[df["params_m"].notna()]
     assert len(deep) == 9
     for _, r in deep.iterrows():
         assert abs(r["params_m"] - PAPER_TABLE1[r["row"]][2]) / PAPER_TABLE1[r["row"]][2] < 0.01, r["row"]
+    test_ids = set((tmp_path / "data" / "smoke" / "test_scans.txt").read_text().split())
+    assert len(test_ids) == 40
     for row in df["row"]:
         pred = pd.read_csv(out / "predictions" / "val" / row / "seed0.csv")
         assert list(pred.columns[:3]) == ["scene_id", "target", "prediction"] and len(pred) > 0
+        test = pd.read_csv(out / "predictions" / "test" / row / "seed0.csv")
+        assert set(test["scene_id"]) == test_ids and not test_ids & set(pred["scene_id"]), row
     md = (out / "table1.md").read_text()
     assert md.count("\n") >= 14 and "SMOKE PROFILE" in md and "pipeline check" in md, "smoke is not results"
     assert "\\begin{tabular}" in (out / "table1.tex").read_text()
@@ -91,6 +98,9 @@ def test_table1_smoke_end_to_end_then_nothing_to_train(smoke_table1):
     scans = pd.read_csv(out / "table1_by_scan.csv").set_index("row")
     assert scans.loc[["colour_hist", "pointnet_xyz"], "seeds"].tolist() == [1, 1]
     assert "by-scan split inflates" in (out / "findings.md").read_text()
+    assert (scans.loc[["colour_hist", "pointnet_xyz"], "scored_on"] == "val").all(), "its own validation"
+    assert scans.loc[["colour_hist", "pointnet_xyz"], "test_acc"].notna().all()
+    assert sorted(p.name for p in (out / "predictions" / "by_scan").iterdir()) == ["colour_hist", "pointnet_xyz"]
     both = pd.read_csv(out / "findings.csv").set_index(["claim", "protocol"])
     assert both.loc[("C4", "by_scan"), "verdict"] == "not run", "smoke's by-scan split has PointNet xyz only"
     assert both.loc[("C8", "by_scan"), "ours"] == "the studies run on the room-disjoint split only"
@@ -168,6 +178,7 @@ from benchmark.report.findings import findings
 from benchmark.report.predictions import FilesSource, table1_from_files
 out = Path(sys.argv[1])
 table1_from_files(out).to_csv(out / "recomputed_table1.csv", index=False)
+table1_from_files(out, split="val").to_csv(out / "recomputed_table1_val.csv", index=False)
 findings("smoke", source=FilesSource(out)).to_csv(out / "recomputed_findings.csv", index=False, float_format="%.2f")
 """
 
@@ -186,10 +197,25 @@ def _recomputed_from_files_alone(out):
     table = pd.read_csv(out / "table1.csv").set_index("row")
     again = pd.read_csv(out / "recomputed_table1.csv").set_index("row")
     assert sorted(again.index) == sorted(table[table["seeds"] > 0].index)
-    for col in ("acc", "miou", "acc_std", "miou_std", "seeds"):
-        a, b = table.loc[again.index, col].to_numpy(float), again[col].to_numpy(float)
-        assert np.allclose(a, b, atol=0.002, equal_nan=True), (col, a, b)  # 4 decimals; the metrics are float32
+    val = pd.read_csv(out / "recomputed_table1_val.csv").set_index("row")
+    for ours, files, col in [*((c, again, c) for c in ("acc", "miou", "acc_std", "miou_std", "seeds")),
+                             ("val_acc", val, "acc"), ("val_miou", val, "miou"), ("val_acc_std", val, "acc_std")]:
+        a, b = table.loc[files.index, ours].to_numpy(float), files[col].to_numpy(float)
+        assert np.allclose(a, b, atol=0.002, equal_nan=True), (ours, a, b)  # 4 decimals; the metrics are float32
     report = pd.read_csv(out / "findings.csv", dtype=str, keep_default_na=False)
     files = pd.read_csv(out / "recomputed_findings.csv", dtype=str, keep_default_na=False)
     cols = ["claim", "protocol", "ours", "d", "ci_low", "ci_high", "se_seed", "se_scan", "verdict"]
     assert report[cols].equals(files[cols]), pd.concat([report[cols], files[cols]], axis=1).to_string()
+
+
+def test_a_committed_row_retrained_from_a_fresh_store_gives_the_same_bytes(smoke_table1):
+    """`make reproduce ROW=pointnet_xyz SEED=0 PROFILE=smoke` against the files the report wrote:
+    a new store, new run folders, the same data; identical predictions, exit 0, the store untouched."""
+    cwd, store, _ = smoke_table1
+    before = _all_runs(store)
+    done = run_cli(["reproduce", "pointnet_xyz", "--seed", "0", "--profile", "smoke"], cwd, store, timeout=900)
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    lines = [ln for ln in done.stdout.splitlines() if ln.endswith(": identical")]
+    assert {ln.split("/predictions/")[1].split("/")[0] for ln in lines} == {"test", "val"}, done.stdout[-2000:]
+    assert "reproduce: pointnet_xyz seed 0: identical after" in done.stdout and " cores" in done.stdout
+    assert _all_runs(store) == before, "the committed store is not written"

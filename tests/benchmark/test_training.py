@@ -85,6 +85,43 @@ def test_fit_learns_and_records_everything(train_dataset, tmp_path):
     assert "metrics.workload/time/startup" not in r, "a fit started by hand, not by a runner"
 
 
+def test_a_labelled_test_list_is_scored_once_at_the_best_validation_checkpoint(train_dataset, tmp_path):
+    """Scans of a test list are neither trained nor validated on; after the last epoch the run
+    scores them once with best.ckpt: test/* metrics, test_predictions.csv, the time split with it."""
+    import pandas as pd
+    import torch
+
+    from benchmark.evaluate import evaluate_checkpoint
+    from benchmark.report.predictions import scores
+    from datamodules.datamodule import ScanNetDataModule
+
+    held = [f"scene{s:04d}_{r:02d}" for s in range(40, 48) for r in range(2)]
+    listed = tmp_path / "held.txt"
+    listed.write_text("\n".join(held) + "\n")
+    store = tmp_path / "mlflow.db"
+    p = _fit(train_dataset, tmp_path, store, 3, "--data.test_list", str(listed))
+    assert p.returncode == 0, p.stderr[-3000:]
+    r = _runs(store).iloc[0]
+    assert r["metrics.test/num_scans"] == 16 and r["metrics.test_acc"] == r["metrics.test/acc"]
+    assert r["metrics.workload/time/test"] > 0
+    client = mlflow.tracking.MlflowClient()
+    test = pd.read_csv(client.download_artifacts(r["run_id"], "test_predictions.csv", str(tmp_path)))
+    val = pd.read_csv(client.download_artifacts(r["run_id"], "predictions.csv", str(tmp_path)))
+    assert sorted(test["scene_id"]) == held and not set(held) & set(val["scene_id"])
+    assert scores(test)[0] == pytest.approx(100 * r["metrics.test/acc"], abs=1e-4)
+    dm = ScanNetDataModule(data_root=str(train_dataset), test_list=str(listed))
+    dm.setup()
+    assert not set(held) & set(dm.splits["train"])
+    best = Path(r["tags.run_dir"]) / "best.ckpt"
+    [(metrics, rows, _)] = evaluate_checkpoint(best, {"data_root": str(train_dataset), "test_list": str(listed),
+                                                      "batch_size": 16}, [{}])
+    again = {sid: p for sid, _, p in rows}
+    probs = test[[f"prob_{i}" for i in range(1, 22)]].to_numpy()
+    assert torch.allclose(torch.tensor([again[s] for s in test["scene_id"]], dtype=torch.float64), torch.tensor(probs), atol=1e-6), \
+        "the test scores are the best checkpoint's"
+    assert metrics["test/acc"] == pytest.approx(r["metrics.test/acc"])
+
+
 def test_same_seed_same_numbers_and_kill_resume_equals_straight(train_dataset, tmp_path):
     a, b, c = (tmp_path / n for n in "abc")
     for d in (a, b, c):

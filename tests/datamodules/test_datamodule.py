@@ -24,6 +24,28 @@ def test_rooms_split_has_no_leakage_and_covers_every_scan(tiny_dataset):
     assert sorted(dm.splits["train"] + dm.splits["val"]) == sorted(types)
 
 
+def test_a_test_list_in_the_data_root_or_given_is_the_labelled_test_part(tiny_dataset, tmp_path):
+    from datamodules.splits import TEST_LIST
+
+    root, types = tiny_dataset
+    assert not _dm(root).labelled_test and _dm(root).splits["test"] == [], "no list: no labelled test"
+    held = sorted(types)[-4:]
+    listed = tmp_path / "held.txt"
+    listed.write_text("\n".join(held) + "\n")
+    dm = _dm(root, test_list=str(listed))
+    assert dm.labelled_test and dm.splits["test"] == held
+    assert not set(held) & set(dm.splits["train"] + dm.splits["val"])
+    assert len(dm.test_dataloader().dataset) == 4
+    auto = tmp_path / "root"  # `auto`: the data root's own test_scans.txt
+    auto.mkdir()
+    (auto / "cache").symlink_to(root / "cache")
+    (auto / TEST_LIST).write_text("\n".join(held) + "\n")
+    assert _dm(auto).splits["test"] == held and _dm(auto, test_list=None).splits["test"] == []
+    listed.write_text("scene0999_00\n")
+    with pytest.raises(DataError, match=r"held.txt: 1 test scans are not in .* \(first: scene0999_00\)"):
+        _dm(root, test_list=str(listed))
+
+
 def test_point_batches_are_fps_prefixes_and_eval_is_deterministic(tiny_dataset):
     from datamodules.prepare import load_cached
 

@@ -61,6 +61,19 @@ def test_split_list_cannot_escape_the_data_root(tmp_path):
         read_list(bad)
 
 
+def test_a_labelled_test_list_is_held_out_of_every_split():
+    avail = _fake_scannet()
+    test = sorted(avail)[:40]
+    for split in ("rooms", "scans"):
+        sp = make_split(split, avail, test_ids=test)
+        assert sp["test"] == test and not set(test) & set(sp["train"] + sp["val"])
+        assert sorted(sp["train"] + sp["val"] + sp["test"]) == sorted(avail)
+    rest = {k: v for k, v in avail.items() if k not in test}
+    assert make_split("rooms", avail, test_ids=test)["val"] == make_split("rooms", rest)["val"]
+    with pytest.raises(SplitError, match="test list are in its train or val"):  # a list split must not name them
+        make_split("official", avail, test_ids=test)
+
+
 def test_unknown_split_name():
     with pytest.raises(SplitError, match="unknown split"):
         make_split("nope", {})

@@ -70,6 +70,25 @@ def test_plan_groups_scans_into_spaces():
     assert plan(300, seed=0) == specs and plan(300, seed=1) != specs
 
 
+def test_the_test_rooms_are_another_draw_of_new_spaces(tmp_path):
+    """The held-out test: same allocation and space sizes, spaces numbered from 5000 (none shared
+    with the training draw), other rooms (its own random streams), listed in test_scans.txt."""
+    from datamodules.splits import TEST_LIST, read_list
+
+    train, test = plan(300, seed=0), plan(300, seed=0, first_space=synth.TEST_FIRST_SPACE)
+    assert plan(300, seed=0, first_space=0) == train, "the training draw is unchanged"
+    assert min(s.space for s in test) == synth.TEST_FIRST_SPACE and not {s.space for s in train} & {s.space for s in test}
+    assert Counter(s.scene_type for s in test) == Counter(s.scene_type for s in train), "the same allocation"
+    assert [s.scene_type for s in test] != [s.scene_type for s in train], "its own plan stream"
+    a, b = make_scan(train[0], scale=TINY), make_scan(test[0], scale=TINY)
+    assert a.room != b.room
+    ids = synth.generate_test(tmp_path, 30, scale=TINY)
+    assert read_list(tmp_path / TEST_LIST) == ids and all(i >= "scene5000" for i in ids)
+    assert sorted(p.name for p in (tmp_path / "scans").iterdir()) == ids
+    with pytest.raises(ValueError, match="4-digit"):
+        plan(12_000, seed=0, first_space=synth.TEST_FIRST_SPACE)
+
+
 # --- contents --------------------------------------------------------------------------------
 def test_every_scene_type_and_semantic_class_occurs(small_set):
     specs, scans = small_set

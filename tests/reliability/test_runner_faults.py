@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 
 from benchmark import fit_process
+from benchmark.experiments import STOP_S
 from tests.helpers.processes import alive
 from tests.reliability.conftest import runs_in_store, start_runner, write_experiment
 
@@ -114,8 +115,9 @@ def test_killed_runner_resumes_and_leaves_no_orphan(smoke_cwd):
 
 
 def test_an_interrupted_runner_lets_go_of_its_runs_at_once(smoke_cwd, monkeypatch):
-    """SIGINT to `run --jobs 2` while both runners train: within 3 s `status` shows nothing
-    running (the claims end `interrupted`), the training runs end KILLED, the runner exits 130,
+    """SIGINT to `run --jobs 2` while both runners train: before their training children are
+    stopped `status` shows nothing running (the claims end `interrupted`), the training runs end
+    KILLED, the runner exits 130,
     no process is left and nothing warns of leaked semaphores."""
     from benchmark.status import status_frame
 
@@ -138,8 +140,9 @@ def test_an_interrupted_runner_lets_go_of_its_runs_at_once(smoke_cwd, monkeypatc
             r["status"] == "RUNNING" for r in runs_in_store(db)) and len(runs_in_store(db)) == 2,
             300, "both runs to train", runner)
         runner.send_signal(signal.SIGINT)
-        time.sleep(3)
-        assert "running" not in states(), states()
+        # free before the training children are stopped (SIGINT, then SIGKILL after STOP_S): the
+        # claims end first; a loaded machine may take a few seconds for the store's writes
+        _wait_for(lambda: "running" not in states(), STOP_S, "the claims to end")
         _, err = runner.communicate(timeout=60)
     finally:
         runner.kill()

@@ -4,7 +4,7 @@
 # every row goes through the real run's code (data module, augmentation, voxelisation, Trainer,
 # checkpoints, MLflow, predictions) at the real run's size. benchmark/callbacks.py's CostMeter
 # logs what it costs; `scenebench report table1 --dry-run` projects the full run from it.
-synth: {scans: 64}
+synth: {scans: 64, test_scans: 16}
 trainer:
   max_epochs: 1
   limit_train_batches: 3

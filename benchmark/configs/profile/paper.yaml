@@ -1,8 +1,9 @@
 # paper: the paper's settings (docs/facts.md section 8), for GPUs: 4096 FPS points, 2 cm voxels,
 # batch 16, 300 epochs, Adam 1e-3 (cosine for PointNet and DGCNN, in their model configs).
-# The embedded dataset at ScanNet's size and density (1513 labelled scans, ~150k points each).
+# The embedded dataset at ScanNet's size and density (1513 labelled scans, ~150k points each),
+# and 1500 held-out test scans of new rooms (evaluation only).
 profile: paper
-synth: {scans: 1513, seed: 0, scale: 1.0}
+synth: {scans: 1513, seed: 0, scale: 1.0, test_scans: 1500}
 seed_everything: 0
 # SLURM resources per job (`scenebench run --launcher slurm`, overridable there; they do not change
 # the numbers, so run keys leave them out). A run longer than `time` minutes is requeued and resumes.

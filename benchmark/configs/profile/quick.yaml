@@ -13,8 +13,11 @@
 # configs/overlays.yaml), which also anneals every learning rate to zero (cosine): over a few
 # dozen epochs a constant rate leaves the last epochs swinging by several points.
 # Layer widths and depths are the paper's: parameter counts never change with the profile.
+# test_scans: 1500 held-out test scans of new rooms (the generator's second draw), scored once per
+# run at its best-validation checkpoint: at about 60 % accuracy one run's scan standard error is
+# 1.3 pp on 1500 scans (2.5 on the 373 validation scans), below the seed spread of 1-3 pp.
 profile: quick
-synth: {scans: 1200, seed: 0, scale: 0.1}
+synth: {scans: 1200, seed: 0, scale: 0.1, test_scans: 1500}
 seed_everything: 0
 # SLURM resources per job (`scenebench run --launcher slurm`, overridable there; they do not change
 # the numbers, so run keys leave them out). A run longer than `time` minutes is requeued and resumes.

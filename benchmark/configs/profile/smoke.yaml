@@ -3,7 +3,7 @@
 # handful of epochs: enough to show every row learns (well above chance), nothing more.
 # Layer widths and depths are never changed by a profile: parameter counts stay the paper's.
 profile: smoke
-synth: {scans: 120, seed: 0, scale: 0.05}
+synth: {scans: 120, seed: 0, scale: 0.05, test_scans: 40}
 seed_everything: 0
 # SLURM resources per job (`scenebench run --launcher slurm`, overridable there; they do not change
 # the numbers, so run keys leave them out). A run longer than `time` minutes is requeued and resumes.

@@ -1,0 +1,51 @@
+"""benchmark/reproduce.py's comparison: byte-identical files, or the differing scans and accuracies."""
+import pandas as pd
+import pytest
+
+from benchmark.errors import UsageError
+from benchmark.reproduce import committed_files, compare, reproduce
+
+
+def _predictions(path, predictions, targets=(1, 2, 3, 4)):
+    rows = []
+    for i, (p, t) in enumerate(zip(predictions, targets)):
+        probs = [0.0] * 21
+        probs[p - 1] = 1.0
+        rows.append({"scene_id": f"scene{5000 + i:04d}_00", "target": t, "prediction": p,
+                     **{f"prob_{k + 1}": v for k, v in enumerate(probs)}})
+    pd.DataFrame(rows).to_csv(path, index=False)
+    return path
+
+
+def test_identical_bytes_are_identical(tmp_path):
+    a = _predictions(tmp_path / "a.csv", [1, 2, 3, 1])
+    b = _predictions(tmp_path / "b.csv", [1, 2, 3, 1])
+    assert compare(a, b) == (True, "identical")
+
+
+def test_a_different_prediction_names_the_scan_and_the_accuracy_difference(tmp_path):
+    a = _predictions(tmp_path / "a.csv", [1, 2, 3, 1])
+    b = _predictions(tmp_path / "b.csv", [1, 2, 1, 4])
+    same, text = compare(a, b)
+    assert not same
+    assert text.startswith("2 of 4 scans differ, first: scene5002_00 (3 -> 1), scene5003_00 (1 -> 4)")
+    assert "accuracy 75.00 % committed, 75.00 % now (+0.00 pp)" in text
+    c = _predictions(tmp_path / "c.csv", [4, 2, 3, 1])
+    assert "50.00 % now (-25.00 pp)" in compare(a, c)[1]
+
+
+def test_other_scans_are_said_so(tmp_path):
+    a = _predictions(tmp_path / "a.csv", [1, 2, 3, 1])
+    b = _predictions(tmp_path / "b.csv", [1, 2, 3])
+    assert compare(a, b) == (False, "other scans: 1 committed only (first ['scene5003_00']), 0 new only (first [])")
+
+
+def test_the_committed_files_of_a_row_and_a_clear_error_without_them(tmp_path):
+    out = tmp_path / "results" / "quick"
+    for split in ("test", "val"):
+        (out / "predictions" / split / "pointnet_xyz").mkdir(parents=True)
+        _predictions(out / "predictions" / split / "pointnet_xyz" / "seed1.csv", [1, 2, 3, 4])
+    assert set(committed_files(out, "table1", "pointnet_xyz", 1)) == {"test", "val"}
+    assert committed_files(out, "table1", "pointnet_xyz", 0) == {}
+    with pytest.raises(UsageError, match="no committed file of row 'pointnet_xyz' seed 0"):
+        reproduce("pointnet_xyz", 0, "quick", results=tmp_path / "results")
