@@ -10,7 +10,9 @@ its cost is that attempt's seconds scaled to all epochs (``workload/epochs_run``
 Every report writes ``results/<profile>/costs.csv`` (``write_costs``): per experiment and row, the
 median cost of its finished runs, the device they ran on, their median matmul rate, the data they
 read, and where the seconds went (``<part>_s``: training steps, validation, test, checkpointing,
-tracking, the rest of the fit, start-up, the final upload and the runner's own; benchmark/timing.py).
+tracking, the rest of the fit, start-up, the final upload and the runner's own; benchmark/timing.py)
+and the torch threads its runs had (``threads``: ``scenebench reproduce`` trains with as many,
+since reductions over other threads round otherwise).
 Before a ``run`` trains anything it prints the runs to train and their expected wall time
 (``eta_text``): each run's measured cost scaled by the ratio of the two machines' matmul rates,
 laid out on ``--jobs`` runners in the runner's order. A run whose row has no measured cost, one
@@ -39,7 +41,7 @@ DEVICE_TAG = "machine.device"
 SPLIT = ("train_steps", "validation", "test", "checkpoint", "tracking", "other", "startup", "finalize", "runner")
 STARTUP = "workload/runner_startup_s"  # on a runner's first run: its process start to that run's start
 COLUMNS = ["experiment", "row", "runs", "seconds", "device", "matmul_gflops", "data", *(f"{p}_s" for p in SPLIT),
-           "runner_startup_s"]
+           "runner_startup_s", "threads"]
 
 
 def device_kind() -> str:
@@ -112,19 +114,22 @@ def cost_frame(specs: list) -> pd.DataFrame:
         if seconds is None:
             continue
         r = rows.setdefault((spec.experiment, spec.row),
-                            {"seconds": [], "rate": [], "device": set(), "split": [], "startup": []})
+                            {"seconds": [], "rate": [], "device": set(), "split": [], "startup": [],
+                             "threads": set()})
         r["seconds"].append(seconds)
         r["split"].append(run_split(run))
         r["startup"].append(run.data.metrics.get(STARTUP, float("nan")))
         r["rate"].append(run.data.metrics.get(MATMUL, float("nan")))
         r["device"].add(run.data.tags.get(DEVICE_TAG, "?"))
+        r["threads"].add(run.data.tags.get("torch_threads", "?"))  # what `reproduce` trains with again
         r["data"] = spec.data.get("fingerprint", "")
     out = [{"experiment": e, "row": row, "runs": len(r["seconds"]),
             "seconds": round(float(pd.Series(r["seconds"]).median()), 1),
             "device": "+".join(sorted(r["device"])),
             "matmul_gflops": round(float(pd.Series(r["rate"]).median()), 2), "data": r["data"],
             **{f"{p}_s": round(float(pd.DataFrame(r["split"])[p].median()), 1) for p in SPLIT},
-            "runner_startup_s": round(float(pd.Series(r["startup"]).median()), 1)}
+            "runner_startup_s": round(float(pd.Series(r["startup"]).median()), 1),
+            "threads": "+".join(sorted(r["threads"]))}
            for (e, row), r in rows.items()]
     return pd.DataFrame(out, columns=COLUMNS)
 

@@ -8,8 +8,10 @@ written by the report's own writer (benchmark.report.predictions) and compared b
 with the committed ``results/<profile>/predictions/<split>/<row>/seed<k>.csv`` of every split
 that is committed (test, val or by_scan). Prints ``identical`` per file, or the first differing
 scans and the accuracy difference; the exit status is 0 only when every file is identical.
-The CPU and the seconds are printed, for results/README.md's list of reproduced rows; the
-training gets the threads a runner of ``make table1`` has (``jobs``).
+The CPU and the seconds are printed, for results/README.md's list of reproduced rows. The
+training gets the torch threads the committed runs had (``costs.csv``'s ``threads``; else those of
+one of ``jobs`` runners): a reduction over other threads rounds otherwise, and the multi-task
+net's smoke run trained on one thread and on two differs in every scan's probabilities.
 """
 from __future__ import annotations
 
@@ -64,6 +66,18 @@ def compare(committed: Path, new: Path) -> tuple[bool, str]:
                    f"{acc_b:.2f} % now ({acc_b - acc_a:+.2f} pp)")
 
 
+def committed_threads(out_dir: Path, experiment: str, row: str) -> int | None:
+    """The torch threads of the row's committed runs (costs.csv), when they all had the same."""
+    from benchmark.costs import load_costs
+
+    costs = load_costs(out_dir / "costs.csv")
+    if costs is None or "threads" not in costs:
+        return None
+    line = costs[(costs["experiment"] == experiment) & (costs["row"] == row)]
+    value = str(line["threads"].iloc[0]) if len(line) else ""
+    return int(value) if value.isdigit() else None
+
+
 def _rows_needed(experiment: str, profile: str, row: str, seed: int) -> list[str]:
     from benchmark.experiments import run_specs
 
@@ -77,8 +91,7 @@ def _rows_needed(experiment: str, profile: str, row: str, seed: int) -> list[str
 def reproduce(row: str, seed: int, profile: str = "quick", experiment: str = "table1",
               results: Path = Path("results"), keep: bool = False, jobs: int = 2) -> int:
     """Retrain and compare (module docstring). ``jobs``: the runners the committed run shared the
-    cores with (``make table1``'s JOBS, 2 by default): the retraining gets the same threads, since
-    a reduction over other threads may round otherwise."""
+    cores with (``make table1``'s JOBS, 2 by default), for its threads where costs.csv has none."""
     from benchmark.dataset import data_ref
     from benchmark.experiments import run_specs
     from benchmark.report.frames import finished_runs_by_spec
@@ -96,12 +109,13 @@ def reproduce(row: str, seed: int, profile: str = "quick", experiment: str = "ta
     link.parent.mkdir(parents=True, exist_ok=True)
     link.symlink_to(ref.root.resolve(), target_is_directory=True)
     store = f"sqlite:///{work / 'mlflow.db'}"
-    print(f"reproduce: {experiment} {', '.join(rows)} seed {seed} ({profile}) in {work}, a fresh store; "
-          f"on {cpu_model()}", flush=True)
+    known = [t for r in reversed(rows) if (t := committed_threads(out_dir, experiment, r))]  # a trained source first
+    threads = str(known[0] if known else max(1, (os.cpu_count() or 1) // max(1, jobs)))
+    print(f"reproduce: {experiment} {', '.join(rows)} seed {seed} ({profile}) in {work}, a fresh store, "
+          f"{threads} thread{'s' * (threads != '1')} a run; on {cpu_model()}", flush=True)
     t0 = time.time()
     cmd = [sys.executable, "-m", "benchmark.cli", "run", experiment, "--profile", profile, "--seeds", str(seed),
            "--rows", ",".join(rows)]
-    threads = str(max(1, (os.cpu_count() or 1) // max(1, jobs)))
     status = subprocess.call(cmd, cwd=work, env={**os.environ, "MLFLOW_TRACKING_URI": store,
                                                  "OMP_NUM_THREADS": threads, "MKL_NUM_THREADS": threads})
     if status:

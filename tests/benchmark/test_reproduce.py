@@ -49,3 +49,15 @@ def test_the_committed_files_of_a_row_and_a_clear_error_without_them(tmp_path):
     assert committed_files(out, "table1", "pointnet_xyz", 0) == {}
     with pytest.raises(UsageError, match="no committed file of row 'pointnet_xyz' seed 0"):
         reproduce("pointnet_xyz", 0, "quick", results=tmp_path / "results")
+
+
+def test_the_committed_runs_threads_come_from_costs_csv(tmp_path):
+    from benchmark.reproduce import committed_threads
+
+    (tmp_path / "costs.csv").write_text("experiment,row,runs,seconds,device,matmul_gflops,data,threads\n"
+                                        "table1,pointnet_xyz,2,30.0,cpu,50.0,f00d,1\n"
+                                        "table1,dgcnn_xyz,2,30.0,cpu,50.0,f00d,1+2\n")
+    assert committed_threads(tmp_path, "table1", "pointnet_xyz") == 1
+    assert committed_threads(tmp_path, "table1", "dgcnn_xyz") is None, "mixed: the runner's default"
+    assert committed_threads(tmp_path, "table1", "resnet14_xyz") is None
+    assert committed_threads(tmp_path / "none", "table1", "pointnet_xyz") is None
