@@ -5,8 +5,8 @@ Uncertainty has two sources, and every interval holds both: the seeds (which tra
 made) and the evaluation scans (which scans were drawn). ``ours`` gives each row's accuracy as
 mean ± standard deviation over its seeds; ``[ci_low, ci_high]`` is the seed-aware 95 % interval of
 :mod:`benchmark.report.uncertainty` (a t interval on the delta method's variance: the seeds' part,
-pooled over the claim's rows, plus the shared scans' part; ``se_seed`` and ``se_scan`` are the
-two parts' standard errors). Columns that evaluate the same checkpoints (the crop ratios and
+pooled over the claim's rows, plus the shared scans' part, with a room's re-scans as one draw;
+``se_seed`` and ``se_scan`` are the two parts' standard errors). Columns that evaluate the same checkpoints (the crop ratios and
 removed classes of one model, a predicted histogram and the net whose labels it reads) share
 their seeds' effects. A claim is a statement about a number ``d`` (a difference of accuracies, in
 points) against a threshold; its verdict:

@@ -28,8 +28,12 @@ seeds are trained independently of the other rows'):
   own two seeds has one degree of freedom (a t quantile of 12.7), and Welch's intervals on two
   such rows cover a true difference about 97 % of the time instead of 95. With the pool the
   interval is exact for normal seed effects of a common size (a t interval).
-- **degrees of freedom**: Welch-Satterthwaite over the two parts (the pool's, and N - 1 for the
-  scans).
+- **rooms, not scans**: the re-scans of one room share its luck (the same furniture, seen twice),
+  so every variance over scans is taken over rooms (a cluster-robust variance: the sums within a
+  room vary from room to room; ``_over_scans``), the room of ``sceneXXXX_YY`` being ``sceneXXXX``.
+  With one scan a room it is the plain variance over scans.
+- **degrees of freedom**: Welch-Satterthwaite over the two parts (the pool's, and R - 1 for the
+  R rooms).
 - **no group with two seeds** (the by-scan protocol's one seed): the ``fallback`` pool, the same
   claim's under the room-disjoint protocol (the same rows and recipes, with their seeds), with its
   degrees of freedom; without one the interval is undefined (NaN: the verdict says so).
@@ -61,19 +65,43 @@ class Interval:
     seed_dof: float = np.nan
 
 
-def align(columns: dict[str, pd.DataFrame]) -> dict[str, np.ndarray]:
-    """column -> (scans, seeds) array of 0/1 correctness on the scans every column has (arrays of
-    that shape, rows the same scans, pass as they are)."""
+def align(columns: dict[str, pd.DataFrame]) -> tuple[dict[str, np.ndarray], np.ndarray | None]:
+    """(column -> (scans, seeds) array of 0/1 correctness on the scans every column has, each
+    scan's room as an integer label or None: every scan its own). Arrays of that shape, rows the
+    same scans, pass as they are."""
     if all(isinstance(v, np.ndarray) for v in columns.values()):
-        return {k: v.astype(float, copy=False) for k, v in columns.items()}
+        return {k: v.astype(float, copy=False) for k, v in columns.items()}, None
     frames = list(columns.values())
     if all(df.index.equals(frames[0].index) for df in frames) and not any(df.isna().to_numpy().any() for df in frames):
-        return {k: df[sorted(df.columns)].to_numpy(dtype=float) for k, df in columns.items()}  # the usual case
-    common = None
-    for df in columns.values():
-        idx = df.dropna().index
-        common = idx if common is None else common.intersection(idx)
-    return {k: df.loc[common, sorted(df.columns)].to_numpy(dtype=float) for k, df in columns.items()}
+        common = frames[0].index  # the usual case
+    else:
+        common = None
+        for df in columns.values():
+            idx = df.dropna().index
+            common = idx if common is None else common.intersection(idx)
+    x = {k: df.loc[common, sorted(df.columns)].to_numpy(dtype=float) for k, df in columns.items()}
+    return x, rooms_of(common)
+
+
+def rooms_of(scene_ids) -> np.ndarray | None:
+    """Each scan's room (``sceneXXXX`` of ``sceneXXXX_YY``) as an integer label; None when the
+    ids are not ScanNet's (every scan its own room)."""
+    ids = pd.Index(scene_ids).astype(str)
+    if not ids.str.fullmatch(r"scene\d{4}_\d{2}").all():
+        return None
+    return pd.factorize(ids.str.slice(0, 9))[0]
+
+
+def _over_scans(v: np.ndarray, rooms: np.ndarray | None) -> float:
+    """The variance over scans of ``v`` (scans,) with the re-scans of a room as one draw: R / (R - 1)
+    times the sum over rooms of the squared within-room sums of deviations, over N scans. One scan
+    a room: the plain variance (ddof 1)."""
+    if rooms is None:
+        return float(np.var(v, ddof=1))
+    d = v - v.mean()
+    sums = np.bincount(rooms, weights=d)
+    r = len(sums)
+    return float(r / max(r - 1, 1) * np.sum(sums ** 2) / len(v))
 
 
 def _gradient(stat, point: dict[str, float]) -> dict[str, float]:
@@ -88,23 +116,28 @@ def _gradient(stat, point: dict[str, float]) -> dict[str, float]:
     return g
 
 
-def _scan_part(x: dict[str, np.ndarray], g: dict[str, float], groups: dict[str, str]) -> float:
+def _scan_part(x: dict[str, np.ndarray], g: dict[str, float], groups: dict[str, str],
+               rooms: np.ndarray | None = None) -> float:
     """``g' C g`` (module docstring), from per-scan sums instead of every pair of columns: the
-    variance over scans of the gradient-weighted seed means, with each group's same-seed
-    covariances replaced by its covariances between different seeds."""
+    variance over scans (over rooms: ``_over_scans``) of the gradient-weighted seed means, with each
+    group's same-seed covariances replaced by its covariances between different seeds."""
     z = sum(g[k] * 100 * x[k].mean(1) for k in x if g[k] != 0)
     if np.isscalar(z) or len(z) < 2:
         return 0.0
-    total = float(np.var(z, ddof=1))
+
+    def var(v):
+        return _over_scans(v, rooms)
+
+    total = var(z)
     for grp in dict.fromkeys(groups[k] for k in x):
         cols = [k for k in x if groups[k] == grp and g[k] != 0]
         if not cols:
             continue
         seeds = min(x[k].shape[1] for k in cols)
         y = sum(g[k] * 100 * x[k][:, :seeds] for k in cols)  # scans x seeds
-        within = float(np.var(y.mean(1), ddof=1))  # what ``total`` holds of this group
-        if seeds >= 2:
-            cross = (float(np.var(y.sum(1), ddof=1)) - float(np.var(y, axis=0, ddof=1).sum())) / (seeds * (seeds - 1))
+        within = var(y.mean(1))  # what ``total`` holds of this group
+        if seeds >= 2:  # a variance is a quadratic form: the same identity holds over rooms
+            cross = (var(y.sum(1)) - sum(var(y[:, s]) for s in range(seeds))) / (seeds * (seeds - 1))
         else:  # one seed: only its same-seed covariance exists (counts its scan luck twice)
             cross = within
         total += cross - within
@@ -122,14 +155,15 @@ def interval(columns: dict[str, pd.DataFrame | np.ndarray], stat, groups: dict[s
     """
     from scipy import stats as st
 
-    x = align(columns)
+    x, rooms = align(columns)
     groups = groups or {k: k for k in x}
     n = len(next(iter(x.values())))
+    draws = n if rooms is None else int(rooms.max()) + 1  # independent draws: scans, or their rooms
     point = {k: 100 * float(v.mean()) for k, v in x.items()}
     est = float(stat(point))
     g = _gradient(stat, point)
     keys = list(x)
-    v_scan = _scan_part(x, g, groups) / n
+    v_scan = _scan_part(x, g, groups, rooms) / n
     # seed part: each group's seed variance per unit weight, pooled over the claim's groups
     units, dofs, loads = [], [], []
     for grp in dict.fromkeys(groups[k] for k in keys):
@@ -155,7 +189,7 @@ def interval(columns: dict[str, pd.DataFrame | np.ndarray], stat, groups: dict[s
         return Interval(est, np.nan, np.nan, np.nan, float(np.sqrt(v_scan)), np.nan, unit, dof_seed)
     if total <= 0:
         return Interval(est, est, est, 0.0, 0.0, np.inf)
-    denom = v_scan ** 2 / max(n - 1, 1) + (v_seed ** 2 / dof_seed if v_seed > 0 else 0.0)
+    denom = v_scan ** 2 / max(draws - 1, 1) + (v_seed ** 2 / dof_seed if v_seed > 0 else 0.0)
     dof = total ** 2 / denom if denom > 0 else np.inf
     half = float(st.t.ppf((1 + level) / 2, dof)) * np.sqrt(total)
     return Interval(est, est - half, est + half, float(np.sqrt(v_seed)), float(np.sqrt(v_scan)), float(dof),
@@ -167,7 +201,7 @@ def scans_only(columns: dict[str, pd.DataFrame], stat, level: float = LEVEL) -> 
     (normal quantile). For comparison in tests and reports only."""
     from scipy import stats as st
 
-    x = align(columns)
+    x, _ = align(columns)
     n = len(next(iter(x.values())))
     point = {k: 100 * float(v.mean()) for k, v in x.items()}
     est = float(stat(point))

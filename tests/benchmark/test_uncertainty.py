@@ -92,3 +92,20 @@ def test_one_seed_rows_borrow_the_seed_variance_of_another_protocol_or_say_they_
     assert borrowed.low < borrowed.estimate < borrowed.high
     assert borrowed.high - borrowed.low > full.high - full.low, "one seed a row knows less than two"
     assert borrowed.estimate == pytest.approx(100 * (one["a"].mean() - one["b"].mean()))
+
+
+def test_the_rescans_of_a_room_are_one_draw():
+    """Frames indexed by scene id: a room's re-scans count as one draw of the scan part. A set
+    whose every room has two scans with the same outcomes carries the information of half as many
+    scans: its scan part is sqrt(2) times that of the same outcomes under distinct rooms."""
+    rng = np.random.default_rng(5)
+    outcomes = (rng.uniform(size=(300, 2)) < 0.7).astype(float)  # 300 rooms x 2 seeds
+    twice = np.repeat(outcomes, 2, axis=0)
+    paired = [f"scene{5000 + i // 2:04d}_{i % 2:02d}" for i in range(600)]
+    apart = [f"scene{5000 + i:04d}_00" for i in range(600)]
+    stat = lambda a: a["a"]
+    rooms = interval({"a": pd.DataFrame(twice, index=paired)}, stat)
+    scans = interval({"a": pd.DataFrame(twice, index=apart)}, stat)
+    assert rooms.se_scan == pytest.approx(np.sqrt(2) * scans.se_scan, rel=0.01)
+    assert rooms.estimate == scans.estimate and rooms.se_seed == scans.se_seed
+    assert interval({"a": twice}, stat).se_scan == pytest.approx(scans.se_scan), "arrays: every scan its own room"

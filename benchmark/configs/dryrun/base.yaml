@@ -9,6 +9,7 @@ trainer:
   max_epochs: 1
   limit_train_batches: 3
   limit_val_batches: 1
+  limit_test_batches: 1
   check_val_every_n_epoch: 1
   num_sanity_val_steps: 0
   enable_progress_bar: false
