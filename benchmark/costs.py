@@ -12,7 +12,8 @@ median cost of its finished runs, the device they ran on, their median matmul ra
 read, and where the seconds went (``<part>_s``: training steps, validation, test, checkpointing,
 tracking, the rest of the fit, start-up, the final upload and the runner's own; benchmark/timing.py)
 and the torch threads its runs had (``threads``: ``scenebench reproduce`` trains with as many,
-since reductions over other threads round otherwise).
+since reductions over other threads round otherwise); ``costs.md`` beside it shows each row's
+time split in % of its minutes and flags a part other than training steps above 10 %.
 Before a ``run`` trains anything it prints the runs to train and their expected wall time
 (``eta_text``): each run's measured cost scaled by the ratio of the two machines' matmul rates,
 laid out on ``--jobs`` runners in the runner's order. A run whose row has no measured cost, one
@@ -147,6 +148,37 @@ def write_costs(specs: list, path: Path) -> Path | None:
         keep = old[~old["experiment"].isin({s.experiment for s in specs})]
         df = pd.concat([keep.reindex(columns=COLUMNS), df], ignore_index=True)
     atomic_write_text(path, df.to_csv(index=False))
+    write_time_split(df, path.with_suffix(".md"))
+    return path
+
+
+SHARE_LIMIT = 10.0  # % of a row's time: a part other than training steps above it is cut or justified
+
+
+def time_split(df: pd.DataFrame) -> pd.DataFrame:
+    """Per row of costs.csv: its median minutes and each part's share of them (%); ``over`` names
+    the parts other than the training steps above :data:`SHARE_LIMIT` % (``costs.md``)."""
+    parts = [p for p in SPLIT if f"{p}_s" in df]
+    out = df[["experiment", "row", "runs"]].copy()
+    out["minutes"] = df["seconds"] / 60
+    total = df["seconds"].where(df["seconds"] > 0)
+    for p in parts:
+        out[f"{p}_%"] = 100 * df[f"{p}_s"] / total
+    out["over"] = [", ".join(p for p in parts if p != "train_steps" and r[f"{p}_%"] > SHARE_LIMIT) or "-"
+                   for _, r in out.iterrows()]
+    return out
+
+
+def write_time_split(df: pd.DataFrame, path: Path) -> Path:
+    """``costs.md``: :func:`time_split` as a Markdown table, an experiment's rows together."""
+    from benchmark.report.tables import atomic_write_text
+
+    split = time_split(df)
+    text = ("Where each row's run time goes (median over its finished runs, from the runs' workload/time/* "
+            "metrics; benchmark/costs.py): minutes a run, then each part's share in %. `over`: the parts "
+            f"other than training steps above {SHARE_LIMIT:.0f} % of the row's time.\n\n"
+            + split.to_markdown(index=False, floatfmt=".1f", missingval="-") + "\n")
+    atomic_write_text(path, text)
     return path
 
 

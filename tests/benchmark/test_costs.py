@@ -137,3 +137,17 @@ def test_a_report_rewrites_its_experiments_lines_and_keeps_the_others(tmp_path, 
     df = costs.load_costs(path)
     assert sorted(zip(df["experiment"], df["row"], df["seconds"])) == [("sparsity-curve", "pn@128", 5.0),
                                                                        ("table1", "a", 11.0)]
+
+
+def test_costs_md_gives_each_rows_time_split_and_flags_a_part_above_ten_percent(tmp_path):
+    line = {"experiment": "table1", "row": "pn", "runs": 2, "seconds": 600.0, "device": "cpu", "matmul_gflops": 50.0,
+            "data": "f00d", **{f"{p}_s": 0.0 for p in costs.SPLIT}}
+    line.update(train_steps_s=480.0, validation_s=90.0, test_s=30.0)
+    df = pd.DataFrame([line, {**line, "row": "rn", "validation_s": 30.0, "train_steps_s": 540.0}],
+                      columns=costs.COLUMNS)
+    split = costs.time_split(df).set_index("row")
+    assert split.loc["pn", "minutes"] == 10.0 and split.loc["pn", "train_steps_%"] == 80.0
+    assert split.loc["pn", "validation_%"] == 15.0 and split.loc["pn", "over"] == "validation"
+    assert split.loc["rn", "over"] == "-", "5 % validation, 5 % test"
+    md = costs.write_time_split(df, tmp_path / "costs.md").read_text()
+    assert "| table1       | pn    |" in md and "above 10 %" in md
