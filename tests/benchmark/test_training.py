@@ -30,9 +30,14 @@ def _val_metrics(run):
             if k.startswith(("metrics.val/", "metrics.val_best/", "metrics.val_last/"))}
 
 
+HELD = [f"scene{s:04d}_{r:02d}" for s in range(44, 48) for r in range(2)]  # a labelled test list: a room a type
+
+
 def test_fit_learns_and_records_everything(train_dataset, tmp_path):
+    listed = tmp_path / "held.txt"
+    listed.write_text("\n".join(HELD) + "\n")
     store = tmp_path / "mlflow.db"
-    p = _fit(train_dataset, tmp_path, store, 10, cli=run_cli)
+    p = _fit(train_dataset, tmp_path, store, 10, "--data.test_list", str(listed), cli=run_cli)
     assert p.returncode == 0, p.stderr[-3000:]
     runs = _runs(store)
     assert len(runs) == 1
@@ -79,15 +84,16 @@ def test_fit_learns_and_records_everything(train_dataset, tmp_path):
     parts = {p: r[f"metrics.workload/time/{p}"] for p in ("train_steps", "validation", "test", "checkpoint",
                                                           "tracking", "other")}
     assert parts["train_steps"] > 0 and parts["validation"] > 0 and parts["checkpoint"] > 0 and parts["tracking"] > 0
-    assert parts["test"] == 0, "no test split in this fit"
+    assert parts["test"] > 0, "the held-out test after the last epoch"
     assert sum(parts.values()) == pytest.approx(r["metrics.workload/time/fit"], rel=1e-6)
     assert r["metrics.workload/time/finalize"] >= 0
     assert "metrics.workload/time/startup" not in r, "a fit started by hand, not by a runner"
+    _scored_once_at_the_best_checkpoint(r, client, train_dataset, listed, pred, tmp_path)
 
 
-def test_a_labelled_test_list_is_scored_once_at_the_best_validation_checkpoint(train_dataset, tmp_path):
-    """Scans of a test list are neither trained nor validated on; after the last epoch the run
-    scores them once with best.ckpt: test/* metrics, test_predictions.csv, the time split with it."""
+def _scored_once_at_the_best_checkpoint(r, client, root, listed, val, tmp_path):
+    """The scans of the test list are neither trained nor validated on; after the last epoch the
+    run scores them once with best.ckpt: test/* metrics, test_predictions.csv."""
     import pandas as pd
     import torch
 
@@ -95,30 +101,20 @@ def test_a_labelled_test_list_is_scored_once_at_the_best_validation_checkpoint(t
     from benchmark.report.predictions import scores
     from datamodules.datamodule import ScanNetDataModule
 
-    held = [f"scene{s:04d}_{r:02d}" for s in range(40, 48) for r in range(2)]
-    listed = tmp_path / "held.txt"
-    listed.write_text("\n".join(held) + "\n")
-    store = tmp_path / "mlflow.db"
-    p = _fit(train_dataset, tmp_path, store, 3, "--data.test_list", str(listed))
-    assert p.returncode == 0, p.stderr[-3000:]
-    r = _runs(store).iloc[0]
-    assert r["metrics.test/num_scans"] == 16 and r["metrics.test_acc"] == r["metrics.test/acc"]
-    assert r["metrics.workload/time/test"] > 0
-    client = mlflow.tracking.MlflowClient()
+    assert r["metrics.test/num_scans"] == 8 and r["metrics.test_acc"] == r["metrics.test/acc"]
     test = pd.read_csv(client.download_artifacts(r["run_id"], "test_predictions.csv", str(tmp_path)))
-    val = pd.read_csv(client.download_artifacts(r["run_id"], "predictions.csv", str(tmp_path)))
-    assert sorted(test["scene_id"]) == held and not set(held) & set(val["scene_id"])
+    assert sorted(test["scene_id"]) == HELD and not set(HELD) & set(val["scene_id"])
     assert scores(test)[0] == pytest.approx(100 * r["metrics.test/acc"], abs=1e-4)
-    dm = ScanNetDataModule(data_root=str(train_dataset), test_list=str(listed))
+    dm = ScanNetDataModule(data_root=str(root), test_list=str(listed))
     dm.setup()
-    assert not set(held) & set(dm.splits["train"])
+    assert not set(HELD) & set(dm.splits["train"])
     best = Path(r["tags.run_dir"]) / "best.ckpt"
-    [(metrics, rows, _)] = evaluate_checkpoint(best, {"data_root": str(train_dataset), "test_list": str(listed),
+    [(metrics, rows, _)] = evaluate_checkpoint(best, {"data_root": str(root), "test_list": str(listed),
                                                       "batch_size": 16}, [{}])
     again = {sid: p for sid, _, p in rows}
     probs = test[[f"prob_{i}" for i in range(1, 22)]].to_numpy()
-    assert torch.allclose(torch.tensor([again[s] for s in test["scene_id"]], dtype=torch.float64), torch.tensor(probs), atol=1e-6), \
-        "the test scores are the best checkpoint's"
+    assert torch.allclose(torch.tensor([again[s] for s in test["scene_id"]], dtype=torch.float64),
+                          torch.tensor(probs), atol=1e-6), "the test scores are the best checkpoint's"
     assert metrics["test/acc"] == pytest.approx(r["metrics.test/acc"])
 
 
