@@ -87,7 +87,8 @@ def model_figures(best: pd.Series, pred: pd.DataFrame, out_dir: Path, profile: s
     known = pred[pred["target"] > 0]
     np.add.at(cm, (known["target"] - 1, known["prediction"] - 1), 1)
     files = [plot_confusion(cm, out_dir / "confusion_matrix.png",
-                            title=f"{best['method']} {best['input']} ({profile}), best of Table 1")]
+                            title=f"{best['method']} {best['input']} ({profile}), best of Table 1, "
+                                  f"{'held-out test' if best.get('scored_on') == 'test' else 'validation'}")]
     dm = profile_data(profile, data)
     names = [SHORT_NAMES[i + 1] for i in range(21)]
     probs = known[[f"prob_{i}" for i in range(1, 22)]].to_numpy()
@@ -101,7 +102,8 @@ def model_figures(best: pd.Series, pred: pd.DataFrame, out_dir: Path, profile: s
         samples.append((d["xyz"][sel], d["rgb"][sel], title, probs[i], names))
     files.append(plots.hard_samples(samples, out_dir / "hard_samples.png"))
     types = dm.available()
-    counts = {part: [sum(types[s] == t for s in dm.splits[part]) for t in range(1, 22)] for part in ("train", "val")}
+    parts = ("train", "val", "test") if dm.labelled_test else ("train", "val")
+    counts = {part: [sum(types.get(s) == t for s in dm.splits[part]) for t in range(1, 22)] for part in parts}
     files.append(plots.grouped_bars(names, counts, out_dir / "scene_type_distribution.png", "scans",
                                     f"Scene types of the {dm.hparams.split} split ({profile})"))
     examples = []
