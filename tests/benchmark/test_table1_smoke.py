@@ -77,7 +77,7 @@ def test_table1_smoke_end_to_end_then_nothing_to_train(smoke_table1):
     tables = {p.name: p.read_bytes() for p in out.glob("table1.*")}
 
     runs_before = _all_runs(store)
-    second = run_cli(["run", "table1", "--profile", "smoke"], tmp_path, store)
+    second = fork_cli(["run", "table1", "--profile", "smoke"], tmp_path, store)
     assert second.returncode == 0
     assert "training" not in second.stdout and "baseline " not in second.stdout, "all runs found finished"
     assert "prepare" not in second.stderr, second.stderr[-2000:]
@@ -140,7 +140,10 @@ def test_every_study_runs_and_reports_from_the_table1_store(smoke_table1):
     cwd, store, _ = smoke_table1
     out = cwd / "results" / "smoke"
     for name, files in STUDIES.items():
-        run = run_cli(["run", name, "--profile", "smoke", "--jobs", "2"], cwd, store, timeout=1800)
+        if name in TRAINS_ITS_OWN:  # two runners, each a process of its own
+            run = run_cli(["run", name, "--profile", "smoke", "--jobs", "2"], cwd, store, timeout=1800)
+        else:  # evaluation only: one process, forked (its imports done) as the reports are
+            run = fork_cli(["run", name, "--profile", "smoke", "--jobs", "2"], cwd, store)
         assert run.returncode == 0, name + run.stdout[-2000:] + run.stderr[-3000:]
         if name not in TRAINS_ITS_OWN:
             assert "] training " not in run.stdout, f"{name} reuses Table 1's trained models"
