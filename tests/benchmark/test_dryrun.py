@@ -30,7 +30,8 @@ def test_dry_run_of_table1_rows_and_its_projection(tmp_path):
 
     root = tmp_path / (profile_settings("smoke")["data"]["data_root"] + "-dryrun")
     scans = [d for d in (root / "scans").iterdir() if d.is_dir()]
-    assert len(scans) == dry_run_settings()["synth"]["scans"]  # the dry run's own small set
+    synth = dry_run_settings()["synth"]
+    assert len(scans) == synth["scans"] + synth["test_scans"]  # the dry run's own small set, its test rooms too
 
     rep = subprocess.run([sys.executable, "-m", "benchmark.cli", "report", "table1", "--profile", "smoke",
                           "--dry-run"], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300,
