@@ -1,4 +1,8 @@
-# smoke: the three stages in 1 + 1 + 1 epochs (the paper profile: 100 each).
+# smoke: the three stages in 1 + 1 + 1 epochs (the paper profile: 100 each), on the first 512 FPS
+# points (the other voxel nets: 1024): the net and the predicted-label histogram that waits for it
+# were the longest chain of `make table1 PROFILE=smoke`, and so of `make test`.
+data:
+  voxel_num_points: 512
 trainer:
   callbacks:
     - class_path: models.multitask.StagedMultiTaskSchedule
