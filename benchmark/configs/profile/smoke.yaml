@@ -19,7 +19,7 @@ data:
   split: rooms
   num_points: 512      # prefix of the cached FPS order
   voxel_size: 0.1      # metres; only used by sparse models (data.input: voxels)
-  voxel_num_points: 1024  # the voxel nets' FPS prefix (all points: the multi-task fit 178 s, most of Table 1's)
+  voxel_num_points: 1024  # the voxel nets' FPS prefix (all points: the multi-task fit 178 s, most of Table 1's; that net: 512, profile/smoke/multitask.yaml)
   batch_size: 16
   num_workers: 0
   augment:
