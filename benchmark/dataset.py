@@ -35,10 +35,9 @@ class DataRef:
     @property
     def test_list(self) -> Path | None:
         """The labelled test list the runs of this data are scored on, if any."""
-        from datamodules.splits import TEST_LIST
+        from datamodules.splits import root_test_list
 
-        path = self.root / TEST_LIST
-        return path if path.is_file() else None
+        return root_test_list(self.root)
 
     def identity(self) -> dict:
         import hashlib

@@ -17,7 +17,7 @@ from pathlib import Path
 import torch
 import yaml
 
-from benchmark.provenance import predictions_frame, run_tags
+from benchmark.provenance import TEST_PREDICTIONS, predictions_frame, run_tags
 from benchmark.tracking import recorded_run
 
 
@@ -83,13 +83,13 @@ def log_evaluation_run(spec, variant: dict, metrics: dict, rows: list, source_ru
         client.log_text(run_id, yaml.safe_dump({"variant": variant, "source_run": source_run.info.run_id}),
                         "config.yaml")
         with tempfile.TemporaryDirectory() as tmp:
-            path = Path(tmp) / ("test_predictions.csv" if split == "test" else "predictions.csv")
+            path = Path(tmp) / (TEST_PREDICTIONS if split == "test" else "predictions.csv")
             predictions_frame(rows).to_csv(path, index=False)
             client.log_artifact(run_id, str(path))
             if split == "test" and test_rows:
                 client.log_text(run_id, submission_text(test_rows), "submission.txt")
             elif test_rows:
-                path = Path(tmp) / "test_predictions.csv"
+                path = Path(tmp) / TEST_PREDICTIONS
                 predictions_frame(test_rows).to_csv(path, index=False)
                 client.log_artifact(run_id, str(path))
                 client.log_text(run_id, submission_text(test_rows), "submission.txt")

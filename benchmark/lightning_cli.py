@@ -22,13 +22,12 @@ from lightning.pytorch.plugins.io import CheckpointIO
 from benchmark import tracking
 from benchmark.callbacks import BestLastTracker, CostMeter, ProgressLines, StepSeeder, ValidateLastEpoch
 from benchmark.checkpoints import AtomicCheckpointIO, check_checkpoint
-from benchmark.provenance import ScenebenchLogger, config_hash, flatten, run_tags, write_predictions
+from benchmark.provenance import TEST_PREDICTIONS, ScenebenchLogger, config_hash, flatten, run_tags, write_predictions
 from datamodules.datamodule import ScanNetDataModule
 from datamodules.prepare import write_text_atomic
 from models.lit import SceneModule
 
-SEGMENTATION_CHECKPOINT = "best_seg"
-TEST_PREDICTIONS = "test_predictions.csv"  # a run's predictions on the labelled test scans  # <run_dir>/best_seg.ckpt: the epoch of the best val/seg_miou
+SEGMENTATION_CHECKPOINT = "best_seg"  # <run_dir>/best_seg.ckpt: the epoch of the best val/seg_miou
 
 # Keys that say how or where a run executes, not what it computes: left out of the config hash.
 _RUN_KEYS = ("experiment", "row", "profile", "run_root", "ckpt_path", "config", "seed_everything", "synth", "run_key",

@@ -114,6 +114,9 @@ def predictions_frame(rows: list):
     return df
 
 
+TEST_PREDICTIONS = "test_predictions.csv"  # a run's predictions on the labelled test scans
+
+
 def write_predictions(logger: ScenebenchLogger, rows: list, confusion, csv_name: str, png_name: str) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / csv_name

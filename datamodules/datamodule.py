@@ -230,11 +230,10 @@ class ScanNetDataModule(L.LightningDataModule):
     @property
     def test_list_path(self) -> Path | None:
         """The labelled test list this data module holds out, if any."""
-        from datamodules.splits import TEST_LIST
+        from datamodules.splits import root_test_list
 
         if self.hparams.test_list == "auto":
-            path = self.data_root / TEST_LIST
-            return path if path.is_file() else None
+            return root_test_list(self.data_root)
         return Path(self.hparams.test_list) if self.hparams.test_list else None
 
     @property

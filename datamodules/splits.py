@@ -37,6 +37,12 @@ def space_id(scene_id: str) -> str:
     return scene_id.rsplit("_", 1)[0]
 
 
+def root_test_list(root: Path | str) -> Path | None:
+    """A data root's own labelled test list (``TEST_LIST`` in it), if it has one."""
+    path = Path(root) / TEST_LIST
+    return path if path.is_file() else None
+
+
 def check_scene_id(scene_id: str, source: str) -> str:
     # A split list is data from outside: an id like "../../etc" must never become a path.
     if not _SCENE_ID.match(scene_id):

@@ -34,6 +34,7 @@ from benchmark.report.frames import (
     identity,
     is_missing,
     run_predictions,
+    scored_split,
     study_frame,
     table1_frame,
     table2_frame,
@@ -70,7 +71,7 @@ def study_predictions(name: str, profile: str, seeds: str | None, data: DataRef 
     """A study's runs' predictions under results/ (benchmark/report/predictions.py): on the held-out
     test where its runs have it, else on validation."""
     runs = finished_runs_by_spec(run_specs(name, profile, seeds, identity(profile, data)))
-    split = "test" if runs and all(has_test(r) for rs in runs.values() for r in rs) else "val"
+    split = scored_split([r for rs in runs.values() for r in rs])
     return write_predictions(predictions_folder(out_dir, load_experiment(name).get("name", name), split), runs,
                              split=split)
 

@@ -13,6 +13,7 @@ from benchmark.dataset import DataRef, data_ref
 from benchmark.errors import UsageError
 from benchmark.experiments import RunSpec, load_experiment, run_specs
 from benchmark.report.paper import TABLE1
+from benchmark.report.predictions import ARTIFACTS, has_test
 
 
 def identity(profile: str, data: DataRef | None) -> dict:
@@ -49,7 +50,7 @@ SCORES = {"test": "test", "val": "val_best"}  # a split -> the metric prefix of 
 
 def scored_split(runs: list, want: str = "test") -> str:
     """``test`` when every run has a held-out test score and ``want`` is test, else ``val``."""
-    return "test" if want == "test" and runs and all("test/acc" in x.data.metrics for x in runs) else "val"
+    return "test" if want == "test" and runs and all(has_test(x) for x in runs) else "val"
 
 
 def table1_frame(name: str, profile: str, seeds: str | None = None, data: DataRef | None = None,
@@ -131,7 +132,7 @@ def study_frame(name: str, profile: str, seeds: str | None = None, prefix: str =
             if run.data.tags.get(tracking.SEED) != str(spec.seed):
                 continue
             m = run.data.metrics
-            pre = "test" if "test/acc" in m else "val" if spec.is_evaluation else prefix
+            pre = "test" if has_test(run) else "val" if spec.is_evaluation else prefix
             line = {"row": spec.row, "model": spec.params.get("base_row", spec.row), "method": spec.method,
                     "input": spec.input, "value": spec.params.get("value"), "seed": spec.seed,
                     "acc": 100 * m.get(f"{pre}/acc", np.nan), "miou": 100 * m.get(f"{pre}/miou", np.nan),
@@ -203,8 +204,6 @@ def run_predictions(run, name: str | None = None) -> pd.DataFrame:
     import tempfile
 
     from mlflow.artifacts import download_artifacts
-
-    from benchmark.report.predictions import ARTIFACTS, has_test
 
     if isinstance(run, str):
         run = tracking.client().get_run(run)

@@ -30,7 +30,9 @@ import pandas as pd
 from benchmark import tracking
 
 BY_SCAN = "table1-by-scan"
-ARTIFACTS = {"test": "test_predictions.csv", "val": "predictions.csv"}  # split -> a run's file of it
+# split -> a run's file of it. The test one is benchmark.provenance.TEST_PREDICTIONS, not imported:
+# provenance brings Lightning and its MLflow logger, and results/ are read without MLflow.
+ARTIFACTS = {"test": "test_predictions.csv", "val": "predictions.csv"}
 _SEED = re.compile(r"^seed(\d+)\.csv$")
 
 
