@@ -8,7 +8,8 @@ written by the report's own writer (benchmark.report.predictions) and compared b
 with the committed ``results/<profile>/predictions/<split>/<row>/seed<k>.csv`` of every split
 that is committed (test, val or by_scan). Prints ``identical`` per file, or the first differing
 scans and the accuracy difference; the exit status is 0 only when every file is identical.
-The CPU and the seconds are printed, for results/README.md's list of reproduced rows. The
+The CPU and the seconds are printed, for results/README.md's list of reproduced rows; before the
+retraining, ``run`` prints its estimate from the committed ``costs.csv`` (benchmark/costs.py). The
 training gets the torch threads the committed runs had (``costs.csv``'s ``threads``; else those of
 one of ``jobs`` runners): a reduction over other threads rounds otherwise, and the multi-task
 net's smoke run trained on one thread and on two differs in every scan's probabilities.
@@ -116,8 +117,9 @@ def reproduce(row: str, seed: int, profile: str = "quick", experiment: str = "ta
     t0 = time.time()
     cmd = [sys.executable, "-m", "benchmark.cli", "run", experiment, "--profile", profile, "--seeds", str(seed),
            "--rows", ",".join(rows)]
-    status = subprocess.call(cmd, cwd=work, env={**os.environ, "MLFLOW_TRACKING_URI": store,
-                                                 "OMP_NUM_THREADS": threads, "MKL_NUM_THREADS": threads})
+    env = {**os.environ, "MLFLOW_TRACKING_URI": store, "OMP_NUM_THREADS": threads, "MKL_NUM_THREADS": threads,
+           "SCENEBENCH_COSTS": str((out_dir / "costs.csv").resolve())}  # the estimate: the committed runs' costs
+    status = subprocess.call(cmd, cwd=work, env=env)
     if status:
         print(f"reproduce: retraining failed (exit {status}); the folder is kept: {work}", file=sys.stderr)
         return status

@@ -138,11 +138,14 @@ def plot_confusion(cm, path: str | Path, title: str | None = None) -> Path:
     frac = np.divide(cm, rows, out=np.zeros(cm.shape), where=rows > 0)
     labels = [f"{SHORT_NAMES[i + 1]}{' *' if i in BENCHMARK_INDICES else ''}" for i in range(n)]
 
-    fig = Figure(figsize=(9.5, 8.5), layout="constrained")
+    # fixed margins for the longest label: every run writes three of these, and a constrained
+    # layout's extra draw doubled the plot's time (most of a smoke run's bookkeeping)
+    fig = Figure(figsize=(9.5, 8.5))
+    fig.subplots_adjust(left=0.16, right=0.97, bottom=0.17, top=0.95)
     FigureCanvasAgg(fig)
     ax = fig.add_subplot()
     im = ax.imshow(frac, cmap="cividis", vmin=0.0, vmax=1.0)
-    fig.colorbar(im, ax=ax, shrink=0.8, label="fraction of the ground-truth row")
+    fig.colorbar(im, ax=ax, shrink=0.8, pad=0.02, label="fraction of the ground-truth row")
     for i, j in zip(*np.nonzero(cm)):
         ax.text(j, i, str(cm[i, j]), ha="center", va="center", fontsize=7,
                 color="black" if frac[i, j] > 0.6 else "white")

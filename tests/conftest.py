@@ -34,7 +34,7 @@ def pytest_configure(config):
 # smoke end-to-end module (about 10 minutes) started last and ran alone on one core at the end.
 LONGEST_FIRST = ["tests/benchmark/test_table1_smoke.py", "tests/benchmark/test_training.py",
                  "tests/reliability/test_team_server.py", "tests/reliability/test_cluster.py",
-                 "tests/perf/test_bench.py", "tests/benchmark/test_costs.py", "tests/reliability/test_concurrency.py",
+                 "tests/perf/test_bench.py", "tests/reliability/test_concurrency.py",
                  "tests/models/test_multitask.py", "tests/reliability/test_runner_faults.py",
                  "tests/reliability/test_ui_browser.py", "tests/benchmark/test_dryrun.py",
                  "tests/reliability/test_fit_faults.py"]

@@ -37,6 +37,8 @@ def _printed(argv: list[str]) -> dict:
 
 
 def _training_specs():
+    """Every distinct training command of every profile; of a sweep (``row@value``: one override
+    varied) its first and last value, which the other values resolve the same way as."""
     seen, out = set(), []
     for profile in PROFILES:
         for name in EXPERIMENTS:
@@ -45,7 +47,12 @@ def _training_specs():
                 if spec.configs and not spec.baseline and key not in seen:
                     seen.add(key)
                     out.append(spec)
-    return out
+    sweeps: dict[tuple, list] = {}
+    for spec in out:
+        if "@" in spec.row:
+            sweeps.setdefault((spec.profile, spec.experiment, spec.row.split("@")[0]), []).append(spec)
+    inner = {id(s) for values in sweeps.values() for s in values[1:-1]}
+    return [s for s in out if id(s) not in inner]
 
 
 def _contains(big, small, path="") -> list[str]:

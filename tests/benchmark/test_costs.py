@@ -1,9 +1,9 @@
 """Run costs and time estimates (benchmark/costs.py): the layout of runs on runners, the rows that
-get no estimate and why, the scaling by the machines' matmul rates, and resumed runs' costs; then
-on real runners: the estimate printed before the first run against the time the runs took."""
+get no estimate and why, the scaling by the machines' matmul rates, and resumed runs' costs. The
+estimate printed before real runs, against the time they took, is checked on the end-to-end
+smoke store (tests/benchmark/test_table1_smoke.py: the first run has none, a reproduce has one)."""
 from __future__ import annotations
 
-import re
 import time
 from types import SimpleNamespace
 
@@ -11,8 +11,6 @@ import pandas as pd
 import pytest
 
 from benchmark import costs
-from tests.conftest import run_cli
-from tests.reliability.conftest import smoke_cwd, smoke_data, write_experiment  # noqa: F401 - fixtures
 
 DATA = {"source": "synthetic", "fingerprint": "f00d"}
 
@@ -78,48 +76,6 @@ def test_the_matmul_probe_is_quick_and_plausible():
     rate = costs.matmul_gflops()
     assert time.perf_counter() - t < 5 and 0.5 < rate < 10_000
     assert costs.matmul_gflops() == rate, "measured once per process"
-
-
-# smoke's few-second runs: the runners' own start-up is much of the time, and the estimate counts it
-ROWS = [{"row": "pn", "method": "PointNet", "input": "XYZ only", "configs": ["model/pointnet_xyz.yaml"]},
-        {"row": "rn", "method": "ResNet14", "input": "XYZ only", "configs": ["model/resnet14_xyz.yaml"]},
-        {"row": "oracle", "method": "oracle", "baseline": "class_histogram_oracle", "params": {"n_estimators": 10}}]
-
-
-@pytest.mark.slow
-def test_the_estimate_before_the_first_run_is_within_a_factor_of_two_of_the_runs(smoke_cwd):  # noqa: F811
-    """Costs of seed 0's runs (written as a report writes them), then seed 1's runs on the same
-    machine: the estimate printed before their first run against the time they took."""
-    cwd = smoke_cwd
-    exp = write_experiment(cwd / "eta.yaml", "eta", ROWS)
-    store = cwd / "mlflow.db"
-    first = run_cli(["run", str(exp), "--profile", "smoke", "--jobs", "2", "--seeds", "0"], cwd, store)
-    assert first.returncode == 0, first.stdout[-2000:] + first.stderr[-2000:]
-    assert "[eta] 3 runs to train (0 finished): no estimate (no measured costs in results/smoke/costs.csv)" \
-        in first.stdout
-    write = ("import sys; from pathlib import Path; from benchmark.costs import write_costs; "
-             "from benchmark.dataset import data_ref; from benchmark.experiments import run_specs; "
-             "write_costs(run_specs(sys.argv[1], 'smoke', '0', data_ref('smoke').identity()), "
-             "Path('results/smoke/costs.csv'))")
-    import subprocess
-    import sys
-
-    from tests.reliability.conftest import runner_env
-
-    subprocess.run([sys.executable, "-c", write, str(exp)], cwd=cwd, env=runner_env(f"sqlite:///{store}"), check=True)
-    table = pd.read_csv(cwd / "results" / "smoke" / "costs.csv")
-    assert sorted(table["row"]) == ["oracle", "pn", "rn"] and (table["seconds"] > 0).all()
-    assert table["runner_startup_s"].notna().sum() == 2, "each runner's first run records its start-up"
-    t = time.monotonic()
-    second = run_cli(["run", str(exp), "--profile", "smoke", "--jobs", "2", "--seeds", "1"], cwd, store)
-    took = time.monotonic() - t
-    assert second.returncode == 0, second.stdout[-2000:] + second.stderr[-2000:]
-    lines = second.stdout.splitlines()
-    first_run = next(i for i, ln in enumerate(lines) if "] training " in ln or "] baseline " in ln)
-    [eta] = [ln for ln in lines[:first_run] if "runs to train" in ln]
-    m = re.fullmatch(r"\[eta\] 3 runs to train \(0 finished\): about (\d+) s with JOBS=2 on this machine", eta)
-    assert m, eta
-    assert took / 2 <= int(m.group(1)) <= 2 * took, (eta, took)
 
 
 def test_a_report_rewrites_its_experiments_lines_and_keeps_the_others(tmp_path, monkeypatch):

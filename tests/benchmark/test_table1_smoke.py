@@ -1,5 +1,6 @@
 """`make table1 PROFILE=smoke` end to end (the commands the Makefile runs, runners side by side as
 its default JOBS=2) on a fresh data dir, then every other experiment and report on that store."""
+import re
 import sqlite3
 
 import numpy as np
@@ -32,8 +33,8 @@ def test_table1_smoke_end_to_end_then_nothing_to_train(smoke_table1):
     assert len(trained) == len(set(trained)) == 9, "each deep row trained once by the two runners"
     lines = first.stdout.splitlines()
     start = next(i for i, ln in enumerate(lines) if "] training " in ln or "] baseline " in ln)
-    assert [ln for ln in lines[:start] if ln.startswith("[table1] 12 runs to train (0 finished): ")], \
-        "the estimate comes before the first run"
+    assert "[table1] 12 runs to train (0 finished): no estimate (no measured costs in results/smoke/costs.csv)" \
+        in lines[:start], "the estimate's line comes before the first run, and says why there is none"
     assert "RuntimeWarning" not in first.stderr, first.stderr[-2000:]
     bars = first.stderr.count("prepare:   0%")  # a bar redraws itself with carriage returns
     assert bars <= 1, "the cache is built once; runners and runs that find it current show no bar"
@@ -91,6 +92,7 @@ def test_table1_smoke_end_to_end_then_nothing_to_train(smoke_table1):
     split = deep[[f"{p}_s" for p in SPLIT]]
     assert (deep["train_steps_s"] > 0).all() and (deep["startup_s"] > 0).all()
     assert (split.sum(axis=1) - deep["seconds"]).abs().max() < 1.0, "the parts add up to the run's seconds (0.1 s each)"
+    assert costs["runner_startup_s"].notna().sum() == 2, "each of the two runners' first run records its start-up"
 
     by_scan = run_cli(["run", "table1-by-scan", "--profile", "smoke"], tmp_path, store, timeout=1800)
     assert by_scan.returncode == 0, by_scan.stdout[-2000:] + by_scan.stderr[-3000:]
@@ -213,12 +215,20 @@ def _recomputed_from_files_alone(out):
 
 def test_a_committed_row_retrained_from_a_fresh_store_gives_the_same_bytes(smoke_table1):
     """`make reproduce ROW=pointnet_xyz SEED=0 PROFILE=smoke` against the files the report wrote:
-    a new store, new run folders, the same data; identical predictions, exit 0, the store untouched."""
+    a new store, new run folders, the same data; identical predictions, exit 0, the store untouched.
+    Its retraining is a smoke run on the machine that measured the committed costs: the estimate
+    printed before it (from costs.csv: the run's cost and the runner's start-up) is within a factor
+    of two of the time it took."""
     cwd, store, _ = smoke_table1
     before = _all_runs(store)
     done = run_cli(["reproduce", "pointnet_xyz", "--seed", "0", "--profile", "smoke"], cwd, store, timeout=900)
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
     lines = [ln for ln in done.stdout.splitlines() if ln.endswith(": identical")]
     assert {ln.split("/predictions/")[1].split("/")[0] for ln in lines} == {"test", "val"}, done.stdout[-2000:]
-    assert "reproduce: pointnet_xyz seed 0: identical after" in done.stdout and " cores" in done.stdout
+    took = re.search(r"reproduce: pointnet_xyz seed 0: identical after (\d+) s on .* cores", done.stdout)
+    assert took, done.stdout[-2000:]
+    [eta] = [ln for ln in done.stdout.splitlines() if "runs to train" in ln or "run to train" in ln]
+    m = re.fullmatch(r"\[table1\] 1 run to train \(0 finished\): about (\d+) s with JOBS=1 on this machine", eta)
+    assert m, eta
+    assert int(took.group(1)) / 2 <= int(m.group(1)) <= 2 * int(took.group(1)), (eta, took.group(0))
     assert _all_runs(store) == before, "the committed store is not written"
