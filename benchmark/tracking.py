@@ -133,8 +133,48 @@ def find_runs(experiment: str, /, **tags) -> list:
 
 
 def finished(experiment: str, /, **tags):
-    """The newest FINISHED run with these tags, or None."""
-    return next((r for r in find_runs(experiment, **tags) if r.info.status == "FINISHED"), None)
+    """The newest FINISHED run with these tags, or None (inside :func:`snapshot`: from its copy)."""
+    if _SNAPSHOT is None:
+        return next((r for r in find_runs(experiment, **tags) if r.info.status == "FINISHED"), None)
+    if experiment not in _SNAPSHOT:
+        _SNAPSHOT[experiment] = _finished_runs(experiment)
+    return next((r for r in _SNAPSHOT[experiment] if all(r.data.tags.get(k) == str(v) for k, v in tags.items())),
+                None)
+
+
+_SNAPSHOT: dict[str, list] | None = None  # experiment -> its FINISHED runs, newest first, inside snapshot()
+PAGE = 1000  # runs per query of a snapshot
+
+
+@contextmanager
+def snapshot() -> Iterator[None]:
+    """Inside the block, :func:`finished` reads each experiment's FINISHED runs from the store once
+    and picks from that copy. A report looks up every run of every row, seed and source (a query
+    each, about half of a study's report time); it reads the store as it was when it began.
+    Nothing that waits for runs to finish (a runner) may look inside one."""
+    global _SNAPSHOT
+    outer = _SNAPSHOT
+    if outer is None:
+        _SNAPSHOT = {}
+    try:
+        yield
+    finally:
+        _SNAPSHOT = outer
+
+
+def _finished_runs(experiment: str) -> list:
+    c = client()
+    exp = c.get_experiment_by_name(experiment)
+    if exp is None:
+        return []
+    runs, token = [], None
+    while True:  # every page: an experiment may hold more runs than one page
+        page = c.search_runs([exp.experiment_id], filter_string="attributes.status = 'FINISHED'",
+                             order_by=["attributes.start_time DESC"], max_results=PAGE, page_token=token)
+        runs += page
+        token = page.token
+        if not token:
+            return runs
 
 
 @contextmanager

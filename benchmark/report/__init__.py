@@ -289,8 +289,9 @@ def build_report(name: str, profile: str, out: Path = Path("results"), data: str
     if name not in REPORTS:
         raise UsageError(f"no report for experiment {name!r} yet; available: {', '.join(REPORTS)}")
     ref = data_ref(profile, data, scannet_root)
-    status = REPORTS[name](name, profile, out, seeds, ref)
-    update_costs([name, BY_SCAN] if name == "table1" else [name], profile, out / profile, seeds, ref)
+    with tracking.snapshot():  # one state of the store for every table, figure and finding
+        status = REPORTS[name](name, profile, out, seeds, ref)
+        update_costs([name, BY_SCAN] if name == "table1" else [name], profile, out / profile, seeds, ref)
     return status
 
 

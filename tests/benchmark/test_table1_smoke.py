@@ -142,8 +142,8 @@ def test_every_study_runs_and_reports_from_the_table1_store(smoke_table1):
     cwd, store, _ = smoke_table1
     out = cwd / "results" / "smoke"
     for name, files in STUDIES.items():
-        if name in TRAINS_ITS_OWN:  # two runners, each a process of its own
-            run = run_cli(["run", name, "--profile", "smoke", "--jobs", "2"], cwd, store, timeout=1800)
+        if name in TRAINS_ITS_OWN:  # one runner, a process of its own (Table 1's run above had two)
+            run = run_cli(["run", name, "--profile", "smoke"], cwd, store, timeout=1800)
         else:  # evaluation only: one process, forked (its imports done) as the reports are
             run = fork_cli(["run", name, "--profile", "smoke", "--jobs", "2"], cwd, store)
         assert run.returncode == 0, name + run.stdout[-2000:] + run.stderr[-3000:]
