@@ -35,14 +35,17 @@ def status_frame(experiment: str, profile: str, data: str = "synthetic", scannet
         claims.setdefault(c.run_key, []).append(c)
     rows = []
     name = specs[0].experiment if specs else experiment
-    for spec in specs:
+    with tracking.snapshot():  # the finished runs in one query, not one a run
+        done_runs = [finished_run(spec) for spec in specs]
+    for spec, done in zip(specs, done_runs, strict=True):
         row = {"row": spec.row, "seed": spec.seed, "state": "not started", "detail": "", "minutes": None,
                "run_key": spec.run_key}
-        done = finished_run(spec)
         mine = claims.get(spec.run_key, [])
         if done is not None:
-            acc = done.data.metrics.get("val_best/acc")
+            acc, test = done.data.metrics.get("val_best/acc"), done.data.metrics.get("test_acc")
             detail = f"acc {100 * acc:.1f} %" if acc is not None else ""
+            if test is not None:  # as the run's "done" line: best validation, then the held-out test
+                detail += f" (test {100 * test:.1f} %)"
             commit = done.data.tags.get(tracking.GIT_COMMIT, "")
             if not spec.python_path and code_changed_since(commit):  # a user row's key holds its source
                 detail += f"; trained by older code ({commit[:8]}: {' or '.join(CODE_DIRS)} differ from HEAD)"

@@ -158,7 +158,8 @@ def test_a_claimer_stopped_past_the_expiry_finds_its_claim_lost_and_leaves_the_t
 
 def test_status_shows_a_dead_local_claimer_dead_and_an_interrupted_run_free(store, tmp_path, monkeypatch):
     """A claim whose process on this host is gone is not "running", however fresh its heartbeat;
-    a claim released by an interrupted runner reads "interrupted"."""
+    a claim released by an interrupted runner reads "interrupted"; a finished run shows its best
+    validation accuracy and, where it has one, its held-out test accuracy (as its "done" line)."""
     import socket
 
     from benchmark import claims, tracking
@@ -178,8 +179,17 @@ def test_status_shows_a_dead_local_claimer_dead_and_an_interrupted_run_free(stor
     held = claims.try_claim(rn.run_key)
     held.release(False, "interrupted", interrupted=True)
     held.release(True)  # the runner's own release afterwards changes nothing
+    for spec, metrics in zip([s for s in specs if s.row in ("dgcnn_xyz", "dgcnn_color")],
+                             [{"val_best/acc": 0.5, "test_acc": 0.375}, {"val_best/acc": 0.25}], strict=True):
+        done = client.create_run(tracking.experiment_id(client, spec.experiment),
+                                 tags={tracking.RUN_KEY: spec.run_key}).info.run_id
+        for k, v in metrics.items():
+            client.log_metric(done, k, v)
+        client.set_terminated(done, "FINISHED")
     df = status_frame("table1", "smoke").set_index("row")
     assert df.loc["pointnet_xyz", "state"] == "dead" and "no such process" in df.loc["pointnet_xyz", "detail"]
     assert df.loc["resnet14_xyz", "state"] == "interrupted"
+    assert df.loc["dgcnn_xyz", ["state", "detail"]].tolist() == ["finished", "acc 50.0 % (test 37.5 %)"]
+    assert df.loc["dgcnn_color", ["state", "detail"]].tolist() == ["finished", "acc 25.0 %"], "a run without a test"
     [c] = claims.claims_of(client, rn.run_key)
     assert (c.status, c.state) == ("KILLED", "interrupted")
