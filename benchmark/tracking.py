@@ -136,13 +136,13 @@ def finished(experiment: str, /, **tags):
     """The newest FINISHED run with these tags, or None (inside :func:`snapshot`: from its copy)."""
     if _SNAPSHOT is None:
         return next((r for r in find_runs(experiment, **tags) if r.info.status == "FINISHED"), None)
-    if experiment not in _SNAPSHOT:
-        _SNAPSHOT[experiment] = _finished_runs(experiment)
-    return next((r for r in _SNAPSHOT[experiment] if all(r.data.tags.get(k) == str(v) for k, v in tags.items())),
-                None)
+    key = (tracking_uri(), experiment)
+    if key not in _SNAPSHOT:
+        _SNAPSHOT[key] = _finished_runs(experiment)
+    return next((r for r in _SNAPSHOT[key] if all(r.data.tags.get(k) == str(v) for k, v in tags.items())), None)
 
 
-_SNAPSHOT: dict[str, list] | None = None  # experiment -> its FINISHED runs, newest first, inside snapshot()
+_SNAPSHOT: dict[tuple[str, str], list] | None = None  # (store, experiment) -> its FINISHED runs, newest first
 PAGE = 1000  # runs per query of a snapshot
 
 

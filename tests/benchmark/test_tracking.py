@@ -20,7 +20,7 @@ def _run(c, key: str, status: str = "FINISHED", experiment: str = "exp") -> str:
     return run_id
 
 
-def test_a_snapshot_finds_what_single_queries_find_and_keeps_the_store_as_it_began(store, monkeypatch):
+def test_a_snapshot_finds_what_single_queries_find_and_keeps_the_store_as_it_began(store, monkeypatch, tmp_path):
     c = store
     old_a = _run(c, "a1")
     new_a = _run(c, "a1")
@@ -41,6 +41,9 @@ def test_a_snapshot_finds_what_single_queries_find_and_keeps_the_store_as_it_beg
         assert tracking.finished("exp", **{tracking.RUN_KEY: "zz"}) is None
         with tracking.snapshot():  # nested: the same snapshot
             assert tracking.finished("exp", **{tracking.RUN_KEY: "zz"}) is None
+        monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'other.db'}")
+        assert tracking.finished("exp", **{tracking.RUN_KEY: "a1"}) is None, "another store: its own copy"
+        monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'mlflow.db'}")
     assert {k: v and v.run_id for k, v in snap.items()} == {k: v and v.run_id for k, v in single.items()}
     assert single["a1"].run_id == new_a != old_a and single["b2"].run_id == b
     assert single["c3"] is None and single["zz"] is None
