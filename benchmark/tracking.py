@@ -121,29 +121,39 @@ def run_page(base_url: str, exp_id: str, run_id: str) -> str:
             "?workflowType=machine_learning")
 
 
-def find_runs(experiment: str, /, **tags) -> list:
-    """Runs of an MLflow experiment with the given tags (all statuses), newest first."""
+PAGE = 1000  # runs per query
+
+
+def find_runs(experiment: str, status: str | None = None, /, **tags) -> list:
+    """Runs of an MLflow experiment with the given tags (and ``status``; default all), newest
+    first, every page of them."""
     c = client()
     exp = c.get_experiment_by_name(experiment)
     if exp is None:
         return []
-    flt = " and ".join(f"tags.{k} = '{v}'" for k, v in tags.items())
-    return c.search_runs([exp.experiment_id], filter_string=flt, order_by=["attributes.start_time DESC"],
-                         max_results=1000)
+    flt = " and ".join([*(f"tags.{k} = '{v}'" for k, v in tags.items()),
+                        *([f"attributes.status = '{status}'"] if status else [])])
+    runs, token = [], None
+    while True:
+        page = c.search_runs([exp.experiment_id], filter_string=flt, order_by=["attributes.start_time DESC"],
+                             max_results=PAGE, page_token=token)
+        runs += page
+        token = page.token
+        if not token:
+            return runs
 
 
 def finished(experiment: str, /, **tags):
     """The newest FINISHED run with these tags, or None (inside :func:`snapshot`: from its copy)."""
     if _SNAPSHOT is None:
-        return next((r for r in find_runs(experiment, **tags) if r.info.status == "FINISHED"), None)
+        return next(iter(find_runs(experiment, "FINISHED", **tags)), None)
     key = (tracking_uri(), experiment)
     if key not in _SNAPSHOT:
-        _SNAPSHOT[key] = _finished_runs(experiment)
+        _SNAPSHOT[key] = find_runs(experiment, "FINISHED")
     return next((r for r in _SNAPSHOT[key] if all(r.data.tags.get(k) == str(v) for k, v in tags.items())), None)
 
 
 _SNAPSHOT: dict[tuple[str, str], list] | None = None  # (store, experiment) -> its FINISHED runs, newest first
-PAGE = 1000  # runs per query of a snapshot
 
 
 @contextmanager
@@ -160,21 +170,6 @@ def snapshot() -> Iterator[None]:
         yield
     finally:
         _SNAPSHOT = outer
-
-
-def _finished_runs(experiment: str) -> list:
-    c = client()
-    exp = c.get_experiment_by_name(experiment)
-    if exp is None:
-        return []
-    runs, token = [], None
-    while True:  # every page: an experiment may hold more runs than one page
-        page = c.search_runs([exp.experiment_id], filter_string="attributes.status = 'FINISHED'",
-                             order_by=["attributes.start_time DESC"], max_results=PAGE, page_token=token)
-        runs += page
-        token = page.token
-        if not token:
-            return runs
 
 
 @contextmanager
