@@ -13,21 +13,22 @@ DEVICES ?=
 JOBS ?= 2
 LAUNCHER ?= local
 SLURM_ARGS ?=
+UNTIL ?=
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 RUN_ARGS = --profile $(PROFILE) --data $(DATA) $(if $(SCANNET_ROOT),--scannet-root $(SCANNET_ROOT)) \
            $(if $(SEEDS),--seeds $(SEEDS)) $(if $(DEVICES),--devices $(DEVICES)) \
            $(if $(EXTRA_ROWS),--extra-rows $(EXTRA_ROWS)) $(if $(DRYRUN),--dry-run)
-LAUNCH_ARGS = $(if $(filter slurm,$(LAUNCHER)),--launcher slurm $(SLURM_ARGS))
+LAUNCH_ARGS = $(if $(filter slurm,$(LAUNCHER)),--launcher slurm $(SLURM_ARGS)) $(if $(UNTIL),--until $(UNTIL))
 # A dry run measures each row's cost: one runner, so no two rows share the cores.
 JOBS_ARG = $(if $(DRYRUN),,$(if $(filter-out 1,$(JOBS)),--jobs $(JOBS)))
 
-.PHONY: help install test test-fast data server table1 table1-by-scan table2 sparsity-curve crop-curve class-removal class-histograms-128 figures \
+.PHONY: help install test test-fast data import server table1 table1-by-scan table2 sparsity-curve crop-curve class-removal class-histograms-128 figures \
         reproduce all-results bench ui lint clean
 
 help:  ## list every target
 	@grep -E '^[a-zA-Z0-9_-]+:.*## ' $(MAKEFILE_LIST) | sed -E 's/:.*## /\t/' | awk -F'\t' '{printf "  make %-16s %s\n", $$1, $$2}'
-	@echo "  variables: PROFILE=smoke|quick|paper (default quick) DATA=synthetic|scannet SCANNET_ROOT=... SEEDS=0,1,2 DEVICES=1 JOBS=2 (runners side by side) EXTRA_ROWS=my_rows.yaml DRYRUN=1 LAUNCHER=local|slurm SLURM_ARGS=\"--partition gpu --gpus 1\" TORCH=torch==2.13.0"
+	@echo "  variables: PROFILE=smoke|quick|paper (default quick) DATA=synthetic|scannet SCANNET_ROOT=... SEEDS=0,1,2 DEVICES=1 JOBS=2 (runners side by side) EXTRA_ROWS=my_rows.yaml DRYRUN=1 LAUNCHER=local|slurm SLURM_ARGS=\"--partition gpu --gpus 1\" UNTIL=HH:MM (start no run that would end later) TORCH=torch==2.13.0"
 
 install: $(STAMP)  ## create .venv with torch (TORCH=..., default the CPU wheel), the package and the system library open3d needs
 
@@ -96,6 +97,9 @@ all-results: table1 table1-by-scan table2 sparsity-curve crop-curve class-remova
 
 bench: install  ## performance benchmarks -> results/bench/ (the first run makes ocnn's scratch venv; BENCH_ARGS="--sections compile --out results/bench/compile": one section)
 	$(PY) -m perf.bench $(BENCH_ARGS)
+
+import: install  ## load the committed run records (results/PROFILE/records/) into the store: the reports and `make ui` then need no training
+	$(VENV)/bin/scenebench import --profile $(PROFILE)
 
 server: install  ## a team's MLflow server on PostgreSQL (SERVER_DIR=server, PORT=5000, 127.0.0.1; runners: MLFLOW_TRACKING_URI=http://127.0.0.1:5000)
 	$(VENV)/bin/scenebench server --dir $${SERVER_DIR:-server} --port $${PORT:-5000} --pg-port $${PG_PORT:-5433}

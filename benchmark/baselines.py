@@ -408,13 +408,17 @@ def _log_evaluation(client, run_id: str, ev: Evaluation, tmp: Path, suffix: str 
         from models.metrics import plot_confusion
     except ImportError:
         return
-    png = plot_confusion(ev.confusion, tmp / f"confusion{suffix}{'_test' if prefix else ''}.png",
-                         title=f"{ev.classifier}: {int(ev.confusion.sum())} scans")
+    title = f"{ev.classifier}: {int(ev.confusion.sum())} scans"
+    png = plot_confusion(ev.confusion, tmp / f"confusion{suffix}{'_test' if prefix else ''}.png", title=title)
     client.log_artifact(run_id, str(png))
+    names = [png.name]
     if not suffix and not prefix:
         last = tmp / "confusion_last.png"
         last.write_bytes(png.read_bytes())
         client.log_artifact(run_id, str(last))
+        names.append(last.name)
+    for n in names:  # so that a run record can draw it again (benchmark/records.py)
+        client.set_tag(run_id, f"figure_title.{n}", title)
 
 
 def log_result(client, run_id: str, result: BaselineResult) -> None:

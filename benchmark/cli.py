@@ -7,6 +7,7 @@
     scenebench run EXPERIMENT --profile P        every missing run of an experiment
     scenebench report EXPERIMENT --profile P     tables and figures from MLflow alone
     scenebench reproduce ROW --seed K            retrain a committed row afresh, compare its predictions
+    scenebench import --profile P                load results/P/records/ into the store
     scenebench classify SCAN.ply --checkpoint CKPT
 
 Expected faults (bad input, missing data) end with one line on stderr and exit status 2.
@@ -21,7 +22,9 @@ from pathlib import Path
 from benchmark.config import overlays, packaged, profile_config, relative_name
 from benchmark.errors import UsageError
 
-TOOL_VERBS = ("synth", "prepare", "data", "run", "report", "reproduce", "classify", "links", "status", "server")
+TOOL_VERBS = ("synth", "prepare", "data", "run", "report", "reproduce", "import", "classify", "links", "status",
+              "server")
+TOOL_FUNCTIONS = {"import": "import_records"}  # a verb that is a Python keyword
 
 
 def _config_args(argv: list[str]) -> list[tuple[int, str]]:
@@ -110,7 +113,7 @@ def _run(argv: list[str]) -> None:
     if argv and argv[0] in TOOL_VERBS:
         from benchmark import tools
 
-        sys.exit(getattr(tools, argv[0])(argv[1:]) or 0)
+        sys.exit(getattr(tools, TOOL_FUNCTIONS.get(argv[0], argv[0]))(argv[1:]) or 0)
     from benchmark.lightning_cli import run_lightning_cli
 
     run_lightning_cli(expand_profile(resolve_config_paths(argv)))

@@ -205,8 +205,7 @@ def _layout(specs: list, costs: pd.DataFrame | None, jobs: int, busy: list[float
     """(expected wall seconds of ``specs`` on ``jobs`` runners, row -> why it has no estimate).
     ``busy``: seconds that runs already running still hold a runner each. The runs are laid out in
     the given order, each on the runner that is free first."""
-    by_key = {} if costs is None else {(r.experiment, r.row): r for r in costs.itertuples()}
-    rate, kind = None, device_kind()
+    by_key = _by_key(costs)
     start = 0.0  # runners about to start: their start-up first (imports, the data check), 2 s apart
     if busy is None and costs is not None and "runner_startup_s" in costs and specs:
         start = float(costs.loc[costs["experiment"] == specs[0].experiment, "runner_startup_s"].median())
@@ -216,21 +215,46 @@ def _layout(specs: list, costs: pd.DataFrame | None, jobs: int, busy: list[float
     missing: dict[str, str] = {}
     placed = 0
     for spec in specs:
-        c = by_key.get((spec.experiment, spec.row))
-        if c is None:
-            missing[spec.row] = "no measured cost"
+        seconds, why = _cost(spec, by_key)
+        if seconds is None:
+            missing[spec.row] = why
             continue
-        if c.device != kind:
-            missing[spec.row] = f"measured on {c.device}, this machine is {kind}"
-            continue
-        if spec.data.get("fingerprint") and str(c.data) != spec.data["fingerprint"]:
-            missing[spec.row] = "measured on other data"
-            continue
-        rate = rate or matmul_gflops()
-        scale = 1.0 if np.isnan(c.matmul_gflops) else c.matmul_gflops / rate  # NaN: not measured
-        heapq.heappush(free, heapq.heappop(free) + c.seconds * scale)
+        heapq.heappush(free, heapq.heappop(free) + seconds)
         placed += 1
     return (max(free) if placed or busy else None), missing, placed
+
+
+def _by_key(costs: pd.DataFrame | None) -> dict:
+    return {} if costs is None else {(r.experiment, r.row): r for r in costs.itertuples()}
+
+
+def _cost(spec, by_key: dict) -> tuple[float | None, str]:
+    """(the run's expected seconds on this machine, or None and why there is no estimate)."""
+    c = by_key.get((spec.experiment, spec.row))
+    if c is None:
+        return None, "no measured cost"
+    kind = device_kind()
+    if c.device != kind:
+        return None, f"measured on {c.device}, this machine is {kind}"
+    if spec.data.get("fingerprint") and str(c.data) != spec.data["fingerprint"]:
+        return None, "measured on other data"
+    scale = 1.0 if np.isnan(c.matmul_gflops) else c.matmul_gflops / matmul_gflops()  # NaN: not measured
+    return c.seconds * scale, ""
+
+
+def run_seconds(spec, costs: pd.DataFrame | None) -> float | None:
+    """One run's expected seconds on this machine (its row's measured cost, scaled by the two
+    machines' matmul rates), None where there is no estimate."""
+    return _cost(spec, _by_key(costs))[0]
+
+
+def left_text(todo: list, costs: pd.DataFrame | None, jobs: int) -> str | None:
+    """``about 20 min`` for the runs of ``todo`` on ``jobs`` runners that start now, None unless
+    every one of them has an estimate (a wrong number is worse than none)."""
+    if not todo:
+        return None
+    seconds, missing, _ = _layout(todo, costs, jobs, busy=[])
+    return None if missing or seconds is None else f"about {duration(seconds)}"
 
 
 def duration(seconds: float) -> str:

@@ -249,26 +249,72 @@ def _die_with_parent():
 
 class Progress:
     """``[3/12, 4 min in, about 20 min left]`` before each run of an experiment: runs finished in
-    the store (by any runner), time since this runner started, and the mean time of this
-    runner's own runs times what is left, shared by the runners side by side (``--jobs``)."""
+    the store (by any runner), time since this runner started, and what the runs not finished
+    should take on the runners side by side (``--jobs``), from the measured costs
+    (benchmark/costs.py: the estimate ``run`` prints first). Where a run has no estimate, the line
+    says nothing of the time left rather than a wrong number."""
 
-    def __init__(self, specs: list[RunSpec]):
-        self.specs, self.t0, self.times = specs, time.time(), []
+    def __init__(self, specs: list[RunSpec], profile: str):
+        from benchmark.costs import costs_path, load_costs
+
+        self.specs, self.t0 = specs, time.time()
         self.jobs = max(1, int(os.environ.get("SCENEBENCH_JOBS", "1")))
+        self.costs = load_costs(costs_path(profile))
 
     def done(self) -> int:
         return sum(finished_run(s) is not None for s in self.specs)
 
     def label(self) -> str:
-        done, total = self.done(), len(self.specs)
-        text = f"[{done + 1}/{total}, {(time.time() - self.t0) / 60:.0f} min in"
-        if self.times:
-            left = sum(self.times) / len(self.times) * (total - done) / self.jobs
-            text += f", about {left / 60:.0f} min left"
-        return text + "]"
+        from benchmark.costs import left_text
 
-    def finished(self, seconds: float) -> None:
-        self.times.append(seconds)
+        todo = [s for s in self.specs if finished_run(s) is None]
+        text = f"[{len(self.specs) - len(todo) + 1}/{len(self.specs)}, {(time.time() - self.t0) / 60:.0f} min in"
+        left = left_text(todo, self.costs, self.jobs)
+        return text + (f", {left} left]" if left else "]")
+
+
+class Deadline(KeyboardInterrupt):
+    """The runner's deadline (``run --until``) has come: its runs stop as at Ctrl-C (their claims
+    ``interrupted``, the training child stopped) and resume from their last checkpoint next time."""
+
+
+DEADLINE_ENV = "SCENEBENCH_DEADLINE"  # seconds since the epoch (`run --until`); the runners read it too
+DEADLINE_STATUS = 3  # `run`'s exit status when runs were left for the deadline
+
+
+def deadline() -> float | None:
+    value = os.environ.get(DEADLINE_ENV)
+    return float(value) if value else None
+
+
+@contextmanager
+def _alarm(at: float | None):
+    """SIGALRM at ``at`` raises :class:`Deadline` in this (the main) thread."""
+    if at is None:
+        yield
+        return
+
+    def ring(signum, frame):
+        raise Deadline
+
+    old = signal.signal(signal.SIGALRM, ring)
+    signal.setitimer(signal.ITIMER_REAL, max(0.01, at - time.time()))
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, old)
+
+
+def fits(spec: RunSpec, costs, at: float | None) -> bool | None:
+    """Whether the run should end before the deadline ``at`` if it started now: True or False from
+    its measured cost (benchmark.costs.run_seconds), None where it has no estimate."""
+    from benchmark.costs import run_seconds
+
+    if at is None:
+        return True
+    seconds = run_seconds(spec, costs)
+    return None if seconds is None else time.time() + seconds <= at
 
 
 def _head(spec: RunSpec, label: str) -> str:
@@ -335,13 +381,18 @@ def _train(spec: RunSpec, data_root: Path, devices: str | None, label: str = "",
 _LAST_ERROR: dict[str, str] = {}  # run key -> the last stderr line of its failed fit
 
 
-def _record_cost(spec: RunSpec, seconds: float, startup: float | None = None) -> None:
+def _after_finish(spec: RunSpec, seconds: float, startup: float | None = None) -> None:
+    """A run the runner has just finished: its cost (benchmark.costs), its headline numbers in %
+    (the runs table's columns) and the older runs of its row and seed marked superseded."""
     from benchmark.costs import record
 
     run = finished_run(spec)
     if run is not None:
         with contextlib.suppress(Exception):  # a store hiccup costs the estimate one run, not the run
             record(run.info.run_id, seconds, startup)
+        with contextlib.suppress(Exception):  # nor does the runs table's view
+            tracking.headline(run.info.run_id)
+            tracking.mark_superseded(spec.experiment)
 
 
 def _taken_over(spec: RunSpec, t0: float) -> None:
@@ -464,14 +515,25 @@ def run_experiment(name: str, profile: str, data: str = "synthetic", scannet_roo
             return status
     pending = runner_order(specs)
     failures: dict[str, int] = {}
-    first_run = True
-    progress = Progress(specs)
+    progress = Progress(specs, profile)
     already = progress.done()
     if already == len(specs):
         print(f"[{name}] {already}/{len(specs)} runs already finished: nothing to train", flush=True)
         return 0
     if "SCENEBENCH_JOBS" not in os.environ:  # one of --jobs runners: the parent has announced them
         announce(specs[0].experiment, specs, profile, 1)
+    at, left = deadline(), []
+    with _alarm(at):
+        status = _run_pending(name, specs, pending, progress, failures, data_root, devices, retries, at, left)
+    return DEADLINE_STATUS if left and status else status
+
+
+def _run_pending(name: str, specs: list[RunSpec], pending: list[RunSpec], progress: Progress, failures: dict,
+                 data_root: Path, devices: str | None, retries: int, at: float | None, left: list) -> int:
+    """Train every run of ``pending`` (run_experiment); with a deadline ``at``, start none that
+    would end after it (``left``: those left for it). A run without a measured cost starts only
+    when no run with one fits."""
+    first_run = True
     while pending:
         progressed = False
         for spec in list(pending):
@@ -481,6 +543,14 @@ def run_experiment(name: str, profile: str, data: str = "synthetic", scannet_roo
                 continue
             waiting = [s for s in specs if s.row in spec.after and s.seed == spec.seed]
             if any(finished_run(s) is None for s in waiting):
+                continue
+            fit = fits(spec, progress.costs, at)
+            if fit is False:
+                pending.remove(spec)
+                left.append(spec)
+                progressed = True
+                continue
+            if fit is None and any(fits(s, progress.costs, at) is True for s in pending if s is not spec):
                 continue
             with claim(spec) as mine:
                 if not mine or finished_run(spec) is not None:
@@ -495,9 +565,8 @@ def run_experiment(name: str, profile: str, data: str = "synthetic", scannet_roo
                     ok = _baseline(spec, data_root, label, held=mine)
                 else:
                     ok = _train(spec, data_root, devices, label, held=mine)
-                progress.finished(time.time() - t0)
                 if ok:
-                    _record_cost(spec, time.time() - t0, startup)
+                    _after_finish(spec, time.time() - t0, startup)
                 mine.ok, mine.error = ok, "" if ok else _LAST_ERROR.get(spec.run_key, "failed")
                 if mine.lost.is_set():  # not a failure: the taker trains it, this runner waits for it
                     progressed = True
@@ -515,6 +584,7 @@ def run_experiment(name: str, profile: str, data: str = "synthetic", scannet_roo
             time.sleep(5)  # runs held by another runner, or waiting on rows they train
     missing = [f"{s.row}/s{s.seed}" for s in specs if finished_run(s) is None]
     if missing:
-        print(f"scenebench: {name}: not finished: {', '.join(missing)}", file=sys.stderr)
+        if not left:  # those left for the deadline: `run --until` ends with a line of its own
+            print(f"scenebench: {name}: not finished: {', '.join(missing)}", file=sys.stderr)
         return 1
     return 0

@@ -7,6 +7,7 @@ that ``benchmark.cli.main`` turns into one line.
 from __future__ import annotations
 
 import argparse
+import time
 from pathlib import Path
 
 from benchmark.dataset import SOURCES, ensure_data
@@ -86,6 +87,10 @@ def run(argv: list[str]) -> int:
     p.add_argument("--jobs", type=int, default=1,
                    help="runners side by side, each with cores/jobs threads (they share the runs through locks)")
     p.add_argument("--rows", default=None, help="comma-separated rows: train only these (and nothing they wait for)")
+    p.add_argument("--until", default=None, metavar="HH:MM",
+                   help="a deadline (local time, the next HH:MM to come; or YYYY-MM-DDTHH:MM): start no run "
+                        "whose estimate ends after it, stop the runs still training at it (they resume next "
+                        "time), write the finished runs' records and say what is left")
     p.add_argument("--launcher", choices=("local", "slurm"), default="local",
                    help="local: train here; slurm: one SLURM job per missing run (submitit), then the report")
     g = p.add_argument_group("SLURM resources (--launcher slurm; default: the profile's slurm: section)")
@@ -101,18 +106,82 @@ def run(argv: list[str]) -> int:
     if a.jobs < 1:
         raise UsageError(f"--jobs must be at least 1, got {a.jobs}")
     if a.launcher == "slurm":
+        if a.until:
+            raise UsageError("--until is for local runners (a SLURM job has its own --time)")
         return _run_slurm(a)
-    _interrupt_once()
-    if a.jobs > 1 and _trains(a):
-        from benchmark.experiments import announce, run_specs
+    import os
 
-        ref = ensure_data(a.profile, a.data, a.scannet_root)  # once, before the runners look for it
-        specs = run_specs(a.experiment, a.profile, a.seeds, ref.identity())
-        if specs:
-            announce(specs[0].experiment, specs, a.profile, a.jobs)
-        return run_parallel(_without_jobs(argv), a.jobs)
-    return run_experiment(a.experiment, a.profile, data=a.data, scannet_root=a.scannet_root,
-                          seeds=a.seeds, devices=a.devices, only_rows=set(a.rows.split(",")) if a.rows else None)
+    from benchmark.experiments import DEADLINE_ENV, DEADLINE_STATUS, Deadline
+
+    runner = "SCENEBENCH_JOBS" in os.environ  # one of the parent's --jobs runners
+    if a.until and not runner:
+        os.environ[DEADLINE_ENV] = f"{until(a.until):.0f}"  # the runners read the parent's
+    _interrupt_once()
+    try:
+        if a.jobs > 1 and _trains(a):
+            from benchmark.experiments import announce, run_specs
+
+            ref = ensure_data(a.profile, a.data, a.scannet_root)  # once, before the runners look for it
+            specs = run_specs(a.experiment, a.profile, a.seeds, ref.identity())
+            if specs:
+                announce(specs[0].experiment, specs, a.profile, a.jobs)
+            status = run_parallel(_without_jobs(argv), a.jobs)
+        else:
+            status = run_experiment(a.experiment, a.profile, data=a.data, scannet_root=a.scannet_root,
+                                    seeds=a.seeds, devices=a.devices,
+                                    only_rows=set(a.rows.split(",")) if a.rows else None)
+    except Deadline:
+        status = DEADLINE_STATUS
+    if a.until and not runner:
+        return _deadline_end(a, status)
+    return status
+
+
+def until(text: str, now: float | None = None) -> float:
+    """``--until``'s deadline in seconds since the epoch: ``HH:MM`` is the next such local time to
+    come (tonight's, or tomorrow's once it has passed), ``YYYY-MM-DDTHH:MM`` that moment."""
+    import datetime as dt
+
+    now_dt = dt.datetime.fromtimestamp(time.time() if now is None else now)
+    try:
+        if "T" in text or "-" in text:
+            at = dt.datetime.fromisoformat(text)
+        else:
+            hh, mm = (int(x) for x in text.split(":"))
+            at = now_dt.replace(hour=hh, minute=mm, second=0, microsecond=0)
+            if at <= now_dt:
+                at += dt.timedelta(days=1)
+    except ValueError:
+        raise UsageError(f"--until {text!r}: give HH:MM (24 h, local time) or YYYY-MM-DDTHH:MM") from None
+    return at.timestamp()
+
+
+def _deadline_end(a: argparse.Namespace, status: int) -> int:
+    """``run --until``'s last line (runs finished, runs left and their estimate) after the finished
+    runs' records are written under results/<profile>/records/."""
+    import datetime as dt
+    import os
+
+    from benchmark import tracking
+    from benchmark.costs import costs_path, eta_text, load_costs
+    from benchmark.experiments import DEADLINE_ENV, DEADLINE_STATUS, finished_run, load_experiment, run_specs
+    from benchmark.report import write_run_records
+
+    ref = ensure_data(a.profile, a.data, a.scannet_root)
+    source = load_experiment(a.experiment).get("source")
+    write_run_records([a.experiment, *([source] if source else [])], a.profile, Path("results") / a.profile,
+                      a.seeds, ref)
+    specs = run_specs(a.experiment, a.profile, a.seeds, ref.identity())
+    if a.rows:
+        specs = [s for s in specs if s.row in set(a.rows.split(","))]
+    with tracking.snapshot():
+        todo = [s for s in specs if finished_run(s) is None]
+    at = dt.datetime.fromtimestamp(float(os.environ[DEADLINE_ENV])).strftime("%H:%M")
+    where = costs_path(a.profile)
+    name = specs[0].experiment if specs else a.experiment
+    left = f"{len(todo)} left: {eta_text(todo, load_costs(where), a.jobs, where)}" if todo else "nothing left"
+    print(f"[{name}] until {at}: {len(specs) - len(todo)} of {len(specs)} runs finished, {left}", flush=True)
+    return DEADLINE_STATUS if todo and status in (0, DEADLINE_STATUS) else status
 
 
 def _interrupt_once() -> None:
@@ -276,6 +345,21 @@ def report(argv: list[str]) -> int:
     _use_extra_rows(a)
     return build_report(a.experiment, a.profile, out=Path(a.out), data=a.data, scannet_root=a.scannet_root,
                         seeds=a.seeds)
+
+
+def import_records(argv: list[str]) -> int:
+    from benchmark.records import folder, import_records
+
+    p = _parser("import", "load the run records under results/<profile>/records/ into the current store "
+                          "(MLFLOW_TRACKING_URI, default sqlite:///mlflow.db) as FINISHED runs; runs whose key the "
+                          "store holds finished already are skipped")
+    p.add_argument("--profile", default="quick")
+    p.add_argument("--results", type=Path, default=Path("results"))
+    a = p.parse_args(argv)
+    out_dir = a.results / a.profile
+    if not folder(out_dir).is_dir():
+        raise UsageError(f"{folder(out_dir)}: no run records (a report writes them: `make table1 PROFILE={a.profile}`)")
+    return 1 if import_records(out_dir, a.profile).failed else 0
 
 
 def classify(argv: list[str]) -> int:

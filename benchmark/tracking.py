@@ -8,6 +8,7 @@ FINISHED or FAILED are each written once.
 from __future__ import annotations
 
 import os
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -78,11 +79,16 @@ EXPERIMENT_KIND = {"mlflow.experimentKind": "custom_model_development"}
 # GenAI / model-training switch, which ``workflowType=machine_learning`` in the link sets.
 VIEW_KEY = "scenebench"
 VIEW_TAG = f"mlflow.sharedViewState.{VIEW_KEY}"
-HEADLINE_COLUMNS = ("acc", "miou", "best_epoch", "params_m")
+# Table 1's numbers as the tables show them (%, two decimals): the held-out test first, then the
+# best validation epoch (the paper's protocol). The runner logs them when a run finishes (headline).
+PCT = {"pct/test_acc": ("test/acc",), "pct/val_acc": ("val_best/acc", "val/acc"),
+       "pct/test_miou": ("test/miou",), "pct/val_miou": ("val_best/miou", "val/miou")}
+HEADLINE_COLUMNS = (*PCT, "best_epoch", "params_m")
+SUPERSEDED = "superseded_by"  # tag: the run key of the newer run of the same row and seed
 RUNS_VIEW = {
-    "orderByKey": "metrics.`acc`", "orderByAsc": False,
+    "orderByKey": "metrics.`pct/test_acc`", "orderByAsc": False,
     "selectedColumns": [f"tags.`{ROW}`", f"tags.`{SEED}`", *(f"metrics.`{m}`" for m in HEADLINE_COLUMNS),
-                        "attributes.`Duration`"],
+                        f"tags.`{SUPERSEDED}`", f"tags.`{RUN_KEY}`", "attributes.`Duration`"],
 }
 
 
@@ -99,8 +105,8 @@ def experiment_id(mlflow_client, name: str) -> str:
 
     exp = mlflow_client.get_experiment_by_name(name)
     if exp is not None:
-        if VIEW_TAG not in exp.tags:  # a store made before the view existed
-            for k, v in _experiment_tags().items():
+        for k, v in _experiment_tags().items():  # a store made before the view (or this view) existed
+            if exp.tags.get(k) != v:
                 mlflow_client.set_experiment_tag(exp.experiment_id, k, v)
         return exp.experiment_id
     try:
@@ -194,3 +200,48 @@ def recorded_run(experiment: str, run_name: str, tags: dict, reuse: dict | None 
         c.set_terminated(run_id, "FAILED")
         raise
     c.set_terminated(run_id, "FINISHED")
+
+
+def headline(run_id: str) -> None:
+    """Log a finished run's :data:`PCT` metrics (the runs table's columns) from its own metrics."""
+    from mlflow.entities import Metric
+
+    c = client()
+    m = c.get_run(run_id).data.metrics
+    now = int(time.time() * 1000)
+    out = []
+    for key, sources in PCT.items():
+        value = next((m[s] for s in sources if s in m), None)
+        if value is not None:
+            out.append(Metric(key, round(100 * float(value), 2), now, 0))
+    if out:
+        c.log_batch(run_id, metrics=out)
+
+
+SUPERSEDED_NAME = " (superseded)"
+
+
+def mark_superseded(experiment: str) -> None:
+    """Mark every FINISHED run that a newer FINISHED run of the same row, seed, profile and data
+    replaces (a retrained row: an edited user module, newer code, a retry): its ``superseded_by``
+    tag names the newer run's key and its name says ``(superseded)``; reports read the newest
+    only. Newer by start time, which an imported run keeps, so every store marks the same runs."""
+    c = client()
+    current: dict[tuple, object] = {}
+    for r in sorted(find_runs(experiment, "FINISHED"), key=lambda r: -(r.info.start_time or 0)):
+        t = r.data.tags
+        if t.get(STAGE) == "report" or ROW not in t or SEED not in t:
+            continue
+        group = (t.get(ROW), t.get(SEED), t.get(PROFILE), t.get(DATA_FINGERPRINT))
+        name = r.info.run_name or ""
+        if group not in current:
+            current[group] = r
+            if SUPERSEDED in t:  # the newer run is gone (deleted): this one is current again
+                c.delete_tag(r.info.run_id, SUPERSEDED)
+                c.update_run(r.info.run_id, name=name.removesuffix(SUPERSEDED_NAME))
+            continue
+        newer = current[group].data.tags.get(RUN_KEY, "")
+        if t.get(SUPERSEDED) != newer:
+            c.set_tag(r.info.run_id, SUPERSEDED, newer)
+        if not name.endswith(SUPERSEDED_NAME):
+            c.update_run(r.info.run_id, name=name + SUPERSEDED_NAME)

@@ -169,7 +169,7 @@ def report_sparsity(name: str, profile: str, out: Path, seeds: str | None = None
     out_dir = out / profile
     df = study_frame(name, profile, seeds, require=True, data=data)
     df["num_points"] = [("full" if is_missing(v) else int(v)) for v in df["value"]]
-    table = df[["method", "input", "num_points", "acc", "miou", "seeds", "run_ids"]]
+    table = df[["method", "input", "num_points", "acc", "miou", "seeds", "run_keys"]]
     write_table(table, out_dir, "sparsity", f"Accuracy vs number of input points ({profile} profile), {scored_text(df)}.",
                 note=profile_note(profile))
     study_predictions(name, profile, seeds, data, out_dir)
@@ -184,7 +184,7 @@ def report_crop(name: str, profile: str, out: Path, seeds: str | None = None, da
     out_dir = out / profile
     df = study_frame(name, profile, seeds, require=True, data=data).rename(columns={"value": "crop_ratio"})
     study_predictions(name, profile, seeds, data, out_dir)
-    write_table(df[["method", "input", "crop_ratio", "acc", "miou", "seeds", "run_ids"]], out_dir, "crop",
+    write_table(df[["method", "input", "crop_ratio", "acc", "miou", "seeds", "run_keys"]], out_dir, "crop",
                 f"Accuracy vs crop ratio of the evaluation scenes ({profile} profile), {scored_text(df)}; models trained "
                 f"on complete scenes.",
                 note=profile_note(profile))
@@ -218,7 +218,7 @@ def report_histograms_128(name: str, profile: str, out: Path, seeds: str | None 
     out_dir = out / profile
     df = study_frame(name, profile, seeds, require=True, data=data)
     study_predictions(name, profile, seeds, data, out_dir)
-    write_table(df[["method", "input", "acc", "miou", "seeds", "run_ids"]], out_dir, "class_histograms_128",
+    write_table(df[["method", "input", "acc", "miou", "seeds", "run_keys"]], out_dir, "class_histograms_128",
                 f"Scene type from 128 points ({profile} profile): the multi-task net trained on 128-point clouds, "
                 f"and Random Forests on the oracle and on its predicted class histograms of the same points; "
                 f"{scored_text(df)}.",
@@ -289,10 +289,26 @@ def build_report(name: str, profile: str, out: Path = Path("results"), data: str
     if name not in REPORTS:
         raise UsageError(f"no report for experiment {name!r} yet; available: {', '.join(REPORTS)}")
     ref = data_ref(profile, data, scannet_root)
+    experiments = [name, BY_SCAN] if name == "table1" else [name]
     with tracking.snapshot():  # one state of the store for every table, figure and finding
         status = REPORTS[name](name, profile, out, seeds, ref)
-        update_costs([name, BY_SCAN] if name == "table1" else [name], profile, out / profile, seeds, ref)
+        update_costs(experiments, profile, out / profile, seeds, ref)
+        source = load_experiment(name).get("source")
+        write_run_records([*experiments, *([source] if source else [])], profile, out / profile, seeds, ref)
     return status
+
+
+def write_run_records(experiments: list[str], profile: str, out_dir: Path, seeds: str | None,
+                      data: DataRef | None) -> list[Path]:
+    """A record of every finished run of these experiments that has none yet (benchmark/records.py):
+    what a fresh store is rebuilt from (`scenebench import`)."""
+    from benchmark.records import write_records
+
+    ident = identity(profile, data)
+    written = write_records([s for exp in experiments for s in run_specs(exp, profile, seeds, ident)], out_dir)
+    if written:
+        print(f"wrote {len(written)} run record{'s' * (len(written) != 1)} to {out_dir}/records/")
+    return written
 
 
 def update_costs(experiments: list[str], profile: str, out_dir: Path, seeds: str | None,

@@ -23,7 +23,7 @@ from benchmark.tracking import RUN_KEY, find_runs
 
 COLUMNS = ["row", "method", "input", "status", "batch", "accumulate", "dry_batch", "inputs", "inputs_per_scene", "s_per_batch",
            "first_batch_s", "s_per_val_scene", "peak_rss_gib", "peak_gpu_gib", "epochs", "epoch_h", "full_run_days",
-           "acc", "run_ids"]
+           "acc", "run_keys"]
 
 
 def _official_sizes() -> tuple[int, int]:
@@ -79,7 +79,7 @@ def dryrun_frame(profile: str, data: DataRef | None) -> pd.DataFrame:
                 "s_per_val_scene": val_scene_s, "peak_rss_gib": m.get("workload/peak_rss_gib", np.nan),
                 "peak_gpu_gib": m.get("workload/peak_gpu_gib", np.nan), "epochs": plan["epochs"],
                 "epoch_h": epoch_s / 3600, "full_run_days": plan["epochs"] * epoch_s / 86400})
-        row["run_ids"] = run.info.run_id if run is not None else ""
+        row["run_keys"] = run.data.tags.get(RUN_KEY, "") if run is not None else ""
         rows.append(row)
     return pd.DataFrame(rows, columns=COLUMNS)
 

@@ -82,6 +82,7 @@ def table1_frame(name: str, profile: str, seeds: str | None = None, data: DataRe
             f"{other}_acc": _mean(o_acc), f"{other}_acc_std": _std(o_acc), f"{other}_miou": _mean(o_miou),
             "acc_last": _mean(acc_last),
             "paper_acc": paper[0], "paper_miou": paper[1], "paper_params_m": paper[2],
+            "run_keys": " ".join(x.data.tags.get(tracking.RUN_KEY, "") for x in rs),
             "run_ids": " ".join(x.info.run_id for x in rs),
         })
     df = pd.DataFrame(rows)
@@ -107,7 +108,12 @@ def convergence(df: pd.DataFrame) -> pd.DataFrame:
         seg.append(100 * float(np.mean(s)) if s else np.nan)
     out = df.assign(late_gain=gains, seg_miou=seg,
                     undertrained=[bool(g > CONVERGED_PP) if np.isfinite(g) else False for g in gains])
-    return out[[c for c in out.columns if c != "run_ids"] + ["run_ids"]]
+    return out[[c for c in out.columns if c not in RUN_COLUMNS] + [c for c in RUN_COLUMNS if c in out.columns]]
+
+
+# Which runs a line reads: their run keys (the same in every store: the CSV's last column) and their
+# run ids in this store (for the report's own look-ups; an imported run has a new id, so no file names them).
+RUN_COLUMNS = ("run_keys", "run_ids")
 
 
 def is_missing(v) -> bool:
@@ -136,7 +142,8 @@ def study_frame(name: str, profile: str, seeds: str | None = None, prefix: str =
             line = {"row": spec.row, "model": spec.params.get("base_row", spec.row), "method": spec.method,
                     "input": spec.input, "value": spec.params.get("value"), "seed": spec.seed,
                     "acc": 100 * m.get(f"{pre}/acc", np.nan), "miou": 100 * m.get(f"{pre}/miou", np.nan),
-                    "scored_on": pre.split("_")[0], "run_id": run.info.run_id}
+                    "scored_on": pre.split("_")[0], "run_id": run.info.run_id,
+                    "run_key": run.data.tags.get(tracking.RUN_KEY, "")}
             for k, v in m.items():
                 if k.startswith((f"{pre}/recall/", f"{pre}/iou/")):
                     line[k.split("/", 1)[1]] = v
@@ -148,11 +155,12 @@ def study_frame(name: str, profile: str, seeds: str | None = None, prefix: str =
                              f"(run `scenebench run {name} --profile {profile}` first)")
         return df
     keys = ["model", "method", "input", "value"]
-    num = [c for c in df.columns if c not in keys + ["row", "seed", "run_id", "scored_on"]]
+    num = [c for c in df.columns if c not in keys + ["row", "seed", "run_id", "run_key", "scored_on"]]
     agg = df.groupby(keys, dropna=False, sort=False)[num].mean().reset_index()
     agg["seeds"] = df.groupby(keys, dropna=False, sort=False).size().values
     agg["scored_on"] = df.groupby(keys, dropna=False, sort=False)["scored_on"].apply(
         lambda x: "/".join(sorted(set(x)))).values
+    agg["run_keys"] = df.groupby(keys, dropna=False, sort=False)["run_key"].apply(" ".join).values
     agg["run_ids"] = df.groupby(keys, dropna=False, sort=False)["run_id"].apply(" ".join).values
     return agg
 

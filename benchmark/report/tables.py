@@ -42,8 +42,8 @@ def atomic_write_text(path: Path, text: str) -> None:
 
 
 def _shown(df: pd.DataFrame) -> pd.DataFrame:
-    """The printed columns (run ids and row keys stay in the CSV), empty cells as None."""
-    shown = df.drop(columns=[c for c in ("run_ids", "row") if c in df.columns])
+    """The printed columns (run keys and row names stay in the CSV), empty cells as None."""
+    shown = df.drop(columns=[c for c in ("run_keys", "run_ids", "row") if c in df.columns])
     return shown.astype(object).where(shown.notna(), None)
 
 
@@ -51,13 +51,15 @@ def write_table(df: pd.DataFrame, out_dir: Path, stem: str, caption: str, floatf
                 note: str = "") -> None:
     """``stem``.csv (every column, 4 decimals), .md and .tex (``floatfmt``, empty cells as -);
     ``note`` is a line printed under the caption in the Markdown and LaTeX tables."""
-    atomic_write_text(out_dir / f"{stem}.csv", df.to_csv(index=False, float_format="%.4f"))
+    # run ids are this store's (an imported run has a new one): the CSV names runs by their run keys
+    atomic_write_text(out_dir / f"{stem}.csv", df.drop(columns=[c for c in ("run_ids",) if c in df.columns])
+                      .to_csv(index=False, float_format="%.4f"))
     shown = _shown(df)
     head = f"{caption}\n\n" + (f"{note}\n\n" if note else "")
     atomic_write_text(out_dir / f"{stem}.md",
                       head + shown.to_markdown(index=False, floatfmt=floatfmt, missingval="-") + "\n")
     full_caption = f"{caption} {note}".strip()
-    atomic_write_text(out_dir / f"{stem}.tex", df.drop(columns=[c for c in ("run_ids", "row") if c in df.columns])
+    atomic_write_text(out_dir / f"{stem}.tex", df.drop(columns=[c for c in ("run_keys", "run_ids", "row") if c in df.columns])
                       .to_latex(index=False, float_format=f"%{floatfmt}", na_rep="-", caption=full_caption,
                                 label=f"tab:{stem}"))
 
