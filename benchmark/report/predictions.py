@@ -87,6 +87,7 @@ def write_predictions(root: Path, runs: dict[str, list], keep: tuple[str, ...] =
                     atomic_write(dest, lambda t, s=src: shutil.copyfile(s, t))
             old = root / row
             if old.exists():
+                _keep_recorded(root, old, staged)
                 shutil.rmtree(old)
             if any(staged.iterdir()):
                 staged.chmod(0o755)
@@ -96,8 +97,22 @@ def write_predictions(root: Path, runs: dict[str, list], keep: tuple[str, ...] =
             shutil.rmtree(staged, ignore_errors=True)
     for d in root.iterdir():
         if d.is_dir() and not d.name.startswith(".") and d.name not in written and d.name not in keep:
+            _keep_recorded(root, d, None)
             shutil.rmtree(d)
     return root
+
+
+def _keep_recorded(root: Path, old: Path, new: Path | None) -> None:
+    """Before a row's files are replaced (by ``new``'s) or removed: the bytes a run record refers to
+    are kept under records/blobs/ (benchmark/records.py), so that every record still imports."""
+    from benchmark.records import keep_bytes
+
+    profile_dir = next((p.parent for p in root.parents if p.name == "predictions"), None)         if root.name != "predictions" else root.parent
+    if profile_dir is None:
+        return
+    for f in old.glob("*.csv"):
+        if new is None or not (new / f.name).is_file() or (new / f.name).read_bytes() != f.read_bytes():
+            keep_bytes(profile_dir, f)
 
 
 def read_rows(root: Path) -> dict[str, dict[int, pd.DataFrame]]:

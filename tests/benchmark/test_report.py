@@ -12,11 +12,12 @@ def test_best_model_is_the_highest_accuracy_and_ignores_missing():
 
 
 def test_write_table_writes_csv_markdown_and_latex_with_the_format(tmp_path):
-    df = pd.DataFrame({"row": ["x"], "method": ["M"], "bathroom": [0.5], "run_ids": ["r1"]})
+    df = pd.DataFrame({"row": ["x"], "method": ["M"], "bathroom": [0.5], "run_keys": ["k1"], "run_ids": ["r1"]})
     write_table(df, tmp_path, "t", "Caption.", floatfmt=".3f")
-    assert pd.read_csv(tmp_path / "t.csv").loc[0, "run_ids"] == "r1"
+    csv = pd.read_csv(tmp_path / "t.csv")
+    assert csv.loc[0, "run_keys"] == "k1" and "run_ids" not in csv, "a store's run ids are in no file"
     md = (tmp_path / "t.md").read_text()
-    assert md.startswith("Caption.") and "0.500" in md and "r1" not in md
+    assert md.startswith("Caption.") and "0.500" in md and "r1" not in md and "k1" not in md
     tex = (tmp_path / "t.tex").read_text()
     assert "\\begin{tabular}" in tex and "0.500" in tex and "\\caption{Caption.}" in tex
     assert not list(tmp_path.glob(".*")), "no temporary file left behind"

@@ -12,6 +12,7 @@ import pytest
 from mlflow.entities import Metric
 from mlflow.tracking import MlflowClient
 
+from benchmark import tracking
 from benchmark.dataset import DataRef
 from benchmark.experiments import run_specs
 from benchmark.report import (
@@ -162,9 +163,10 @@ def test_report_table1_writes_the_tables_and_every_seeds_predictions(table1_stor
     assert csv.loc["pointnet_xyz", "scored_on"] == "val" and "validation, not test" in (out / "table1.md").read_text()
     assert csv.loc["pointnet_xyz", "acc"] == pytest.approx(62.0, abs=1e-4)
     assert csv.loc["pointnet_xyz", "acc_std"] == pytest.approx(math.sqrt(111), abs=1e-4)
-    assert csv.loc["pointnet_xyz", "run_ids"] == f"{ids[0]} {ids[1]} {ids[2]}"
+    keys = " ".join(tracking.client().get_run(ids[k]).data.tags["run_key"] for k in range(3))
+    assert "run_ids" not in csv and csv.loc["pointnet_xyz", "run_keys"] == keys, "runs by key: the same in every store"
     assert list(csv["seeds"]) == [3, 1, 0]
-    assert csv.loc["pointnet_color", ["acc", "miou", "run_ids"]].isna().all(), "a row without runs: empty cells"
+    assert csv.loc["pointnet_color", ["acc", "miou", "run_keys"]].isna().all(), "a row without runs: empty cells"
     md = (out / "table1.md").read_text()
     assert "62.0" in md and "10.5" in md and ids[0] not in md
     tex = (out / "table1.tex").read_text()
@@ -284,7 +286,7 @@ def test_sparsity_table_by_model_then_points_with_full_for_all_points(store, tmp
     assert report_sparsity(str(exp), "smoke", tmp_path / "results", data=ref) == 0
     out = tmp_path / "results" / "smoke"
     sp = pd.read_csv(out / "sparsity.csv", dtype={"num_points": str})
-    assert list(sp.columns) == ["method", "input", "num_points", "acc", "miou", "seeds", "run_ids"]
+    assert list(sp.columns) == ["method", "input", "num_points", "acc", "miou", "seeds", "run_keys"]
     assert list(zip(sp["method"], sp["num_points"])) == [
         ("PointNet++", "32"), ("PointNet++", "128"), ("PointNet++", "full"),
         ("ResNet14", "32"), ("ResNet14", "128"), ("ResNet14", "full")]
@@ -293,7 +295,7 @@ def test_sparsity_table_by_model_then_points_with_full_for_all_points(store, tmp
         value = None if r["num_points"] == "full" else int(r["num_points"])
         acc, miou = SPARSITY[(row, value)]
         assert (r["acc"], r["miou"]) == pytest.approx((100 * acc, 100 * miou), abs=1e-4), (row, value)
-        assert r["seeds"] == 1 and r["run_ids"] == ids[(row, value)]
+        assert r["seeds"] == 1 and r["run_keys"] == store.get_run(ids[(row, value)]).data.tags["run_key"]
     for png in ("sparsity_curve.png", "sparsity_per_class.png", "point_density.png"):
         assert (out / png).stat().st_size > 0, png
     report = store.get_experiment_by_name(f"{exp}-report")

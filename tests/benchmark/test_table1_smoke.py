@@ -42,7 +42,7 @@ def test_table1_smoke_end_to_end_then_nothing_to_train(smoke_table1):
     assert rep.returncode == 0, rep.stderr[-3000:]
     out = tmp_path / "results" / "smoke"
     df = pd.read_csv(out / "table1.csv")
-    assert list(df.columns[: len(COLUMNS)]) == COLUMNS and "run_ids" in df.columns
+    assert list(df.columns[: len(COLUMNS)]) == COLUMNS and "run_keys" in df.columns and "run_ids" not in df
     assert list(df["row"]) == list(PAPER_TABLE1), "the paper's rows, in the paper's order"
     assert (df["seeds"] == 1).all()
     assert (df["scored_on"] == "test").all(), "every row scored on the held-out test rooms"
