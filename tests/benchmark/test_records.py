@@ -143,7 +143,7 @@ def test_records_are_written_once_and_one_per_run_key(stores, tmp_path):
 
 
 def test_bad_records_are_one_line_each_and_the_good_ones_import(stores, tmp_path):
-    c, dst, out, _, written = stores
+    _, dst, _, _, written = stores
     good, victim = written
     corrupt = victim.with_name("seed1-keyx.json.gz")
     corrupt.write_bytes(b"\x1f\x8b not really gzip")
