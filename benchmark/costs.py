@@ -42,7 +42,8 @@ DEVICE_TAG = "machine.device"
 SPLIT = ("train_steps", "validation", "test", "checkpoint", "tracking", "other", "startup", "finalize", "runner")
 STARTUP = "workload/runner_startup_s"  # on a runner's first run: its process start to that run's start
 COLUMNS = ["experiment", "row", "runs", "seconds", "device", "matmul_gflops", "data", *(f"{p}_s" for p in SPLIT),
-           "runner_startup_s", "threads"]
+           "runner_startup_s", "threads", "cpu"]
+CPU_TAG = "machine.cpu"  # benchmark.provenance.CPU_TAG (not imported: it brings torch)
 
 
 def device_kind() -> str:
@@ -116,13 +117,14 @@ def cost_frame(specs: list) -> pd.DataFrame:
             continue
         r = rows.setdefault((spec.experiment, spec.row),
                             {"seconds": [], "rate": [], "device": set(), "split": [], "startup": [],
-                             "threads": set()})
+                             "threads": set(), "cpu": set()})
         r["seconds"].append(seconds)
         r["split"].append(run_split(run))
         r["startup"].append(run.data.metrics.get(STARTUP, float("nan")))
         r["rate"].append(run.data.metrics.get(MATMUL, float("nan")))
         r["device"].add(run.data.tags.get(DEVICE_TAG, "?"))
         r["threads"].add(run.data.tags.get("torch_threads", "?"))  # what `reproduce` trains with again
+        r["cpu"].add(run.data.tags.get(CPU_TAG, "?"))  # where it is to be expected byte for byte
         r["data"] = spec.data.get("fingerprint", "")
     out = [{"experiment": e, "row": row, "runs": len(r["seconds"]),
             "seconds": round(float(pd.Series(r["seconds"]).median()), 1),
@@ -130,7 +132,7 @@ def cost_frame(specs: list) -> pd.DataFrame:
             "matmul_gflops": round(float(pd.Series(r["rate"]).median()), 2), "data": r["data"],
             **{f"{p}_s": round(float(pd.DataFrame(r["split"])[p].median()), 1) for p in SPLIT},
             "runner_startup_s": round(float(pd.Series(r["startup"]).median()), 1),
-            "threads": "+".join(sorted(r["threads"]))}
+            "threads": "+".join(sorted(r["threads"])), "cpu": " + ".join(sorted(r["cpu"]))}
            for (e, row), r in rows.items()]
     return pd.DataFrame(out, columns=COLUMNS)
 
@@ -150,6 +152,13 @@ def write_costs(specs: list, path: Path) -> Path | None:
     atomic_write_text(path, df.to_csv(index=False))
     write_time_split(df, path.with_suffix(".md"))
     return path
+
+
+def cpu_kinds(df: pd.DataFrame) -> list[str]:
+    """The CPU kinds that trained the rows of a costs frame (benchmark.identity.cpu_kind)."""
+    if "cpu" not in df:
+        return []
+    return sorted({k for v in df["cpu"].dropna().astype(str) for k in v.split(" + ") if k and k != "?"})
 
 
 SHARE_LIMIT = 10.0  # % of a row's time: a part other than training steps above it is cut or justified

@@ -78,3 +78,35 @@ def data_fingerprint(cache_dir: Path) -> str:
              for sid, s in sorted(m.get("scans", {}).items())}
     core = {"format_version": m.get("format_version"), "params": m.get("params"), "scans": scans}
     return hashlib.sha256(json.dumps(core, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+# The instruction sets that change what a CPU computes, not just how fast: bfloat16 autocast runs
+# natively only with avx512_bf16 or AMX (else in float32), and oneDNN's and MKL's kernels (their
+# summation order, so the last bits) differ between AVX2, AVX-512 and AMX machines.
+NUMERIC_FLAGS = ("avx2", "fma", "avx512f", "avx512_vnni", "avx512_bf16", "amx_tile", "amx_bf16", "amx_int8")
+
+
+@functools.cache
+def cpu_kind() -> str:
+    """This machine's CPU kind: its model name and the :data:`NUMERIC_FLAGS` it has, e.g.
+    ``AMD EPYC 9R14 96-Core Processor [avx2 fma avx512f avx512_vnni avx512_bf16]``. Two boxes that
+    /proc/cpuinfo names alike can differ in these flags, and so in their numbers."""
+    import platform
+
+    model, flags = "", set()
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                key, _, value = line.partition(":")
+                key = key.strip()
+                if key in ("model name", "Model", "cpu model") and not model:
+                    model = value.strip()
+                elif key in ("flags", "Features") and not flags:
+                    flags = set(value.split())
+                if model and flags:
+                    break
+    except OSError:
+        pass
+    shown = " ".join(f for f in NUMERIC_FLAGS if f in flags)
+    return f"{model or platform.processor() or platform.machine()} [{shown}]"
+

@@ -199,7 +199,8 @@ class SceneCLI(LightningCLI):
                         cache_dir=dm.cache_dir if dm is not None else None, config_hash=h,
                         run_dir=run_dir.resolve(), params_m=f"{self.model.reported_parameters() / 1e6:.4f}",
                         params_total_m=f"{self.model.num_parameters() / 1e6:.4f}",
-                        precision=self.model.effective_precision(self.trainer.strategy.root_device.type))
+                        precision=self.model.effective_precision(self.trainer.strategy.root_device.type),
+                        **{"precision.effective": self.model.precision_text(self.trainer.strategy.root_device.type)})
         logger.set_tags(tags)
         data_keys = ("input", "num_points", "voxel_size", "use_color", "voxel_num_points", "seed")
         self.model.scenebench_config = {"model": cfg["model"],

@@ -16,7 +16,7 @@ from lightning.pytorch.loggers import MLFlowLogger
 from lightning.pytorch.utilities import rank_zero_only
 
 from benchmark import timing
-from benchmark.identity import config_hash, data_fingerprint, flatten, git_state  # noqa: F401 - the run's identity
+from benchmark.identity import config_hash, cpu_kind, data_fingerprint, flatten, git_state  # noqa: F401 - the run's identity
 from datamodules.scannet import NUM_SCENE_TYPES, SCENE_TYPES
 
 
@@ -39,7 +39,10 @@ def environment_tags() -> dict[str, str]:
     return {"torch_version": torch.__version__, "lightning_version": lightning.__version__,
             "numpy_version": np.__version__, "python_version": platform.python_version(),
             "device": torch.cuda.get_device_name(0) if torch.cuda.is_available() else f"cpu ({platform.machine()})",
-            "torch_threads": str(torch.get_num_threads())}
+            "torch_threads": str(torch.get_num_threads()), CPU_TAG: cpu_kind()}
+
+
+CPU_TAG = "machine.cpu"  # the CPU kind (benchmark.identity.cpu_kind): runs compare byte for byte within one
 
 
 class ScenebenchLogger(MLFlowLogger):

@@ -31,13 +31,31 @@ SHOWN = 5  # differing scans printed per file
 
 
 def cpu_model() -> str:
-    """This machine's CPU as /proc/cpuinfo names it, with the number of cores torch sees."""
-    name = "unknown CPU"
-    info = Path("/proc/cpuinfo")
-    if info.is_file():
-        name = next((ln.split(":", 1)[1].strip() for ln in info.read_text().splitlines()
-                     if ln.startswith("model name")), name)
-    return f"{name}, {os.cpu_count()} cores"
+    """This machine's CPU kind (benchmark.identity.cpu_kind), with the number of cores it has."""
+    from benchmark.identity import cpu_kind
+
+    return f"{cpu_kind()}, {os.cpu_count()} cores"
+
+
+def committed_kinds(out_dir: Path, experiment: str, rows: list[str]) -> list[str]:
+    """The CPU kinds that trained the committed runs of these rows (costs.csv's ``cpu``)."""
+    from benchmark.costs import cpu_kinds, load_costs
+
+    costs = load_costs(out_dir / "costs.csv")
+    if costs is None:
+        return []
+    return cpu_kinds(costs[(costs["experiment"] == experiment) & costs["row"].isin(rows)])
+
+
+def kind_note(committed: list[str], here: str) -> str | None:
+    """Why byte identity is not to be expected here, if it is not: the committed runs came from
+    another kind of CPU (or an unrecorded one)."""
+    if not committed:
+        return "costs.csv does not say which CPU kind trained the committed runs: identity is not guaranteed"
+    if here in committed and len(committed) == 1:
+        return None
+    return (f"the committed runs were trained on {'; '.join(committed)}; this machine is {here}: on another "
+            f"kind of CPU the numbers differ in their last bits, so byte identity is not to be expected")
 
 
 def committed_files(out_dir: Path, experiment: str, row: str, seed: int) -> dict[str, Path]:
@@ -114,6 +132,11 @@ def reproduce(row: str, seed: int, profile: str = "quick", experiment: str = "ta
     threads = str(known[0] if known else max(1, (os.cpu_count() or 1) // max(1, jobs)))
     print(f"reproduce: {experiment} {', '.join(rows)} seed {seed} ({profile}) in {work}, a fresh store, "
           f"{threads} thread{'s' * (threads != '1')} a run; on {cpu_model()}", flush=True)
+    from benchmark.identity import cpu_kind
+
+    note = kind_note(committed_kinds(out_dir, experiment, rows), cpu_kind())
+    if note:
+        print(f"reproduce: note: {note}", flush=True)
     t0 = time.time()
     cmd = [sys.executable, "-m", "benchmark.cli", "run", experiment, "--profile", profile, "--seeds", str(seed),
            "--rows", ",".join(rows)]

@@ -149,14 +149,22 @@ def find_runs(experiment: str, status: str | None = None, /, **tags) -> list:
             return runs
 
 
+def all_finished(experiment: str) -> list:
+    """Every FINISHED run of the experiment, newest first (inside :func:`snapshot`: its copy)."""
+    if _SNAPSHOT is None:
+        return find_runs(experiment, "FINISHED")
+    key = (tracking_uri(), experiment)
+    if key not in _SNAPSHOT:
+        _SNAPSHOT[key] = find_runs(experiment, "FINISHED")
+    return _SNAPSHOT[key]
+
+
 def finished(experiment: str, /, **tags):
     """The newest FINISHED run with these tags, or None (inside :func:`snapshot`: from its copy)."""
     if _SNAPSHOT is None:
         return next(iter(find_runs(experiment, "FINISHED", **tags)), None)
-    key = (tracking_uri(), experiment)
-    if key not in _SNAPSHOT:
-        _SNAPSHOT[key] = find_runs(experiment, "FINISHED")
-    return next((r for r in _SNAPSHOT[key] if all(r.data.tags.get(k) == str(v) for k, v in tags.items())), None)
+    return next((r for r in all_finished(experiment) if all(r.data.tags.get(k) == str(v) for k, v in tags.items())),
+                None)
 
 
 _SNAPSHOT: dict[tuple[str, str], list] | None = None  # (store, experiment) -> its FINISHED runs, newest first

@@ -16,7 +16,7 @@ from datamodules.batch import PADDING_ID, SceneBatch
 from datamodules.scannet import IGNORE, NUM_SCENE_TYPES
 from models.heads import MLPHead
 from models.metrics import SceneTypeMetrics
-from models.ops.precision import autocast, check_precision, effective_precision
+from models.ops.precision import autocast, check_precision, describe, effective_precision
 from models.optim import make_optimizer
 
 
@@ -56,6 +56,10 @@ class SceneModule(LightningModule):
     def effective_precision(self, device_type: str) -> str:
         """The precision a forward on ``device_type`` runs at (a run's ``precision`` tag)."""
         return effective_precision(self.hparams.get("precision", "32"), device_type)
+
+    def precision_text(self, device_type: str) -> str:
+        """The same, and whether bfloat16 was native or fell back (a run's ``precision.effective`` tag)."""
+        return describe(self.hparams.get("precision", "32"), device_type)
 
     def autocast(self, batch: SceneBatch):
         """The context of a forward at the model's ``precision`` setting (models/ops/precision.py)."""

@@ -33,6 +33,8 @@ from benchmark.report.frames import (
     finished_runs_by_spec,
     identity,
     is_missing,
+    left_out_seeds,
+    left_out_text,
     run_predictions,
     scored_split,
     study_frame,
@@ -67,10 +69,20 @@ def log_report_run(name: str, profile: str, files: list[Path], data: DataRef | N
 STUDIES = ("sparsity-curve", "crop-curve", "class-removal", "class-histograms-128")  # the findings read their runs
 
 
+def say_left_out(name: str, profile: str, specs: list, data: DataRef | None) -> None:
+    """One line when finished runs of other seeds than the report reads exist (their files go)."""
+    shown = specs[0].experiment if specs else name
+    text = left_out_text(shown, left_out_seeds(name, profile, specs, data), sorted({s.seed for s in specs}))
+    if text:
+        print(f"note: {text}", flush=True)
+
+
 def study_predictions(name: str, profile: str, seeds: str | None, data: DataRef | None, out_dir: Path) -> Path:
     """A study's runs' predictions under results/ (benchmark/report/predictions.py): on the held-out
     test where its runs have it, else on validation."""
-    runs = finished_runs_by_spec(run_specs(name, profile, seeds, identity(profile, data)))
+    specs = run_specs(name, profile, seeds, identity(profile, data))
+    say_left_out(name, profile, specs, data)
+    runs = finished_runs_by_spec(specs)
     split = scored_split([r for rs in runs.values() for r in rs])
     return write_predictions(predictions_folder(out_dir, load_experiment(name).get("name", name), split), runs,
                              split=split)
@@ -143,6 +155,7 @@ def report_table1(name: str, profile: str, out: Path, seeds: str | None = None, 
         write_table(df, out_dir, stem, table1_caption(profile, df, exp == BY_SCAN), note=profile_note(profile))
         files += [out_dir / f"{stem}.{ext}" for ext in ("csv", "md", "tex")]
         specs = run_specs(exp, profile, seeds, identity(profile, data))
+        say_left_out(exp, profile, specs, data)
         runs = finished_runs_by_spec(specs)
         where = "table1" if exp == name else BY_SCAN  # `name` may be an experiment file's path
         if exp == name:
@@ -316,8 +329,12 @@ def update_costs(experiments: list[str], profile: str, out_dir: Path, seeds: str
     """costs.csv: what the rows of these experiments cost (benchmark/costs.py), which the next
     ``run`` reads for its time estimate; each report rewrites its experiments' lines from the store
     and keeps the others'."""
-    from benchmark.costs import write_costs
+    from benchmark.costs import cost_frame, cpu_kinds, write_costs
 
     ident = identity(profile, data)
-    return write_costs([s for exp in experiments for s in run_specs(exp, profile, seeds, ident)],
-                       out_dir / "costs.csv")
+    specs = [s for exp in experiments for s in run_specs(exp, profile, seeds, ident)]
+    kinds = cpu_kinds(cost_frame(specs))
+    if len(kinds) > 1:  # the same config, seed and threads give the same bytes on one kind only
+        print(f"note: these runs were trained on {len(kinds)} kinds of CPU ({'; '.join(kinds)}): numbers from "
+              f"different kinds differ in their last bits, and `make reproduce` compares bytes within one kind only")
+    return write_costs(specs, out_dir / "costs.csv")

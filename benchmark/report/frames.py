@@ -31,6 +31,37 @@ def finished_runs_by_spec(specs: list[RunSpec]) -> dict[str, list]:
     return out
 
 
+def left_out_seeds(name: str, profile: str, specs: list[RunSpec], data: DataRef | None) -> dict[int, set[str]]:
+    """seed -> rows: the finished runs of this experiment's current rows (their run keys at that
+    seed) whose seed the report does not read (``specs``: the seeds it reads)."""
+    if not specs:
+        return {}
+    read = {s.seed for s in specs}
+    others = {int(r.data.tags[tracking.SEED]) for r in tracking.all_finished(specs[0].experiment)
+              if r.data.tags.get(tracking.PROFILE) == profile and r.data.tags.get(tracking.SEED, "").isdigit()}
+    others -= read
+    if not others:
+        return {}
+    out: dict[int, set[str]] = {}
+    for spec in run_specs(name, profile, ",".join(map(str, sorted(others))), identity(profile, data)):
+        if tracking.finished(spec.experiment, **{tracking.RUN_KEY: spec.run_key}) is not None:
+            out.setdefault(spec.seed, set()).add(spec.row)
+    return out
+
+
+def left_out_text(name: str, left: dict[int, set[str]], read: list[int]) -> str | None:
+    """What a report says of the finished seeds it leaves out, and how to keep them."""
+    if not left:
+        return None
+    seeds = sorted(left)
+    rows = sorted(set().union(*left.values()))
+    every = ",".join(map(str, sorted({*read, *seeds})))
+    return (f"{name}: the finished runs of seed{'s' * (len(seeds) > 1)} {', '.join(map(str, seeds))} ({len(rows)} "
+            f"row{'s' * (len(rows) != 1)}: {', '.join(rows[:4])}{', ...' if len(rows) > 4 else ''}) are left out: "
+            f"this report reads seeds {','.join(map(str, read))}, and their prediction files are removed; "
+            f"`SEEDS={every}` (--seeds {every}) keeps them")
+
+
 def _metric(run, key: str) -> float:
     return float(run.data.metrics.get(key, np.nan))
 

@@ -54,6 +54,15 @@ def _say_float32(device_type: str) -> None:  # once a process, not once a forwar
                   stacklevel=3)
 
 
+def describe(precision: str, device_type: str) -> str:
+    """What a run's forward ran at, for its ``precision.effective`` tag: ``bf16-mixed (native
+    bfloat16)``, ``32 (float32 fallback: no native bfloat16)`` or ``32``."""
+    effective = effective_precision(precision, device_type)
+    if effective == "bf16-mixed":
+        return "bf16-mixed (native bfloat16)"
+    return "32 (float32 fallback: no native bfloat16)" if precision == "bf16-mixed" else "32"
+
+
 def autocast(precision: str, device_type: str):
     """The context a forward at ``precision`` runs in."""
     if effective_precision(precision, device_type) == "bf16-mixed":

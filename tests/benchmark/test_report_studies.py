@@ -146,6 +146,17 @@ def test_table1_frame_reads_only_the_given_seeds(table1_store):
     assert pn["acc"] == pytest.approx(62.5) and pn["acc_std"] == pytest.approx(math.sqrt(2 * 10.5 ** 2))
 
 
+def test_a_report_of_fewer_seeds_says_which_finished_seeds_it_leaves_out_and_how_to_keep_them(table1_store, tmp_path,
+                                                                                              capsys):
+    exp, ref, _ = table1_store
+    assert report_table1(str(exp), "smoke", tmp_path / "results", seeds="0,2", data=ref) == 0
+    out = capsys.readouterr().out
+    assert ("note: t1: the finished runs of seed 1 (2 rows: my_hist, pointnet_xyz) are left out: this report reads "
+            "seeds 0,2, and their prediction files are removed; `SEEDS=0,1,2` (--seeds 0,1,2) keeps them") in out, out
+    assert report_table1(str(exp), "smoke", tmp_path / "results", data=ref) == 0
+    assert "left out" not in capsys.readouterr().out, "the profile's seeds: nothing left out"
+
+
 def test_table1_frame_of_other_data_reads_only_its_runs(table1_store, tmp_path):
     exp, _, _ = table1_store
     df = table1_frame(str(exp), "smoke", data=DataRef("scannet", tmp_path / "scannet")).set_index("row")

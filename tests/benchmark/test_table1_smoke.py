@@ -76,6 +76,9 @@ def test_table1_smoke_end_to_end_then_nothing_to_train(smoke_table1):
     assert (ran["verdict"] == "inconclusive").all() and ran["d"].notna().all() and ran["ci_low"].isna().all()
     assert ran["ours"].str.endswith("(one seed a row: no seed variance, no interval)").all()
     tables = {p.name: p.read_bytes() for p in out.glob("table1.*")}
+    recorded = {p: p.read_bytes() for p in (out / "records").rglob("*.json.gz")}
+    assert len(recorded) == 12, "a record of every finished run"
+    _imported_elsewhere(tmp_path, out)
 
     runs_before = _all_runs(store)
     second = fork_cli(["run", "table1", "--profile", "smoke"], tmp_path, store)
@@ -84,6 +87,7 @@ def test_table1_smoke_end_to_end_then_nothing_to_train(smoke_table1):
     assert "prepare" not in second.stderr, second.stderr[-2000:]
     assert fork_cli(["report", "table1", "--profile", "smoke"], tmp_path, store).returncode == 0
     assert {p.name: p.read_bytes() for p in out.glob("table1.*")} == tables
+    assert {p: p.read_bytes() for p in (out / "records").rglob("*.json.gz")} == recorded, "written once"
     assert _all_runs(store) == runs_before, "a rerun that trains nothing, and its report, add no MLflow run"
     assert _report_runs(store, "table1") == 1
     costs = pd.read_csv(out / "costs.csv")
@@ -106,6 +110,36 @@ def test_table1_smoke_end_to_end_then_nothing_to_train(smoke_table1):
     both = pd.read_csv(out / "findings.csv").set_index(["claim", "protocol"])
     assert both.loc[("C4", "by_scan"), "verdict"] == "not run", "smoke's by-scan split has PointNet xyz only"
     assert both.loc[("C8", "by_scan"), "ours"] == "the studies run on the room-disjoint split only"
+
+
+def _imported_elsewhere(cwd, out) -> None:
+    """The records alone rebuild the benchmark: a bare working folder with results/ and the data
+    only, `import` into its new store, then `run` trains nothing and the report writes the same
+    table1.csv and findings.csv, byte for byte; a second import adds nothing."""
+    import shutil
+
+    bare = cwd / "bare"
+    shutil.copytree(out, bare / "results" / "smoke")
+    (bare / "data").symlink_to(cwd / "data")
+    store = bare / "mlflow.db"
+    first = fork_cli(["import", "--profile", "smoke"], bare, store)
+    assert first.returncode == 0 and "12 runs imported, 0 already in the store" in first.stdout, first.stderr[-2000:]
+    again = fork_cli(["import", "--profile", "smoke"], bare, store)
+    assert "0 runs imported, 12 already in the store" in again.stdout
+    assert _all_runs(store) == 12
+    run = fork_cli(["run", "table1", "--profile", "smoke"], bare, store)
+    assert run.returncode == 0 and "12/12 runs already finished: nothing to train" in run.stdout, run.stdout
+    assert fork_cli(["report", "table1", "--profile", "smoke"], bare, store).returncode == 0
+    for name in ("table1.csv", "findings.csv", "costs.csv"):
+        assert (bare / "results" / "smoke" / name).read_bytes() == (out / name).read_bytes(), name
+    status = fork_cli(["status", "table1", "--profile", "smoke"], bare, store)
+    assert "table1 (smoke): 12 finished" in status.stdout, status.stdout[-1500:]
+    con = sqlite3.connect(store)
+    try:
+        pct = con.execute("select count(*) from latest_metrics where key = 'pct/test_acc'").fetchone()[0]
+    finally:
+        con.close()
+    assert pct == 12, "the runs table's test accuracy in %, for every run"
 
 
 def _all_runs(store) -> int:

@@ -1,0 +1,62 @@
+"""`scenebench run --until`: a runner that keeps to a deadline starts no run whose measured cost
+would end after it, starts a run without a measured cost only when no run with one fits, stops what
+still trains at the deadline (interrupted, resumable), writes the finished runs' records, and ends
+with one line of what is left."""
+from __future__ import annotations
+
+import datetime as dt
+import re
+import time
+
+import pandas as pd
+import pytest
+
+from benchmark.costs import COLUMNS
+from tests.reliability.conftest import runs_in_store, start_runner, write_experiment
+from tests.reliability.test_runner_faults import DEEP
+
+pytestmark = pytest.mark.slow
+
+AHEAD_S = 60  # "a minute ahead": the runner's start-up and the short baseline fit well inside it
+
+
+def test_a_runner_with_a_deadline_starts_only_what_fits_and_stops_at_it(smoke_cwd, monkeypatch):
+    from benchmark.dataset import data_ref
+    from benchmark.status import status_frame
+
+    cwd = smoke_cwd
+    rows = [{"row": "short", "method": "short", "baseline": "class_histogram_oracle", "params": {"n_estimators": 5}},
+            {"row": "long", "method": "long", "baseline": "colour_histogram"},
+            {**DEEP, "row": "unmeasured", "overrides": [*DEEP["overrides"], "--trainer.max_epochs", "20"]}]
+    exp = write_experiment(cwd / "deadline.yaml", "deadline", rows)
+    db = cwd / "mlflow.db"
+    uri = f"sqlite:///{db}"
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
+    monkeypatch.chdir(cwd)
+    fingerprint = data_ref("smoke").identity()["fingerprint"]
+    costs = pd.DataFrame([{"experiment": "deadline", "row": row, "runs": 1, "seconds": s, "device": "cpu",
+                           "matmul_gflops": float("nan"), "data": fingerprint}
+                          for row, s in (("short", 5.0), ("long", 7200.0))], columns=COLUMNS)
+    (cwd / "results" / "smoke").mkdir(parents=True)
+    costs.to_csv(cwd / "results" / "smoke" / "costs.csv", index=False)
+
+    at = dt.datetime.now() + dt.timedelta(seconds=AHEAD_S)
+    t0 = time.monotonic()
+    runner = start_runner(exp, cwd, uri, args=("--until", at.isoformat(timespec="seconds")),
+                          SCENEBENCH_TEST_STEP_SLEEP="30")  # the unmeasured run outlasts the deadline
+    out, err = runner.communicate(timeout=AHEAD_S + 120)
+    took = time.monotonic() - t0
+    assert runner.returncode == 3, out[-2000:] + err[-3000:]
+    assert "baseline short" in out and "baseline long" not in out, "a run that would end after the deadline waits"
+    assert "training unmeasured" in out, "a run without a cost starts once nothing with one fits"
+    assert out.index("baseline short") < out.index("training unmeasured")
+    assert took < AHEAD_S + 60, "stopped at the deadline, not after the slow run"
+    last = out.strip().splitlines()[-1]
+    assert re.fullmatch(rf"\[deadline\] until {at:%H:%M}: 1 of 3 runs finished, 2 left: about 2\.0 h with JOBS=1 on "
+                        r"this machine for 1 of these; no estimate for 1 run \(unmeasured: no measured cost\)", last), last
+    assert "Traceback" not in err, err[-3000:]
+    states = dict(zip(*status_frame(str(exp), "smoke")[["row", "state"]].T.values, strict=True))
+    assert states == {"short": "finished", "long": "not started", "unmeasured": "interrupted"}, states
+    assert sorted(r["status"] for r in runs_in_store(db)) == ["FINISHED", "KILLED"], "nothing left RUNNING"
+    [record] = (cwd / "results" / "smoke" / "records" / "deadline").rglob("*.json.gz")
+    assert record.parent.name == "short", "the finished run's record, written at the deadline"
