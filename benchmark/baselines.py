@@ -33,6 +33,7 @@ numbers mean what they mean for every other row; a baseline has no epochs, so ``
 """
 from __future__ import annotations
 
+import functools
 import json
 import tempfile
 import time
@@ -136,11 +137,24 @@ def make_classifier(kind: str, seed: int, params: dict | None = None):
     raise BaselineError(f"unknown classifier {kind!r} (knn or rf)")
 
 
+@functools.cache
+def _say_few_scans(n: int, types: int) -> None:
+    print(f"note: the baselines train on {n} scans of {types} scene types (more types than half the scans: a dry "
+          f"run or a tiny set), so their numbers mean nothing", flush=True)
+
+
 def fit_predict(kind: str, x_train: np.ndarray, y_train: np.ndarray, x_eval: np.ndarray, seed: int,
                 params: dict | None = None) -> np.ndarray:
     """(n_eval, 21) class probabilities over ScanNet ids 1..21 (columns of unseen types are 0)."""
+    import warnings
+
     clf = make_classifier(kind, seed, params)
-    clf.fit(x_train, y_train)
+    few = len(set(np.asarray(y_train).tolist())) > 0.5 * len(y_train)
+    if few:
+        _say_few_scans(len(y_train), len(set(np.asarray(y_train).tolist())))
+    with warnings.catch_warnings():  # said once above, not at every fit (a dry run printed it 507 times)
+        warnings.filterwarnings("ignore", message=".*number of unique classes is greater than 50%.*")
+        clf.fit(x_train, y_train)
     probs = np.zeros((len(x_eval), NUM_SCENE_TYPES))
     probs[:, np.asarray(clf.classes_, dtype=np.int64) - 1] = clf.predict_proba(x_eval)
     return probs

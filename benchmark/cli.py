@@ -105,7 +105,9 @@ def quiet() -> None:
         logging.getLogger(name).setLevel(logging.WARNING)
     logging.getLogger("lightning.pytorch.loggers.mlflow").setLevel(logging.ERROR)  # "Creating it."
     for message in (".*srun.*", ".*litlogger.*", ".*LitLogger.*", ".*GPU available.*", ".*TPU available.*",
-                    ".*does not have many workers.*", ".*log_every_n_steps.*", ".*is deprecated.*treespec.*"):
+                    ".*does not have many workers.*", ".*log_every_n_steps.*", ".*is deprecated.*treespec.*",
+                    # torch's advice at every loader of every run; the runner says it once (experiments.announce)
+                    ".*worker processes in total.*"):
         warnings.filterwarnings("ignore", message=message)
 
 

@@ -490,6 +490,13 @@ def announce(name: str, specs: list[RunSpec], profile: str, jobs: int) -> None:
     where = costs_path(profile)
     print(f"[{name}] {len(todo)} run{'s' * (len(todo) != 1)} to train ({len(specs) - len(todo)} finished): "
           f"{eta_text(todo, load_costs(where), jobs, where)}", flush=True)
+    workers = max((int((s.config.get("data") or {}).get("num_workers") or 0) for s in todo[:1] if s.configs),
+                  default=0)
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    if workers * jobs > cores:  # torch warns at every loader of every run; once is enough
+        print(f"[{name}] note: the {profile} profile's data loaders start {workers} worker processes each, "
+              f"{workers * jobs} with JOBS={jobs}, on {cores} cores: slower than it need be here, as expected of a "
+              f"profile sized for another machine", flush=True)
 
 
 def run_experiment(name: str, profile: str, data: str = "synthetic", scannet_root: str | None = None,

@@ -26,6 +26,8 @@ def test_dry_run_of_table1_rows_and_its_projection(tmp_path):
                        timeout=900, check=False)
     assert p.returncode == 0, p.stdout[-2000:] + p.stderr[-3000:]
     assert "[table1-dryrun]" in p.stdout
+    # the baselines on the dry run's handful of scans: said once, not at every classifier fit
+    assert "unique classes is greater than 50%" not in p.stderr and p.stdout.count("note: the baselines train on") == 1
     from benchmark.config import dry_run_settings, profile_settings
 
     root = tmp_path / (profile_settings("smoke")["data"]["data_root"] + "-dryrun")
