@@ -107,3 +107,19 @@ def test_costs_md_gives_each_rows_time_split_and_flags_a_part_above_ten_percent(
     assert split.loc["rn", "over"] == "-", "5 % validation, 5 % test"
     md = costs.write_time_split(df, tmp_path / "costs.md").read_text()
     assert "| table1       | pn    |" in md and "above 10 %" in md
+
+
+def test_the_time_left_is_the_cost_models_and_nothing_where_a_run_has_no_estimate():
+    table = _costs({"a": 600.0, "b": 1200.0})
+    assert costs.left_text([_spec("a"), _spec("b")], table, 1) == "about 30 min"
+    assert costs.left_text([_spec("a"), _spec("b")], table, 2) == "about 20 min", "b on a second runner, 2 s later"
+    assert costs.left_text([_spec("a"), _spec("new")], table, 1) is None, "no number rather than a wrong one"
+    assert costs.left_text([], table, 1) is None
+    assert costs.run_seconds(_spec("b"), table) == pytest.approx(1200.0)
+    assert costs.run_seconds(_spec("new"), table) is None
+
+
+def test_the_cpu_kinds_of_a_costs_frame():
+    table = _costs({"a": 1.0, "b": 2.0}).assign(cpu=["EPYC [avx2]", "EPYC [avx2] + Xeon [avx2 avx512f]"])
+    assert costs.cpu_kinds(table) == ["EPYC [avx2]", "Xeon [avx2 avx512f]"]
+    assert costs.cpu_kinds(table.drop(columns="cpu")) == []

@@ -61,3 +61,15 @@ def test_the_committed_runs_threads_come_from_costs_csv(tmp_path):
     assert committed_threads(tmp_path, "table1", "dgcnn_xyz") is None, "mixed: the runner's default"
     assert committed_threads(tmp_path, "table1", "resnet14_xyz") is None
     assert committed_threads(tmp_path / "none", "table1", "pointnet_xyz") is None
+
+
+def test_another_cpu_kind_is_said_before_the_comparison():
+    from benchmark.identity import NUMERIC_FLAGS, cpu_kind
+    from benchmark.reproduce import kind_note
+
+    here = cpu_kind()
+    assert here.endswith("]") and all(f in NUMERIC_FLAGS for f in here.rsplit("[", 1)[1][:-1].split())
+    assert kind_note([here], here) is None, "the same kind: byte identity is expected"
+    note = kind_note(["AMD EPYC [avx2 fma]"], here)
+    assert "AMD EPYC [avx2 fma]" in note and here in note and "byte identity is not to be expected" in note
+    assert "does not say which CPU kind" in kind_note([], here)
