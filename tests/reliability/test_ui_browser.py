@@ -1,5 +1,6 @@
 """The MLflow UI of `make ui` in a real browser (Debian's Chromium through its chromedriver):
-the runs table of a Table 1 experiment lists its runs with the headline accuracy column, and a
+the runs table of a Table 1 experiment lists its runs with the held-out test and validation
+accuracies in %, best first, and a
 deep run's page shows its training and validation curves before the summary and per-class
 charts. Screenshots go to test-artifacts/ui/ for a person to look at."""
 from __future__ import annotations
@@ -52,6 +53,12 @@ def _wait_text(browser, present: list[str], timeout: float = 60.0) -> str:
 
 @pytest.fixture
 def table1_store(smoke_cwd):
+    from benchmark.config import profile_settings
+
+    root = smoke_cwd / profile_settings("smoke")["data"]["data_root"]
+    spaces = sorted({d.name[:9] for d in (root / "scans").iterdir() if d.is_dir()})[:4]  # four rooms, all their scans
+    test = sorted(d.name for d in (root / "scans").iterdir() if d.name[:9] in spaces)
+    (root / "test_scans.txt").write_text("".join(f"{t}\n" for t in test))  # held out: runs get a test accuracy
     exp = write_experiment(smoke_cwd / "table1.yaml", "table1", ROWS)
     db = smoke_cwd / "mlflow.db"
     runner = start_runner(exp, smoke_cwd, f"sqlite:///{db}")
@@ -79,17 +86,22 @@ def test_make_ui_shows_the_runs_with_accuracy_and_a_run_with_its_curves(smoke_cw
         browser = _browser()
         try:
             browser.get(runs_page(base, exp.experiment_id))
-            text = _wait_text(browser, ["colour_hist", "pointnet_xyz", "acc", "miou", "best_epoch", "params_m"])
+            text = _wait_text(browser, ["colour_hist", "pointnet_xyz", "pct/test_acc", "pct/val_acc", "best_epoch",
+                                        "params_m"])
             browser.save_screenshot(str(ARTIFACTS / "table1_runs.png"))
             assert "Model training" in text and "Traces" in text  # the model-training side of the UI
-            acc = f"{deep.data.metrics['acc']}"
-            assert any(ln.startswith(acc[:6]) for ln in text.splitlines()), (acc, text[:3000])
-            # best first: the table is sorted by acc, descending
-            order = [r for r in ("colour_hist", "pointnet_xyz") if r in text.splitlines()]
-            want = sorted(("colour_hist", "pointnet_xyz"), key=lambda r: -client.search_runs(
-                [exp.experiment_id], f"tags.row = '{r}'")[0].data.metrics["acc"])
-            seen = list(dict.fromkeys(ln for ln in text.splitlines() if ln in order))  # name column first
-            assert seen == want, text[:2000]
+            lines = text.splitlines()
+            assert lines.index("pct/test_acc") < lines.index("pct/val_acc"), "held-out test first, then validation"
+            m = deep.data.metrics  # in % as the tables show them, not a fraction with nine digits
+            for key in ("pct/test_acc", "pct/val_acc"):
+                assert m[key] == round(100 * m[{"pct/test_acc": "test/acc", "pct/val_acc": "val_best/acc"}[key]], 2)
+                assert f"{m[key]:g}" in lines, (key, m[key], text[:3000])
+            # best first: the table is sorted by the held-out test accuracy, descending
+            acc = {r: client.search_runs([exp.experiment_id], f"tags.row = '{r}'")[0].data.metrics["pct/test_acc"]
+                   for r in ("colour_hist", "pointnet_xyz")}
+            seen = list(dict.fromkeys(ln for ln in lines if ln in acc))  # name column first
+            if len(set(acc.values())) == 2:  # a tie on the few test scans has no order to check
+                assert seen == sorted(acc, key=lambda r: -acc[r]), text[:2000]
 
             browser.get(run_page(base, exp.experiment_id, deep.info.run_id))
             text = _wait_text(browser, ["pointnet_xyz", "train", "val", "val_best"])
