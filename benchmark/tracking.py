@@ -81,12 +81,12 @@ VIEW_KEY = "scenebench"
 VIEW_TAG = f"mlflow.sharedViewState.{VIEW_KEY}"
 # Table 1's numbers as the tables show them (%, two decimals): the held-out test first, then the
 # best validation epoch (the paper's protocol). The runner logs them when a run finishes (headline).
-PCT = {"pct/test_acc": ("test/acc",), "pct/val_acc": ("val_best/acc", "val/acc"),
-       "pct/test_miou": ("test/miou",), "pct/val_miou": ("val_best/miou", "val/miou")}
+PCT = {"acc_pct/test": ("test/acc",), "acc_pct/val": ("val_best/acc", "val/acc"),
+       "miou_pct/test": ("test/miou",), "miou_pct/val": ("val_best/miou", "val/miou")}
 HEADLINE_COLUMNS = (*PCT, "best_epoch", "params_m")
 SUPERSEDED = "superseded_by"  # tag: the run key of the newer run of the same row and seed
 RUNS_VIEW = {
-    "orderByKey": "metrics.`pct/test_acc`", "orderByAsc": False,
+    "orderByKey": "metrics.`acc_pct/test`", "orderByAsc": False,
     "selectedColumns": [f"tags.`{ROW}`", f"tags.`{SEED}`", *(f"metrics.`{m}`" for m in HEADLINE_COLUMNS),
                         f"tags.`{SUPERSEDED}`", f"tags.`{RUN_KEY}`", "attributes.`Duration`"],
 }

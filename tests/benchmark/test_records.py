@@ -202,10 +202,10 @@ def test_headline_metrics_are_percent_for_the_runs_table(stores):
     c, _, _, ids, _ = stores
     tracking.headline(ids["a"])
     m = c.get_run(ids["a"]).data.metrics
-    assert m["pct/test_acc"] == 50.0 and m["pct/val_acc"] == pytest.approx(100 * 2.25, abs=0.01)
-    assert tracking.RUNS_VIEW["orderByKey"] == "metrics.`pct/test_acc`"
+    assert m["acc_pct/test"] == 50.0 and m["acc_pct/val"] == pytest.approx(100 * 2.25, abs=0.01)
+    assert tracking.RUNS_VIEW["orderByKey"] == "metrics.`acc_pct/test`"
     cols = tracking.RUNS_VIEW["selectedColumns"]
-    assert cols.index("metrics.`pct/test_acc`") < cols.index("metrics.`pct/val_acc`"), "test first"
+    assert cols.index("metrics.`acc_pct/test`") < cols.index("metrics.`acc_pct/val`"), "test first"
     assert f"tags.`{tracking.SUPERSEDED}`" in cols
 
 

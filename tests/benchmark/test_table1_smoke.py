@@ -136,7 +136,7 @@ def _imported_elsewhere(cwd, out) -> None:
     assert "table1 (smoke): 12 finished" in status.stdout, status.stdout[-1500:]
     con = sqlite3.connect(store)
     try:
-        pct = con.execute("select count(*) from latest_metrics where key = 'pct/test_acc'").fetchone()[0]
+        pct = con.execute("select count(*) from latest_metrics where key = 'acc_pct/test'").fetchone()[0]
     finally:
         con.close()
     assert pct == 12, "the runs table's test accuracy in %, for every run"

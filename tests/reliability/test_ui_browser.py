@@ -6,6 +6,7 @@ charts. Screenshots go to test-artifacts/ui/ for a person to look at."""
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import time
 from pathlib import Path
@@ -35,7 +36,7 @@ def _browser():
     opts = Options()
     opts.binary_location = chromium
     for arg in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
-                "--window-size=1600,1000"):
+                "--window-size=2200,1000"):
         opts.add_argument(arg)
     return webdriver.Chrome(service=Service(driver), options=opts)
 
@@ -86,18 +87,18 @@ def test_make_ui_shows_the_runs_with_accuracy_and_a_run_with_its_curves(smoke_cw
         browser = _browser()
         try:
             browser.get(runs_page(base, exp.experiment_id))
-            text = _wait_text(browser, ["colour_hist", "pointnet_xyz", "pct/test_acc", "pct/val_acc", "best_epoch",
+            text = _wait_text(browser, ["colour_hist", "pointnet_xyz", "acc_pct/test", "acc_pct/val", "best_epoch",
                                         "params_m"])
             browser.save_screenshot(str(ARTIFACTS / "table1_runs.png"))
             assert "Model training" in text and "Traces" in text  # the model-training side of the UI
             lines = text.splitlines()
-            assert lines.index("pct/test_acc") < lines.index("pct/val_acc"), "held-out test first, then validation"
+            assert lines.index("acc_pct/test") + 1 == lines.index("acc_pct/val"), "test beside validation"
             m = deep.data.metrics  # in % as the tables show them, not a fraction with nine digits
-            for key in ("pct/test_acc", "pct/val_acc"):
-                assert m[key] == round(100 * m[{"pct/test_acc": "test/acc", "pct/val_acc": "val_best/acc"}[key]], 2)
+            for key in ("acc_pct/test", "acc_pct/val"):
+                assert m[key] == round(100 * m[{"acc_pct/test": "test/acc", "acc_pct/val": "val_best/acc"}[key]], 2)
                 assert f"{m[key]:g}" in lines, (key, m[key], text[:3000])
             # best first: the table is sorted by the held-out test accuracy, descending
-            acc = {r: client.search_runs([exp.experiment_id], f"tags.row = '{r}'")[0].data.metrics["pct/test_acc"]
+            acc = {r: client.search_runs([exp.experiment_id], f"tags.row = '{r}'")[0].data.metrics["acc_pct/test"]
                    for r in ("colour_hist", "pointnet_xyz")}
             seen = list(dict.fromkeys(ln for ln in lines if ln in acc))  # name column first
             if len(set(acc.values())) == 2:  # a tie on the few test scans has no order to check
@@ -105,11 +106,15 @@ def test_make_ui_shows_the_runs_with_accuracy_and_a_run_with_its_curves(smoke_cw
 
             browser.get(run_page(base, exp.experiment_id, deep.info.run_id))
             text = _wait_text(browser, ["pointnet_xyz", "train", "val", "val_best"])
-            _wait_text(browser, ["pointnet_xyz (train/loss)"])  # the charts draw after the section headers
+            # sections come in the order of their names: acc_pct (Table 1's numbers) and test before train
+            train = browser.find_element("xpath", "//*[normalize-space(text())='train']")
+            browser.execute_script("arguments[0].scrollIntoView({block: 'start'});", train)
+            _wait_text(browser, ["pointnet_xyz (train/loss)"])  # the charts draw once they are in view
             browser.save_screenshot(str(ARTIFACTS / "pointnet_xyz_run.png"))
-            lines = text.splitlines()
-            assert lines.index("train") < lines.index("val") < lines.index("val_best"), \
-                "the curves come before the summaries and per-class charts"
+            lines = text.splitlines()  # a section's header is followed by its chart count, "(7)"
+            sections = [ln for ln, nxt in zip(lines, lines[1:]) if re.fullmatch(r"\(\d+\)", nxt)]
+            assert sections.index("train") < sections.index("val") < sections.index("val_best"), \
+                f"the curves come before the summaries and per-class charts: {sections}"
             assert len(browser.find_elements("css selector", "svg.main-svg")) >= 2, "the loss and accuracy charts"
         finally:
             browser.quit()
