@@ -5,6 +5,7 @@ deep run's page shows its training and validation curves before the summary and 
 charts. Screenshots go to test-artifacts/ui/ for a person to look at."""
 from __future__ import annotations
 
+import itertools
 import os
 import re
 import shutil
@@ -112,7 +113,7 @@ def test_make_ui_shows_the_runs_with_accuracy_and_a_run_with_its_curves(smoke_cw
             _wait_text(browser, ["pointnet_xyz (train/loss)"])  # the charts draw once they are in view
             browser.save_screenshot(str(ARTIFACTS / "pointnet_xyz_run.png"))
             lines = text.splitlines()  # a section's header is followed by its chart count, "(7)"
-            sections = [ln for ln, nxt in zip(lines, lines[1:]) if re.fullmatch(r"\(\d+\)", nxt)]
+            sections = [ln for ln, nxt in itertools.pairwise(lines) if re.fullmatch(r"\(\d+\)", nxt)]
             assert sections.index("train") < sections.index("val") < sections.index("val_best"), \
                 f"the curves come before the summaries and per-class charts: {sections}"
             assert len(browser.find_elements("css selector", "svg.main-svg")) >= 2, "the loss and accuracy charts"
