@@ -18,11 +18,13 @@ compressed)::
 
 Artifacts are the run's small files (predictions, configs, figures; checkpoints never enter MLflow).
 The same bytes are not stored twice: a file that ``results/<profile>/predictions/`` holds already is
-``same_as`` that path (a report that replaces such a file keeps the old bytes under
-``records/blobs/<sha256>.gz`` first), and a confusion-matrix PNG that re-renders byte for byte from
-the run's own predictions file is a ``figure`` (``{"of": "predictions.csv", "title": ...}``) drawn
-again at import; anything else is embedded. Every artifact carries its sha256, which the import
-checks.
+``same_as`` that path; a larger one (a predictions file of a run recorded before its report wrote
+predictions/: a runner stopped at its deadline) goes to ``records/blobs/<sha256>.gz`` and is
+``same_as`` that, and a report drops a blob once predictions/ holds its bytes (``prune_blobs``), as
+it keeps one before it replaces such a file (``keep_bytes``); the import finds bytes by their
+sha256 wherever they are. A confusion-matrix PNG that re-renders byte for byte from the run's own
+predictions file is a ``figure`` (``{"of": "predictions.csv", "title": ...}``) drawn again at
+import; anything else is embedded. Every artifact carries its sha256, which the import checks.
 
 The import (:func:`import_records`) checks a whole record, artifacts included, before it writes
 anything; a run whose key the store holds FINISHED already is skipped; a run that fails half-way
@@ -96,12 +98,45 @@ def draw_confusion(csv: bytes, title: str | None) -> bytes:
 
 
 # --- writing ---------------------------------------------------------------------------------------
+BLOB_MIN = 16 * 1024  # bytes: a larger artifact that predictions/ does not hold goes to records/blobs/
+
+
 def _predictions_index(out_dir: Path) -> dict[str, str]:
-    """sha256 -> path (relative to ``out_dir``) of every file under ``predictions/``."""
+    """sha256 of the CSV -> path (relative to ``out_dir``) of every file under ``predictions/``."""
+    from benchmark.report.predictions import file_bytes
+
     root = Path(out_dir) / "predictions"
     if not root.is_dir():
         return {}
-    return {_sha(p.read_bytes()): p.relative_to(out_dir).as_posix() for p in sorted(root.rglob("*.csv"))}
+    return {_sha(file_bytes(p)): p.relative_to(out_dir).as_posix() for p in sorted(root.rglob("seed*.csv*"))}
+
+
+def _blob_path(out_dir: Path, sha: str) -> Path:
+    return folder(out_dir) / BLOBS / f"{sha}.gz"
+
+
+def _write_blob(out_dir: Path, data: bytes) -> str:
+    """``data`` under records/blobs/ (once: named by its sha256); its path relative to ``out_dir``."""
+    from benchmark.report.tables import atomic_write
+
+    path = _blob_path(out_dir, _sha(data))
+    if not path.exists():
+        atomic_write(path, lambda t: t.write_bytes(gzip.compress(data, compresslevel=9, mtime=0)))
+    return path.relative_to(out_dir).as_posix()
+
+
+def prune_blobs(out_dir: Path) -> int:
+    """Drop the blobs whose bytes predictions/ now holds (a report has written them there)."""
+    root = folder(out_dir) / BLOBS
+    if not root.is_dir():
+        return 0
+    index = _predictions_index(out_dir)
+    gone = 0
+    for blob in root.glob("*.gz"):
+        if blob.name[:-3] in index:
+            blob.unlink()
+            gone += 1
+    return gone
 
 
 def export_run(run, out_dir: Path, index: dict[str, str]) -> dict:
@@ -129,6 +164,8 @@ def export_run(run, out_dir: Path, index: dict[str, str]) -> dict:
             entry["same_as"] = index[entry["sha256"]]
         elif source is not None and source in files and draw_confusion(files[source], title) == data:
             entry["figure"] = {"of": source, "title": title}
+        elif len(data) >= BLOB_MIN:
+            entry["same_as"] = _write_blob(out_dir, data)
         else:
             try:
                 entry["text"] = data.decode("utf-8")
@@ -174,11 +211,12 @@ def write_records(specs: list, out_dir: Path) -> list[Path]:
 def keep_bytes(out_dir: Path, path: Path) -> None:
     """Before ``path`` (a file under predictions/) is replaced or removed: if a record refers to
     its bytes, keep them under records/blobs/ (so that the record still imports)."""
+    from benchmark.report.predictions import file_bytes
     from benchmark.report.tables import atomic_write
 
-    data = path.read_bytes()
+    data = file_bytes(path)
     sha = _sha(data)
-    blob = folder(out_dir) / BLOBS / f"{sha}.gz"
+    blob = _blob_path(out_dir, sha)
     if blob.exists() or sha not in _referenced(out_dir):
         return
     atomic_write(blob, lambda t: t.write_bytes(gzip.compress(data, compresslevel=9, mtime=0)))
@@ -218,25 +256,33 @@ def _need(rec: dict, key: str, kind, where: str):
     return rec[key]
 
 
-def _blob(out_dir: Path, sha: str, same_as: str) -> bytes | None:
-    """The bytes with this sha256: the predictions file named, or the kept copy under blobs/."""
-    path = Path(out_dir) / same_as
-    if ".." not in Path(same_as).parts and path.is_file():
-        data = path.read_bytes()
-        if _sha(data) == sha:
-            return data
-    blob = folder(out_dir) / BLOBS / f"{sha}.gz"
-    if blob.is_file():
+def _blob(out_dir: Path, sha: str, same_as: str, index: dict) -> bytes | None:
+    """The bytes with this sha256: the file named (a predictions file or a blob), else any
+    predictions file with them (``index``: filled on first need), else the blob of that name."""
+    from benchmark.report.predictions import file_bytes
+
+    def read(path: Path) -> bytes | None:
         try:
-            data = gzip.decompress(blob.read_bytes())
-        except (OSError, EOFError):
+            data = gzip.decompress(path.read_bytes()) if path.parent.name == BLOBS else file_bytes(path)
+        except (OSError, EOFError, gzip.BadGzipFile):
             return None
         return data if _sha(data) == sha else None
-    return None
+
+    path = Path(out_dir) / same_as
+    if ".." not in Path(same_as).parts and path.is_file() and (data := read(path)) is not None:
+        return data
+    if not index:
+        index.update(_predictions_index(out_dir) or {"": ""})
+    if sha in index and (data := read(Path(out_dir) / index[sha])) is not None:
+        return data
+    blob = _blob_path(out_dir, sha)
+    return read(blob) if blob.is_file() else None
 
 
-def load_record(path: Path, out_dir: Path, profile: str | None = None) -> Loaded:
-    """Read and check a whole record, its artifacts resolved to checked bytes; RecordError says why not."""
+def load_record(path: Path, out_dir: Path, profile: str | None = None, index: dict | None = None) -> Loaded:
+    """Read and check a whole record, its artifacts resolved to checked bytes; RecordError says why not.
+    ``index``: the predictions/ files by sha256, shared between records (filled on first need)."""
+    index = {} if index is None else index
     try:
         raw = gzip.decompress(path.read_bytes())
     except (EOFError, gzip.BadGzipFile, OSError) as e:
@@ -281,10 +327,10 @@ def load_record(path: Path, out_dir: Path, profile: str | None = None) -> Loaded
             except (ValueError, TypeError):
                 raise RecordError(f"artifact {name!r}: not base64") from None
         elif "same_as" in a:
-            data = _blob(out_dir, a["sha256"], str(a["same_as"]))
+            data = _blob(out_dir, a["sha256"], str(a["same_as"]), index)
             if data is None:
                 raise RecordError(f"artifact {name!r}: {a['same_as']} does not hold its bytes (sha256 "
-                                  f"{a['sha256'][:12]}) and records/blobs/ has no copy")
+                                  f"{a['sha256'][:12]}), nor does any other file under predictions/ or records/blobs/")
         elif "figure" in a and isinstance(a["figure"], dict):
             figures[name] = a
             continue
@@ -361,10 +407,11 @@ def import_records(out_dir: Path, profile: str | None = None, say=print, warn=No
 
     warn = warn or (lambda line: print(line, file=sys.stderr))
     report, seen = ImportReport(), set()
-    experiments = set()
+    experiments: set[str] = set()
+    index: dict[str, str] = {}
     for path in record_files(out_dir):
         try:
-            loaded = load_record(path, out_dir, profile)
+            loaded = load_record(path, out_dir, profile, index)
         except RecordError as e:
             warn(f"scenebench import: {path}: {e}")
             report.failed += 1

@@ -60,16 +60,18 @@ def kind_note(committed: list[str], here: str) -> str | None:
 
 def committed_files(out_dir: Path, experiment: str, row: str, seed: int) -> dict[str, Path]:
     """split -> the committed predictions file of the row's seed, for each split that has one."""
-    from benchmark.report.predictions import BY_SCAN, folder
+    from benchmark.report.predictions import BY_SCAN, folder, seed_file
 
     splits = ("val",) if experiment == BY_SCAN else ("test", "val")
-    return {s: p for s in splits if (p := folder(out_dir, experiment, s) / row / f"seed{seed}.csv").is_file()}
+    return {s: p for s in splits if (p := seed_file(folder(out_dir, experiment, s) / row, seed)).is_file()}
 
 
 def compare(committed: Path, new: Path) -> tuple[bool, str]:
     """(identical, what differs): bytes first; else the scans whose prediction or probabilities
     differ and the accuracy of each file."""
-    if committed.read_bytes() == new.read_bytes():
+    from benchmark.report.predictions import file_bytes
+
+    if file_bytes(committed) == file_bytes(new):  # the CSVs' bytes, gzip'd or not
         return True, "identical"
     a, b = pd.read_csv(committed), pd.read_csv(new)
     if list(a["scene_id"]) != list(b["scene_id"]):
@@ -154,7 +156,7 @@ def reproduce(row: str, seed: int, profile: str = "quick", experiment: str = "ta
     for split, path in committed.items():
         chosen = [r for r in runs if split != "test" or has_test(r)]
         new = write_predictions(folder(work / "results" / profile, experiment, split), {row: chosen},
-                                split=split) / row / f"seed{seed}.csv"
+                                split=split) / row / f"seed{seed}.csv.gz"
         ok, text = compare(path, new) if new.is_file() else (False, f"the new run has no {split} predictions")
         same &= ok
         print(f"{path}: {text}", flush=True)

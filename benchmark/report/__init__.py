@@ -315,12 +315,13 @@ def write_run_records(experiments: list[str], profile: str, out_dir: Path, seeds
                       data: DataRef | None) -> list[Path]:
     """A record of every finished run of these experiments that has none yet (benchmark/records.py):
     what a fresh store is rebuilt from (`scenebench import`)."""
-    from benchmark.records import write_records
+    from benchmark.records import prune_blobs, write_records
 
     ident = identity(profile, data)
     written = write_records([s for exp in experiments for s in run_specs(exp, profile, seeds, ident)], out_dir)
     if written:
         print(f"wrote {len(written)} run record{'s' * (len(written) != 1)} to {out_dir}/records/")
+    prune_blobs(out_dir)  # bytes that predictions/ now holds are not kept twice
     return written
 
 

@@ -1,15 +1,19 @@
 """Every finished run's predictions under results/<profile>/predictions/, so that the tables and
 the findings can be recomputed from results/ alone, without the tracking store.
 
-Layout (one file a run, byte for byte as MLflow holds it: ``test_predictions.csv``, the held-out
-test scans at the best-validation checkpoint, or ``predictions.csv``, the best validation epoch)::
+Layout (one file a run, gzip'd without a time stamp, its content byte for byte as MLflow holds
+it: ``test_predictions.csv``, the held-out test scans at the best-validation checkpoint, or
+``predictions.csv``, the best validation epoch; gzip'd because a quick store's 170-odd files of
+1500 test scans are some 50 MB as text, 15 as gzip)::
 
-    predictions/test/<row>/seed<k>.csv                 Table 1 on the held-out test rooms
-    predictions/val/<row>/seed<k>.csv                  Table 1, the room-disjoint validation split
-    predictions/by_scan/<row>/seed<k>.csv              Table 1 on the by-scan split's own validation
-                                                       (the paper's protocol)
-    predictions/test/<experiment>/<row>/seed<k>.csv    a study's runs (row: ``model@value``, as in
-                                                       MLflow), under val/ where the data has no test
+    predictions/test/<row>/seed<k>.csv.gz                 Table 1 on the held-out test rooms
+    predictions/val/<row>/seed<k>.csv.gz                  Table 1, the room-disjoint validation split
+    predictions/by_scan/<row>/seed<k>.csv.gz              Table 1 on the by-scan split's own validation
+                                                          (the paper's protocol)
+    predictions/test/<experiment>/<row>/seed<k>.csv.gz    a study's runs (row: ``model@value``, as in
+                                                          MLflow), under val/ where the data has no test
+
+``pandas.read_csv`` reads them as they are; ``file_bytes`` gives the CSV's bytes.
 
 Each report rewrites its experiment's files (``write_predictions``): a row folder is replaced
 whole, so a seed that is no longer run leaves no file behind. ``FilesSource`` reads them back in
@@ -18,6 +22,7 @@ the shape the findings read from the store (benchmark.report.findings.StoreSourc
 """
 from __future__ import annotations
 
+import gzip
 import re
 import shutil
 import tempfile
@@ -33,7 +38,21 @@ BY_SCAN = "table1-by-scan"
 # split -> a run's file of it. The test one is benchmark.provenance.TEST_PREDICTIONS, not imported:
 # provenance brings Lightning and its MLflow logger, and results/ are read without MLflow.
 ARTIFACTS = {"test": "test_predictions.csv", "val": "predictions.csv"}
-_SEED = re.compile(r"^seed(\d+)\.csv$")
+_SEED = re.compile(r"^seed(\d+)\.csv(?:\.gz)?$")  # .csv: the layout before gzip, still read
+SUFFIX = ".csv.gz"
+
+
+def file_bytes(path: Path) -> bytes:
+    """The CSV's bytes of a predictions file (gzip'd or not): what MLflow's artifact holds."""
+    data = Path(path).read_bytes()
+    return gzip.decompress(data) if str(path).endswith(".gz") else data
+
+
+def seed_file(row_dir: Path, seed: int) -> Path:
+    """A row's file of one seed (the gzip'd name; an older plain ``.csv`` where only that exists)."""
+    plain = Path(row_dir) / f"seed{seed}.csv"
+    gz = Path(row_dir) / f"seed{seed}{SUFFIX}"
+    return plain if plain.is_file() and not gz.is_file() else gz
 
 
 @dataclass
@@ -69,7 +88,7 @@ def write_predictions(root: Path, runs: dict[str, list], keep: tuple[str, ...] =
     from benchmark.report.tables import atomic_write
 
     root.mkdir(parents=True, exist_ok=True)
-    for f in root.parent.glob("*.csv"):  # the layout before: a row's first seed, flat in predictions/
+    for f in root.parent.glob("*.csv"):  # the first layout: a row's first seed, flat in predictions/
         f.unlink()
     client = tracking.client()
     written = set()
@@ -83,8 +102,9 @@ def write_predictions(root: Path, runs: dict[str, list], keep: tuple[str, ...] =
                     except Exception as e:  # noqa: BLE001 - a run without predictions is reported, not fatal
                         print(f"scenebench: {row}: no {ARTIFACTS[split]} ({type(e).__name__})")
                         continue
-                    dest = staged / f"seed{int(run.data.tags.get('seed', 0))}.csv"
-                    atomic_write(dest, lambda t, s=src: shutil.copyfile(s, t))
+                    dest = staged / f"seed{int(run.data.tags.get('seed', 0))}{SUFFIX}"
+                    data = gzip.compress(Path(src).read_bytes(), compresslevel=9, mtime=0)
+                    atomic_write(dest, lambda t, d=data: t.write_bytes(d))
             old = root / row
             if old.exists():
                 _keep_recorded(root, old, staged)
@@ -110,8 +130,12 @@ def _keep_recorded(root: Path, old: Path, new: Path | None) -> None:
     profile_dir = next((p.parent for p in root.parents if p.name == "predictions"), None)         if root.name != "predictions" else root.parent
     if profile_dir is None:
         return
-    for f in old.glob("*.csv"):
-        if new is None or not (new / f.name).is_file() or (new / f.name).read_bytes() != f.read_bytes():
+    for f in old.iterdir():
+        m = _SEED.match(f.name)
+        if m is None:
+            continue
+        replacement = None if new is None else seed_file(new, int(m.group(1)))
+        if replacement is None or not replacement.is_file() or file_bytes(replacement) != file_bytes(f):
             keep_bytes(profile_dir, f)
 
 
@@ -121,7 +145,7 @@ def read_rows(root: Path) -> dict[str, dict[int, pd.DataFrame]]:
     if not root.is_dir():
         return out
     for d in sorted(root.iterdir()):
-        files = sorted((int(m.group(1)), f) for f in d.glob("seed*.csv") if (m := _SEED.match(f.name))) \
+        files = sorted((int(m.group(1)), f) for f in d.glob("seed*.csv*") if (m := _SEED.match(f.name))) \
             if d.is_dir() else []
         if files:
             out[d.name] = {seed: pd.read_csv(f) for seed, f in files}

@@ -48,7 +48,7 @@ def spec(row: str, key: str, seed: int = 0) -> Spec:
 
 
 def log_trained_run(c: MlflowClient, tmp: Path, row: str, key: str, seed: int = 0, start: int = T0,
-                    out_dir: Path | None = None, draw: int | None = None) -> str:
+                    out_dir: Path | None = None, draw: int | None = None, scans: int = 30) -> str:
     """A run as a fit leaves it: tags, params, a metric history over epochs, predictions, a confusion
     PNG drawn from them, a config and a binary file; its predictions also under out_dir/predictions/."""
     exp = tracking.experiment_id(c, "exp")
@@ -61,7 +61,7 @@ def log_trained_run(c: MlflowClient, tmp: Path, row: str, key: str, seed: int = 
                 + [Metric("test/acc", 0.5, start + 5000, 2), Metric("odd", float("nan"), start, 0)])
     art = tmp / rid
     art.mkdir(parents=True)
-    pred = _predictions(30, seed + ord(row[0]) if draw is None else draw)
+    pred = _predictions(scans, seed + ord(row[0]) if draw is None else draw)
     pred.to_csv(art / "predictions.csv", index=False)
     pred.iloc[::-1].to_csv(art / "test_predictions.csv", index=False)
     cm = np.zeros((21, 21), dtype=np.int64)
@@ -72,9 +72,9 @@ def log_trained_run(c: MlflowClient, tmp: Path, row: str, key: str, seed: int = 
     c.log_artifacts(rid, str(art))
     c.set_terminated(rid, "FINISHED", end_time=start + 60_000)
     if out_dir is not None:  # what the report's write_predictions leaves
-        dest = out_dir / "predictions" / "val" / row / f"seed{seed}.csv"
+        dest = out_dir / "predictions" / "val" / row / f"seed{seed}.csv.gz"
         dest.parent.mkdir(parents=True, exist_ok=True)
-        dest.write_bytes((art / "predictions.csv").read_bytes())
+        dest.write_bytes(gzip.compress((art / "predictions.csv").read_bytes(), mtime=0))
     return rid
 
 
@@ -183,6 +183,37 @@ def test_a_replaced_predictions_file_keeps_the_bytes_its_record_refers_to(stores
     assert len(list((out / "records" / "blobs").glob("*.gz"))) == 2, "both replaced files' bytes are kept"
     monkeypatch.setenv("MLFLOW_TRACKING_URI", dst)
     assert records.import_records(out, "smoke").imported == 2
+
+
+def test_a_run_recorded_before_its_report_keeps_its_large_files_once(tmp_path, monkeypatch):
+    """A runner stopped at its deadline records runs before any report wrote predictions/: their
+    large files go to records/blobs/ and import from there; once a report writes predictions/,
+    the blobs it holds are dropped and the records import from predictions/."""
+    from benchmark.report.predictions import file_bytes
+
+    monkeypatch.chdir(tmp_path)
+    src = f"sqlite:///{tmp_path / 'src.db'}"
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", src)
+    c = MlflowClient(src)
+    out = tmp_path / "results" / "smoke"
+    rid = log_trained_run(c, tmp_path / "art", "big", "keybig", scans=400)
+    [path] = records.write_records([spec("big", "keybig")], out)
+    rec = json.loads(gzip.decompress(path.read_bytes()))
+    blobs = {n: a["same_as"] for n, a in rec["artifacts"].items() if "same_as" in a}
+    assert set(blobs) == {"predictions.csv", "test_predictions.csv"} and all(
+        v.startswith("records/blobs/") for v in blobs.values()), blobs
+    raw = Path(c.download_artifacts(rid, "predictions.csv", str(tmp_path / "dl"))).read_bytes()
+    dest = out / "predictions" / "val" / "big" / "seed0.csv.gz"  # what the report then writes
+    dest.parent.mkdir(parents=True)
+    dest.write_bytes(gzip.compress(raw, mtime=0))
+    assert records.prune_blobs(out) == 1 and file_bytes(dest) == raw
+    assert len(list((out / "records" / "blobs").glob("*.gz"))) == 1, "the test predictions stay a blob"
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'dst.db'}")
+    assert records.import_records(out, "smoke").imported == 1
+    d = MlflowClient(f"sqlite:///{tmp_path / 'dst.db'}")
+    [new] = d.search_runs([d.get_experiment_by_name("exp").experiment_id])
+    got = Path(d.download_artifacts(new.info.run_id, "predictions.csv", str(tmp_path / "dl2"))).read_bytes()
+    assert got == raw
 
 
 def test_a_newer_run_of_the_same_row_and_seed_supersedes_the_older(stores, tmp_path):

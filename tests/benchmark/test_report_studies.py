@@ -183,8 +183,8 @@ def test_report_table1_writes_the_tables_and_every_seeds_predictions(table1_stor
     tex = (out / "table1.tex").read_text()
     assert "62.0" in tex and "\\begin{tabular}" in tex
     seeds = sorted(p.name for p in (out / "predictions" / "val" / "pointnet_xyz").iterdir())
-    assert seeds == ["seed0.csv"], "every seed's predictions: only seed 0's run logged a file"
-    pred = pd.read_csv(out / "predictions" / "val" / "pointnet_xyz" / "seed0.csv")
+    assert seeds == ["seed0.csv.gz"], "every seed's predictions: only seed 0's run logged a file"
+    pred = pd.read_csv(out / "predictions" / "val" / "pointnet_xyz" / "seed0.csv.gz")
     pd.testing.assert_frame_equal(pred, predictions(["scene0000_00", "scene0100_00"], [2, 18]))
     assert not (out / "predictions" / "val" / "my_hist").exists(), "its run logged no predictions"
     printed = capsys.readouterr().out

@@ -55,9 +55,9 @@ def test_table1_smoke_end_to_end_then_nothing_to_train(smoke_table1):
     test_ids = set((tmp_path / "data" / "smoke" / "test_scans.txt").read_text().split())
     assert len(test_ids) == 40
     for row in df["row"]:
-        pred = pd.read_csv(out / "predictions" / "val" / row / "seed0.csv")
+        pred = pd.read_csv(out / "predictions" / "val" / row / "seed0.csv.gz")
         assert list(pred.columns[:3]) == ["scene_id", "target", "prediction"] and len(pred) > 0
-        test = pd.read_csv(out / "predictions" / "test" / row / "seed0.csv")
+        test = pd.read_csv(out / "predictions" / "test" / row / "seed0.csv.gz")
         assert set(test["scene_id"]) == test_ids and not test_ids & set(pred["scene_id"]), row
     md = (out / "table1.md").read_text()
     assert md.count("\n") >= 14 and "SMOKE PROFILE" in md and "pipeline check" in md, "smoke is not results"
