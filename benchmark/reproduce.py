@@ -5,7 +5,7 @@ net) is trained again by ``scenebench run`` in a new working folder with a new S
 new run folders, on this checkout's data (the profile's data folder, linked in: the data is
 fingerprinted into every run key, so other data would be other runs). Its predictions are then
 written by the report's own writer (benchmark.report.predictions) and compared byte for byte
-with the committed ``results/<profile>/predictions/<split>/<row>/seed<k>.csv`` of every split
+with the committed ``results/<profile>/predictions/<split>/<row>/seed<k>.csv.gz`` of every split
 that is committed (test, val or by_scan). Prints ``identical`` per file, or the first differing
 scans and the accuracy difference; the exit status is 0 only when every file is identical.
 The CPU and the seconds are printed, for results/README.md's list of reproduced rows; before the

@@ -81,7 +81,7 @@ def has_test(run) -> bool:
 
 
 def write_predictions(root: Path, runs: dict[str, list], keep: tuple[str, ...] = (), split: str = "val") -> Path:
-    """Each row's runs (row -> its finished MLflow runs, one per seed) -> ``root/<row>/seed<k>.csv``
+    """Each row's runs (row -> its finished MLflow runs, one per seed) -> ``root/<row>/seed<k>.csv.gz``
     (``root``: the experiment's ``folder``), their file of ``split``; folders of rows that have no
     file now are removed, except the names in ``keep`` (the studies' folders inside Table 1's).
     A run without that file is named on stdout and left out."""
