@@ -140,7 +140,10 @@ def table1_caption(profile: str, df, by_scan: bool) -> str:
                 "labelled test list, so these numbers are validation, not test")
     return (f"Table 1 ({profile} profile): scene-type accuracy and mIoU (%), mean and std over seeds, on {what}; "
             f"scored_on = the split of acc and miou; acc_last = last epoch's validation; late_gain = validation "
-            f"accuracy gained over the last quarter of the epochs; undertrained = a late gain above 1 pp; "
+            f"accuracy gained over the last quarter of the epochs (where a schedule anneals the learning rate to "
+            f"zero, as the quick profile's cosine and poly schedules do, a small late gain shows that the schedule "
+            f"ended, not that more epochs would not help: a row given too few epochs can still read converged); "
+            f"undertrained = a late gain above 1 pp; "
             f"seg_miou = best validation segmentation mIoU; paper_* = the paper's numbers.")
 
 

@@ -7,8 +7,12 @@
 # bfloat16 natively (`make bench`, section precision; results/README.md). It pays for 10 epochs
 # again: at 5 Table 1 had 41.0 / 38.9 % (xyz, two seeds) at a late gain of 5.9 pp; a session-19
 # pilot at 10 reached 42.1 / 47.7 %.
+# 40 epochs since the regeneration of results/quick at the held-out test split: the epochs of its
+# closest relative, PointNet++ (profile/quick/pointnet2.yaml), so that the modern backbone is
+# compared at the budget of the 2017 one. At 10 it scored 47.6 / 51.5 % (xyz / colour) against
+# PointNet++'s 73.7, at a small late gain that showed only that its cosine schedule had ended.
 model:
   init_args:
     precision: bf16-mixed
 trainer:
-  max_epochs: 10
+  max_epochs: 40
