@@ -137,9 +137,10 @@ def cost_frame(specs: list) -> pd.DataFrame:
     return pd.DataFrame(out, columns=COLUMNS)
 
 
-def write_costs(specs: list, path: Path) -> Path | None:
+def write_costs(specs: list, path: Path, keep_unmeasured: bool = False) -> Path | None:
     """``costs.csv`` with the measured runs among ``specs``: their experiments' lines replaced, the
-    other experiments' kept (nothing written when no run is measured)."""
+    other experiments' kept (nothing written when no run is measured); ``keep_unmeasured``: also
+    the old lines of rows that have no measured run now (a runner's refresh, not a report)."""
     from benchmark.report.tables import atomic_write_text
 
     df = cost_frame(specs)
@@ -147,8 +148,11 @@ def write_costs(specs: list, path: Path) -> Path | None:
         return None
     old = load_costs(path)
     if old is not None:
-        keep = old[~old["experiment"].isin({s.experiment for s in specs})]
-        df = pd.concat([keep.reindex(columns=COLUMNS), df], ignore_index=True)
+        mine = old["experiment"].isin({s.experiment for s in specs})
+        if keep_unmeasured:
+            mine &= pd.Series(list(zip(old["experiment"], old["row"], strict=True))).isin(
+                set(zip(df["experiment"], df["row"], strict=True))).to_numpy()
+        df = pd.concat([old[~mine].reindex(columns=COLUMNS), df], ignore_index=True)
     atomic_write_text(path, df.to_csv(index=False))
     write_time_split(df, path.with_suffix(".md"))
     return path

@@ -306,6 +306,20 @@ def _alarm(at: float | None):
         signal.signal(signal.SIGALRM, old)
 
 
+def deadline_order(specs: list[RunSpec], costs) -> list[RunSpec]:
+    """Under a deadline: rows that others wait for first (runner_order), then the runs with a
+    measured cost, longest first, then those without one (they start only when nothing else fits)."""
+    from benchmark.costs import run_seconds
+
+    gating = {r for s in specs for r in s.after}
+
+    def key(spec: RunSpec):
+        seconds = run_seconds(spec, costs)
+        return (spec.row not in gating, seconds is None, -(seconds or 0.0))
+
+    return sorted(specs, key=key)
+
+
 def fits(spec: RunSpec, costs, at: float | None) -> bool | None:
     """Whether the run should end before the deadline ``at`` if it started now: True or False from
     its measured cost (benchmark.costs.run_seconds), None where it has no estimate."""
@@ -530,6 +544,8 @@ def run_experiment(name: str, profile: str, data: str = "synthetic", scannet_roo
     if "SCENEBENCH_JOBS" not in os.environ:  # one of --jobs runners: the parent has announced them
         announce(specs[0].experiment, specs, profile, 1)
     at, left = deadline(), []
+    if at is not None:  # the longest that fit first: a run cut by the deadline starts over next time
+        pending = deadline_order(pending, progress.costs)
     with _alarm(at):
         status = _run_pending(name, specs, pending, progress, failures, data_root, devices, retries, at, left)
     return DEADLINE_STATUS if left and status else status

@@ -116,6 +116,7 @@ def run(argv: list[str]) -> int:
     runner = "SCENEBENCH_JOBS" in os.environ  # one of the parent's --jobs runners
     if a.until and not runner:
         os.environ[DEADLINE_ENV] = f"{until(a.until):.0f}"  # the runners read the parent's
+        _measured_costs(a)
     _interrupt_once()
     try:
         if a.jobs > 1 and _trains(a):
@@ -156,6 +157,21 @@ def until(text: str, now: float | None = None) -> float:
     return at.timestamp()
 
 
+def _measured_costs(a: argparse.Namespace) -> None:
+    """Before a run with a deadline: costs.csv's lines of this experiment from the runs the store
+    holds finished (an imported regeneration's, another stretch's), so that the deadline is kept
+    by what was measured, not only by what the last report wrote."""
+    from benchmark import tracking
+    from benchmark.experiments import load_experiment
+    from benchmark.report import update_costs
+
+    ref = ensure_data(a.profile, a.data, a.scannet_root)
+    source = load_experiment(a.experiment).get("source")
+    with tracking.snapshot():
+        update_costs([a.experiment, *([source] if source else [])], a.profile, Path("results") / a.profile,
+                     a.seeds, ref, keep_unmeasured=True)
+
+
 def _deadline_end(a: argparse.Namespace, status: int) -> int:
     """``run --until``'s last line (runs finished, runs left and their estimate) after the finished
     runs' records are written under results/<profile>/records/."""
@@ -171,6 +187,7 @@ def _deadline_end(a: argparse.Namespace, status: int) -> int:
     source = load_experiment(a.experiment).get("source")
     write_run_records([a.experiment, *([source] if source else [])], a.profile, Path("results") / a.profile,
                       a.seeds, ref)
+    _measured_costs(a)
     specs = run_specs(a.experiment, a.profile, a.seeds, ref.identity())
     if a.rows:
         specs = [s for s in specs if s.row in set(a.rows.split(","))]

@@ -329,7 +329,7 @@ def write_run_records(experiments: list[str], profile: str, out_dir: Path, seeds
 
 
 def update_costs(experiments: list[str], profile: str, out_dir: Path, seeds: str | None,
-                 data: DataRef | None) -> Path | None:
+                 data: DataRef | None, keep_unmeasured: bool = False) -> Path | None:
     """costs.csv: what the rows of these experiments cost (benchmark/costs.py), which the next
     ``run`` reads for its time estimate; each report rewrites its experiments' lines from the store
     and keeps the others'."""
@@ -341,4 +341,4 @@ def update_costs(experiments: list[str], profile: str, out_dir: Path, seeds: str
     if len(kinds) > 1:  # the same config, seed and threads give the same bytes on one kind only
         print(f"note: these runs were trained on {len(kinds)} kinds of CPU ({'; '.join(kinds)}): numbers from "
               f"different kinds differ in their last bits, and `make reproduce` compares bytes within one kind only")
-    return write_costs(specs, out_dir / "costs.csv")
+    return write_costs(specs, out_dir / "costs.csv", keep_unmeasured)

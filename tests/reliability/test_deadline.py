@@ -60,3 +60,6 @@ def test_a_runner_with_a_deadline_starts_only_what_fits_and_stops_at_it(smoke_cw
     assert sorted(r["status"] for r in runs_in_store(db)) == ["FINISHED", "KILLED"], "nothing left RUNNING"
     [record] = (cwd / "results" / "smoke" / "records" / "deadline").rglob("*.json.gz")
     assert record.parent.name == "short", "the finished run's record, written at the deadline"
+    after = pd.read_csv(cwd / "results" / "smoke" / "costs.csv").set_index("row")
+    assert after.loc["long", "seconds"] == 7200.0, "a row not measured again keeps its cost"
+    assert after.loc["short", "seconds"] != 5.0 and after.loc["short", "runs"] == 1, "the finished run's own cost"
