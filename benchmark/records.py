@@ -64,6 +64,12 @@ def record_path(out_dir: Path, experiment: str, row: str, seed, run_key: str) ->
     return folder(out_dir) / _SAFE.sub("_", experiment) / _SAFE.sub("_", row) / f"seed{seed}-{run_key}.json.gz"
 
 
+def file_bytes(path: Path) -> bytes:
+    """The CSV's bytes of a predictions file (gzip'd or not): what MLflow's artifact holds."""
+    data = Path(path).read_bytes()
+    return gzip.decompress(data) if str(path).endswith(".gz") else data
+
+
 def _sha(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
 
@@ -103,8 +109,6 @@ BLOB_MIN = 16 * 1024  # bytes: a larger artifact that predictions/ does not hold
 
 def _predictions_index(out_dir: Path) -> dict[str, str]:
     """sha256 of the CSV -> path (relative to ``out_dir``) of every file under ``predictions/``."""
-    from benchmark.report.predictions import file_bytes
-
     root = Path(out_dir) / "predictions"
     if not root.is_dir():
         return {}
@@ -211,7 +215,6 @@ def write_records(specs: list, out_dir: Path) -> list[Path]:
 def keep_bytes(out_dir: Path, path: Path) -> None:
     """Before ``path`` (a file under predictions/) is replaced or removed: if a record refers to
     its bytes, keep them under records/blobs/ (so that the record still imports)."""
-    from benchmark.report.predictions import file_bytes
     from benchmark.report.tables import atomic_write
 
     data = file_bytes(path)
@@ -259,8 +262,6 @@ def _need(rec: dict, key: str, kind, where: str):
 def _blob(out_dir: Path, sha: str, same_as: str, index: dict) -> bytes | None:
     """The bytes with this sha256: the file named (a predictions file or a blob), else any
     predictions file with them (``index``: filled on first need), else the blob of that name."""
-    from benchmark.report.predictions import file_bytes
-
     def read(path: Path) -> bytes | None:
         try:
             data = gzip.decompress(path.read_bytes()) if path.parent.name == BLOBS else file_bytes(path)

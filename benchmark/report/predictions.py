@@ -33,6 +33,7 @@ import numpy as np
 import pandas as pd
 
 from benchmark import tracking
+from benchmark.records import file_bytes
 
 BY_SCAN = "table1-by-scan"
 # split -> a run's file of it. The test one is benchmark.provenance.TEST_PREDICTIONS, not imported:
@@ -40,12 +41,6 @@ BY_SCAN = "table1-by-scan"
 ARTIFACTS = {"test": "test_predictions.csv", "val": "predictions.csv"}
 _SEED = re.compile(r"^seed(\d+)\.csv(?:\.gz)?$")  # .csv: the layout before gzip, still read
 SUFFIX = ".csv.gz"
-
-
-def file_bytes(path: Path) -> bytes:
-    """The CSV's bytes of a predictions file (gzip'd or not): what MLflow's artifact holds."""
-    data = Path(path).read_bytes()
-    return gzip.decompress(data) if str(path).endswith(".gz") else data
 
 
 def seed_file(row_dir: Path, seed: int) -> Path:
