@@ -124,6 +124,8 @@ def run(argv: list[str]) -> int:
 
             ref = ensure_data(a.profile, a.data, a.scannet_root)  # once, before the runners look for it
             specs = run_specs(a.experiment, a.profile, a.seeds, ref.identity())
+            if a.rows:  # those the runners train
+                specs = [s for s in specs if s.row in set(a.rows.split(","))]
             if specs:
                 announce(specs[0].experiment, specs, a.profile, a.jobs)
             status = run_parallel(_without_jobs(argv), a.jobs)
