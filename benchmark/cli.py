@@ -152,6 +152,14 @@ def main(argv: list[str] | None = None) -> None:
     except KeyboardInterrupt:
         print("scenebench: interrupted", file=sys.stderr)
         sys.exit(130)
+    except Exception as e:
+        from benchmark.tracking import refused
+
+        line = refused(e)  # a server store's 401 or 403: what to set, not a traceback
+        if line is None:
+            raise
+        print(f"scenebench: error: {line}", file=sys.stderr)
+        sys.exit(2)
 
 
 if __name__ == "__main__":

@@ -105,6 +105,9 @@ def run(argv: list[str]) -> int:
     _use_extra_rows(a)
     if a.jobs < 1:
         raise UsageError(f"--jobs must be at least 1, got {a.jobs}")
+    from benchmark import tracking
+
+    tracking.check_access()  # a server that refuses: one line, before any data is made or run claimed
     if a.launcher == "slurm":
         if a.until:
             raise UsageError("--until is for local runners (a SLURM job has its own --time)")
@@ -238,8 +241,8 @@ def _run_slurm(a: argparse.Namespace) -> int:
 
     params = slurm.resources(a.profile, {k: getattr(a, k) for k in slurm.RESOURCE_KEYS})
     ref = ensure_data(a.profile, a.data, a.scannet_root)  # once, here: the jobs find it prepared
-    env = {k: os.environ[k] for k in (EXTRA_ROWS_ENV, DRY_RUN_ENV) if k in os.environ}
-    env["MLFLOW_TRACKING_URI"] = tracking.tracking_uri()
+    env = {k: os.environ[k] for k in (EXTRA_ROWS_ENV, DRY_RUN_ENV, *tracking.CREDENTIALS) if k in os.environ}
+    env["MLFLOW_TRACKING_URI"] = tracking.tracking_uri()  # the jobs reach the team server as this runner does
     specs = run_specs(a.experiment, a.profile, a.seeds, ref.identity())
     launch = slurm.Launch(a.experiment, a.profile, a.data, a.scannet_root, a.devices, env,
                           name=specs[0].experiment if specs else a.experiment)
@@ -255,6 +258,9 @@ def status(argv: list[str]) -> int:
     p.add_argument("--jobs", type=int, default=2, help="runners the time left is estimated for (make's JOBS)")
     a = p.parse_args(argv)
     _use_extra_rows(a)
+    from benchmark import tracking
+
+    tracking.check_access()
     print(status_table(a.experiment, a.profile, a.data, a.scannet_root, a.seeds, max(1, a.jobs)))
     return 0
 
@@ -267,8 +273,20 @@ def server(argv: list[str]) -> int:
     p.add_argument("--host", default="127.0.0.1", help="bind address (default loopback only)")
     p.add_argument("--port", type=int, default=5000, help="the MLflow server's port")
     p.add_argument("--pg-port", type=int, default=5433, help="PostgreSQL's port (on the same host)")
+    p.add_argument("--default-permission", default="EDIT", choices=("EDIT", "READ", "NO_PERMISSIONS"),
+                   help="what every user of the server may do (MLflow's default_permission): EDIT (default: "
+                        "members log runs and claims), READ, NO_PERMISSIONS")
+    p.add_argument("--add-user", metavar="NAME",
+                   help="add a team member to the running server (its password goes to DIR/users/NAME) and exit")
     a = p.parse_args(argv)
-    return serve(a.dir, a.host, a.port, a.pg_port)
+    if a.add_user:
+        from benchmark.server import add_user
+
+        path = add_user(a.dir, a.add_user, a.port, "127.0.0.1" if a.host in ("0.0.0.0", "::") else a.host)
+        print(f"scenebench server: user {a.add_user} added; its runners: MLFLOW_TRACKING_USERNAME={a.add_user} "
+              f"MLFLOW_TRACKING_PASSWORD=\"$(cat {path})\"")
+        return 0
+    return serve(a.dir, a.host, a.port, a.pg_port, a.default_permission)
 
 
 def _use_extra_rows(a: argparse.Namespace) -> None:
@@ -362,6 +380,9 @@ def report(argv: list[str]) -> int:
     p.add_argument("--out", default="results")
     a = p.parse_args(argv)
     _use_extra_rows(a)
+    from benchmark import tracking
+
+    tracking.check_access()
     return build_report(a.experiment, a.profile, out=Path(a.out), data=a.data, scannet_root=a.scannet_root,
                         seeds=a.seeds)
 
@@ -376,6 +397,9 @@ def import_records(argv: list[str]) -> int:
     p.add_argument("--results", type=Path, default=Path("results"))
     a = p.parse_args(argv)
     out_dir = a.results / a.profile
+    from benchmark import tracking
+
+    tracking.check_access()
     if not folder(out_dir).is_dir():
         raise UsageError(f"{folder(out_dir)}: no run records (a report writes them: `make table1 PROFILE={a.profile}`)")
     return 1 if import_records(out_dir, a.profile).failed else 0

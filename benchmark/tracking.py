@@ -68,6 +68,34 @@ def client():
     return _CLIENTS[key]
 
 
+CREDENTIALS = ("MLFLOW_TRACKING_USERNAME", "MLFLOW_TRACKING_PASSWORD")  # MLflow's own: runners carry them
+
+
+def check_access() -> None:
+    """A server store that refuses this process fails here, before any data is made or run claimed
+    (one line: benchmark.cli's ``refused``)."""
+    if tracking_uri().startswith(("http://", "https://")):
+        client().search_experiments(max_results=1)
+
+
+def refused(error: BaseException) -> str | None:
+    """The one line for a server's 401 or 403 (MLflow raises them as MlflowException), else None."""
+    text = str(error)
+    if type(error).__name__ not in ("MlflowException", "RestException"):
+        return None
+    uri, user = os.environ.get("MLFLOW_TRACKING_URI", ""), os.environ.get(CREDENTIALS[0])
+    if "error code 401" in text or "not authenticated" in text.lower():
+        if user:
+            return (f"the tracking server {uri} refused user {user!r} (401: a wrong {CREDENTIALS[1]}, or no such "
+                    f"user)")
+        return (f"the tracking server {uri} wants a user (401): set {CREDENTIALS[0]} and {CREDENTIALS[1]} "
+                f"(`scenebench server` prints where the passwords are)")
+    if "error code 403" in text or "permission" in text.lower() and "denied" in text.lower():
+        return (f"the tracking server {uri} does not let user {user!r} do this (403): its owner grants the "
+                f"permission (`scenebench server --default-permission EDIT`, or MLflow's permission API)")
+    return None
+
+
 # MLflow 3's UI opens an experiment without this tag in its GenAI mode ("Evaluations", traces);
 # ours are model training.
 EXPERIMENT_KIND = {"mlflow.experimentKind": "custom_model_development"}

@@ -16,6 +16,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+from benchmark.tracking import CREDENTIALS
 from tests.helpers.ui import REPO, free_port, stop
 
 SLURM_CONF = """ClusterName=scenebench
@@ -120,8 +121,10 @@ def slurm_cluster() -> Iterator[dict]:
 
 
 @contextmanager
-def team_server() -> Iterator[tuple[str, float]]:
-    """`make server`'s process (PostgreSQL + MLflow) in a temp folder; yields (URL, start-up s)."""
+def team_server(folder: list | None = None) -> Iterator[tuple[str, float]]:
+    """`make server`'s process (PostgreSQL + MLflow) in a temp folder; yields (URL, start-up s), with
+    this process (and so the runners it starts) carrying the admin's credentials; ``folder``, when
+    given, gets the server's folder appended."""
     d = Path(tempfile.mkdtemp(prefix="scenebench-server-"))
     d.chmod(0o755)  # PostgreSQL runs as the postgres user when we are root
     port, pg_port = free_port(), free_port()
@@ -142,7 +145,19 @@ def team_server() -> Iterator[tuple[str, float]]:
                     break
             except OSError:
                 time.sleep(0.3)
-        yield url, time.monotonic() - t0
+        before = {k: os.environ.get(k) for k in CREDENTIALS}
+        os.environ[CREDENTIALS[0]] = "admin"
+        os.environ[CREDENTIALS[1]] = (d / "srv" / "admin_password").read_text().strip()
+        if folder is not None:
+            folder.append(d / "srv")
+        try:
+            yield url, time.monotonic() - t0
+        finally:
+            for k, v in before.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
     finally:
         stop(proc, 60)  # SIGTERM to the server process: it stops MLflow and PostgreSQL itself
         log.close()
