@@ -248,7 +248,6 @@ def add_user(folder: Path, name: str, port: int, host: str = "127.0.0.1") -> Pat
     """A team member on the running server: an MLflow user with a generated password in
     ``DIR/users/NAME`` (0600); the admin's credentials (``DIR/admin_password``) make it."""
     import re
-
     import warnings
 
     with warnings.catch_warnings():  # the auth client imports MLflow's server app: a starlette notice
