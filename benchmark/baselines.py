@@ -149,9 +149,9 @@ def fit_predict(kind: str, x_train: np.ndarray, y_train: np.ndarray, x_eval: np.
     import warnings
 
     clf = make_classifier(kind, seed, params)
-    few = len(set(np.asarray(y_train).tolist())) > 0.5 * len(y_train)
-    if few:
-        _say_few_scans(len(y_train), len(set(np.asarray(y_train).tolist())))
+    types = len(np.unique(y_train))
+    if types > 0.5 * len(y_train):
+        _say_few_scans(len(y_train), types)
     with warnings.catch_warnings():  # said once above, not at every fit (a dry run printed it 507 times)
         warnings.filterwarnings("ignore", message=".*number of unique classes is greater than 50%.*")
         clf.fit(x_train, y_train)

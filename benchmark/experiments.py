@@ -306,28 +306,24 @@ def _alarm(at: float | None):
         signal.signal(signal.SIGALRM, old)
 
 
-def deadline_order(specs: list[RunSpec], costs) -> list[RunSpec]:
+def deadline_order(specs: list[RunSpec], seconds: dict[str, float | None]) -> list[RunSpec]:
     """Under a deadline: rows that others wait for first (runner_order), then the runs with a
-    measured cost, longest first, then those without one (they start only when nothing else fits)."""
-    from benchmark.costs import run_seconds
-
+    measured cost (``seconds``: run key -> estimate), longest first, then those without one (they
+    start only when nothing else fits)."""
     gating = {r for s in specs for r in s.after}
 
     def key(spec: RunSpec):
-        seconds = run_seconds(spec, costs)
-        return (spec.row not in gating, seconds is None, -(seconds or 0.0))
+        est = seconds.get(spec.run_key)
+        return (spec.row not in gating, est is None, -(est or 0.0))
 
     return sorted(specs, key=key)
 
 
-def fits(spec: RunSpec, costs, at: float | None) -> bool | None:
-    """Whether the run should end before the deadline ``at`` if it started now: True or False from
-    its measured cost (benchmark.costs.run_seconds), None where it has no estimate."""
-    from benchmark.costs import run_seconds
-
+def fits(seconds: float | None, at: float | None) -> bool | None:
+    """Whether a run of estimate ``seconds`` should end before the deadline ``at`` if it started
+    now: True or False, None where it has no estimate."""
     if at is None:
         return True
-    seconds = run_seconds(spec, costs)
     return None if seconds is None else time.time() + seconds <= at
 
 
@@ -504,8 +500,8 @@ def announce(name: str, specs: list[RunSpec], profile: str, jobs: int) -> None:
     where = costs_path(profile)
     print(f"[{name}] {len(todo)} run{'s' * (len(todo) != 1)} to train ({len(specs) - len(todo)} finished): "
           f"{eta_text(todo, load_costs(where), jobs, where)}", flush=True)
-    workers = max((int((s.config.get("data") or {}).get("num_workers") or 0) for s in todo[:1] if s.configs),
-                  default=0)
+    trained = next((s for s in todo if s.configs), None)  # a baseline has no data loaders
+    workers = int((trained.config.get("data") or {}).get("num_workers") or 0) if trained else 0
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
     if workers * jobs > cores:  # torch warns at every loader of every run; once is enough
         print(f"[{name}] note: the {profile} profile's data loaders start {workers} worker processes each, "
@@ -543,19 +539,25 @@ def run_experiment(name: str, profile: str, data: str = "synthetic", scannet_roo
         return 0
     if "SCENEBENCH_JOBS" not in os.environ:  # one of --jobs runners: the parent has announced them
         announce(specs[0].experiment, specs, profile, 1)
-    at, left = deadline(), []
+    at, left, seconds = deadline(), [], {}
     if at is not None:  # the longest that fit first: a run cut by the deadline starts over next time
-        pending = deadline_order(pending, progress.costs)
+        from benchmark.costs import run_seconds
+
+        seconds = {s.run_key: run_seconds(s, progress.costs) for s in specs}  # costs.csv is read once
+        pending = deadline_order(pending, seconds)
     with _alarm(at):
-        status = _run_pending(name, specs, pending, progress, failures, data_root, devices, retries, at, left)
+        status = _run_pending(name, specs, pending, progress, failures, data_root, devices, retries,
+                              (at, seconds), left)
     return DEADLINE_STATUS if left and status else status
 
 
 def _run_pending(name: str, specs: list[RunSpec], pending: list[RunSpec], progress: Progress, failures: dict,
-                 data_root: Path, devices: str | None, retries: int, at: float | None, left: list) -> int:
-    """Train every run of ``pending`` (run_experiment); with a deadline ``at``, start none that
-    would end after it (``left``: those left for it). A run without a measured cost starts only
-    when no run with one fits."""
+                 data_root: Path, devices: str | None, retries: int, deadline: tuple[float | None, dict],
+                 left: list) -> int:
+    """Train every run of ``pending`` (run_experiment); with a deadline (``deadline``: its time and
+    each run key's estimate), start none that would end after it (``left``: those left for it). A
+    run without a measured cost starts only when no run with one fits."""
+    at, seconds = deadline
     first_run = True
     while pending:
         progressed = False
@@ -567,13 +569,13 @@ def _run_pending(name: str, specs: list[RunSpec], pending: list[RunSpec], progre
             waiting = [s for s in specs if s.row in spec.after and s.seed == spec.seed]
             if any(finished_run(s) is None for s in waiting):
                 continue
-            fit = fits(spec, progress.costs, at)
+            fit = fits(seconds.get(spec.run_key), at)
             if fit is False:
                 pending.remove(spec)
                 left.append(spec)
                 progressed = True
                 continue
-            if fit is None and any(fits(s, progress.costs, at) is True for s in pending if s is not spec):
+            if fit is None and any(fits(seconds.get(s.run_key), at) is True for s in pending if s is not spec):
                 continue
             with claim(spec) as mine:
                 if not mine or finished_run(spec) is not None:

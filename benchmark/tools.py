@@ -119,7 +119,7 @@ def run(argv: list[str]) -> int:
     runner = "SCENEBENCH_JOBS" in os.environ  # one of the parent's --jobs runners
     if a.until and not runner:
         os.environ[DEADLINE_ENV] = f"{until(a.until):.0f}"  # the runners read the parent's
-        _measured_costs(a)
+        _measured_costs(a, ensure_data(a.profile, a.data, a.scannet_root))
     _interrupt_once()
     try:
         if a.jobs > 1 and _trains(a):
@@ -162,19 +162,24 @@ def until(text: str, now: float | None = None) -> float:
     return at.timestamp()
 
 
-def _measured_costs(a: argparse.Namespace) -> None:
-    """Before a run with a deadline: costs.csv's lines of this experiment from the runs the store
-    holds finished (an imported regeneration's, another stretch's), so that the deadline is kept
-    by what was measured, not only by what the last report wrote."""
-    from benchmark import tracking
+def _with_source(experiment: str) -> list[str]:
+    """The experiment and, for an evaluation study, the experiment whose models it evaluates."""
     from benchmark.experiments import load_experiment
+
+    source = load_experiment(experiment).get("source")
+    return [experiment, *([source] if source else [])]
+
+
+def _measured_costs(a: argparse.Namespace, ref) -> None:
+    """Before and after a run with a deadline: costs.csv's lines of this experiment from the runs the
+    store holds finished (an imported regeneration's, another stretch's), so that the deadline is
+    kept by what was measured, not only by what the last report wrote."""
+    from benchmark import tracking
     from benchmark.report import update_costs
 
-    ref = ensure_data(a.profile, a.data, a.scannet_root)
-    source = load_experiment(a.experiment).get("source")
     with tracking.snapshot():
-        update_costs([a.experiment, *([source] if source else [])], a.profile, Path("results") / a.profile,
-                     a.seeds, ref, keep_unmeasured=True)
+        update_costs(_with_source(a.experiment), a.profile, Path("results") / a.profile, a.seeds, ref,
+                     keep_unmeasured=True)
 
 
 def _deadline_end(a: argparse.Namespace, status: int) -> int:
@@ -185,14 +190,12 @@ def _deadline_end(a: argparse.Namespace, status: int) -> int:
 
     from benchmark import tracking
     from benchmark.costs import costs_path, eta_text, load_costs
-    from benchmark.experiments import DEADLINE_ENV, DEADLINE_STATUS, finished_run, load_experiment, run_specs
+    from benchmark.experiments import DEADLINE_ENV, DEADLINE_STATUS, finished_run, run_specs
     from benchmark.report import write_run_records
 
     ref = ensure_data(a.profile, a.data, a.scannet_root)
-    source = load_experiment(a.experiment).get("source")
-    write_run_records([a.experiment, *([source] if source else [])], a.profile, Path("results") / a.profile,
-                      a.seeds, ref)
-    _measured_costs(a)
+    write_run_records(_with_source(a.experiment), a.profile, Path("results") / a.profile, a.seeds, ref)
+    _measured_costs(a, ref)
     specs = run_specs(a.experiment, a.profile, a.seeds, ref.identity())
     if a.rows:
         specs = [s for s in specs if s.row in set(a.rows.split(","))]
