@@ -75,6 +75,16 @@ def data_ref(profile: str, data: str = "synthetic", scannet_root: str | None = N
     return DataRef(data, data_root(profile, data, scannet_root))
 
 
+def readable_data(profile: str, data: str = "synthetic", scannet_root: str | None = None) -> DataRef:
+    """The data of a profile, made first if it has no prepared cache yet. What the readers of a
+    store (report, status) need: run keys hash the cache's fingerprint, so a store rebuilt by
+    ``scenebench import`` on a fresh clone finds its runs only once the data is there."""
+    ref = data_ref(profile, data, scannet_root)
+    if not (ref.cache_dir / "manifest.json").is_file():
+        ref = ensure_data(profile, data, scannet_root)
+    return ref
+
+
 def ensure_data(profile: str, data: str = "synthetic", scannet_root: str | None = None, workers: int = 2) -> DataRef:
     """The profile's data, generated (synthetic) and prepared when missing or stale."""
     from datamodules.prepare import prepare as run_prepare

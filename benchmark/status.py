@@ -1,5 +1,7 @@
 """``scenebench status EXPERIMENT``: every run of an experiment and its state, from the tracking
-store alone (so it answers the same on any machine that reaches the store).
+store alone (so it answers the same on any machine that reaches the store) and the data's
+fingerprint, which every run key hashes: where the data is not made yet (a fresh clone after
+``scenebench import``), it is made first, as a report does.
 
 A finished run's line gives its accuracy and its wall time (MLflow's start to end), and the footer
 their sum: what the experiment costs on the machines that ran it. A finished run of the suite's own
@@ -22,14 +24,14 @@ import pandas as pd
 
 from benchmark import tracking
 from benchmark.claims import CLAIMER, ERROR, JOB, all_claims
-from benchmark.dataset import data_ref
+from benchmark.dataset import readable_data
 from benchmark.experiments import finished_run, run_specs
 from benchmark.identity import CODE_DIRS, code_changed_since
 
 
 def status_frame(experiment: str, profile: str, data: str = "synthetic", scannet_root: str | None = None,
                  seeds: str | None = None) -> pd.DataFrame:
-    specs = run_specs(experiment, profile, seeds, data_ref(profile, data, scannet_root).identity())
+    specs = run_specs(experiment, profile, seeds, readable_data(profile, data, scannet_root).identity())
     claims: dict[str, list] = {}
     for c in all_claims(tracking.client()):  # newest first
         claims.setdefault(c.run_key, []).append(c)

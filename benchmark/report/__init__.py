@@ -13,7 +13,7 @@ import numpy as np
 
 from benchmark import tracking
 from benchmark.config import dry_run
-from benchmark.dataset import DataRef, data_ref
+from benchmark.dataset import DataRef, data_ref, readable_data
 from benchmark.errors import UsageError
 from benchmark.experiments import load_experiment, run_specs
 from benchmark.report import curves, figures
@@ -304,7 +304,7 @@ def build_report(name: str, profile: str, out: Path = Path("results"), data: str
         return report_dryrun(profile, out, data_ref(profile, data, scannet_root))
     if name not in REPORTS:
         raise UsageError(f"no report for experiment {name!r} yet; available: {', '.join(REPORTS)}")
-    ref = data_ref(profile, data, scannet_root)
+    ref = readable_data(profile, data, scannet_root)
     experiments = [name, BY_SCAN] if name == "table1" else [name]
     with tracking.snapshot():  # one state of the store for every table, figure and finding
         status = REPORTS[name](name, profile, out, seeds, ref)

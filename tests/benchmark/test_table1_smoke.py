@@ -113,27 +113,29 @@ def test_table1_smoke_end_to_end_then_nothing_to_train(smoke_table1):
 
 
 def _imported_elsewhere(cwd, out) -> None:
-    """The records alone rebuild the benchmark: a bare working folder with results/ and the data
-    only, `import` into its new store, then `run` trains nothing and the report writes the same
-    table1.csv and findings.csv, byte for byte; a second import adds nothing."""
+    """The records alone rebuild the benchmark: a bare working folder with results/ only (no data:
+    a fresh clone), `import` into its new store, then the report (which makes the data, whose
+    fingerprint the run keys hash) writes the same table1.csv and findings.csv, byte for byte,
+    `status` finds every run, and `run` trains nothing; a second import adds nothing."""
     import shutil
 
     bare = cwd / "bare"
     shutil.copytree(out, bare / "results" / "smoke")
-    (bare / "data").symlink_to(cwd / "data")
     store = bare / "mlflow.db"
     first = fork_cli(["import", "--profile", "smoke"], bare, store)
     assert first.returncode == 0 and "12 runs imported, 0 already in the store" in first.stdout, first.stderr[-2000:]
     again = fork_cli(["import", "--profile", "smoke"], bare, store)
     assert "0 runs imported, 12 already in the store" in again.stdout
     assert _all_runs(store) == 12
-    run = fork_cli(["run", "table1", "--profile", "smoke"], bare, store)
-    assert run.returncode == 0 and "12/12 runs already finished: nothing to train" in run.stdout, run.stdout
-    assert fork_cli(["report", "table1", "--profile", "smoke"], bare, store).returncode == 0
+    assert not (bare / "data").exists()
+    report = fork_cli(["report", "table1", "--profile", "smoke"], bare, store)
+    assert report.returncode == 0, report.stderr[-2000:]
     for name in ("table1.csv", "findings.csv", "costs.csv"):
         assert (bare / "results" / "smoke" / name).read_bytes() == (out / name).read_bytes(), name
     status = fork_cli(["status", "table1", "--profile", "smoke"], bare, store)
     assert "table1 (smoke): 12 finished" in status.stdout, status.stdout[-1500:]
+    run = fork_cli(["run", "table1", "--profile", "smoke"], bare, store)
+    assert run.returncode == 0 and "12/12 runs already finished: nothing to train" in run.stdout, run.stdout
     con = sqlite3.connect(store)
     try:
         pct = con.execute("select count(*) from latest_metrics where key = 'acc_pct/test'").fetchone()[0]
