@@ -163,12 +163,12 @@ def test_status_shows_a_dead_local_claimer_dead_and_an_interrupted_run_free(stor
     import socket
 
     from benchmark import claims, tracking
-    from benchmark.dataset import data_ref
+    from benchmark.dataset import readable_data
     from benchmark.experiments import run_specs
     from benchmark.status import status_frame
 
     monkeypatch.chdir(tmp_path)
-    specs = run_specs("table1", "smoke", None, data_ref("smoke").identity())
+    specs = run_specs("table1", "smoke", None, readable_data("smoke").identity())  # the data status reads
     pn, rn = [s for s in specs if s.row in ("pointnet_xyz", "resnet14_xyz")]
     client = tracking.client()
     dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
