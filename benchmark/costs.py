@@ -148,14 +148,33 @@ def write_costs(specs: list, path: Path, keep_unmeasured: bool = False) -> Path 
         return None
     old = load_costs(path)
     if old is not None:
-        mine = old["experiment"].isin({s.experiment for s in specs})
-        if keep_unmeasured:
-            mine &= pd.Series(list(zip(old["experiment"], old["row"], strict=True))).isin(
-                set(zip(df["experiment"], df["row"], strict=True))).to_numpy()
-        df = pd.concat([old[~mine].reindex(columns=COLUMNS), df], ignore_index=True)
+        df = _merged(old.reindex(columns=COLUMNS), df, {s.experiment for s in specs}, keep_unmeasured)
     atomic_write_text(path, df.to_csv(index=False))
     write_time_split(df, path.with_suffix(".md"))
     return path
+
+
+def _merged(old: pd.DataFrame, new: pd.DataFrame, experiments: set, keep_unmeasured: bool) -> pd.DataFrame:
+    """``old`` with ``new``'s lines in place: an experiment's lines where its old lines stood, a new
+    experiment's at the end. So the file's order does not depend on which report wrote it last, and
+    the reports of a store rebuilt by ``import`` write the committed costs.csv again."""
+    fresh = {e: g for e, g in new.groupby("experiment", sort=False)}
+    parts, placed = [], set()
+    for e, g in old.groupby("experiment", sort=False):
+        if e not in experiments:
+            parts.append(g)
+            continue
+        if e in fresh and keep_unmeasured:  # a runner's refresh: the rows it did not measure keep their lines
+            mine = fresh[e].set_index("row", drop=False)
+            rows = list(g["row"]) + [r for r in mine.index if r not in set(g["row"])]
+            parts += [mine.loc[[r]] if r in mine.index else g[g["row"] == r].iloc[:1] for r in rows]
+        elif e in fresh:
+            parts.append(fresh[e])
+        elif keep_unmeasured:
+            parts.append(g)
+        placed.add(e)
+    parts += [g for e, g in fresh.items() if e not in placed]
+    return pd.concat(parts, ignore_index=True)
 
 
 def cpu_kinds(df: pd.DataFrame) -> list[str]:

@@ -111,13 +111,13 @@ def update_findings(profile: str, out_dir: Path, seeds: str | None, data: DataRe
     by-scan protocol's inflation of each Table 1 row where both protocols ran. ``frames``: the two
     Table 1 frames (experiment -> table1_frame) when the caller has read them already."""
     frames = frames or {}
-    rooms = frames.get("table1")
+    rooms = table = frames.get("table1")
     if rooms is None:  # a study's report: the learning curves of the compared rows only
-        rooms = table1_frame("table1", profile, seeds, data)
-        rooms = convergence(rooms[rooms["row"].isin({r for pair in BEYOND for r in pair[:2]})])
-    scans = frames.get(BY_SCAN)
-    scans = table1_frame(BY_SCAN, profile, seeds, data) if scans is None else scans
-    inflation = protocol_inflation(rooms, scans) if (scans["seeds"] > 0).any() else None
+        table = table1_frame("table1", profile, seeds, data)
+        rooms = convergence(table[table["row"].isin({r for pair in BEYOND for r in pair[:2]})])
+    scans = frames.get(BY_SCAN)  # on its validation, as Table 1's report reads it: the same findings.md
+    scans = table1_frame(BY_SCAN, profile, seeds, data, scored_on="val") if scans is None else scans
+    inflation = protocol_inflation(table, scans) if (scans["seeds"] > 0).any() else None
     runs = table1_runs(profile, seeds, data)  # read once: the claims and the comparisons use them
     undertrained = set(rooms.loc[rooms["undertrained"], "row"]) if "undertrained" in rooms else set()
     return write_findings(findings(profile, seeds, data, runs), out_dir, profile, inflation,

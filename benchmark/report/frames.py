@@ -152,6 +152,17 @@ def is_missing(v) -> bool:
     return v is None or (isinstance(v, float) and np.isnan(v))
 
 
+def per_class(metrics: dict, pre: str) -> dict[str, float]:
+    """``iou/<type>`` and ``recall/<type>`` of split ``pre`` in the benchmark's scene-type order, the
+    order models/metrics.py logs them in: a store rebuilt by ``import`` hands a run's metrics back
+    sorted by name, and the study tables and figures take their columns from this order."""
+    from datamodules.scannet import BENCHMARK_SCENE_TYPES, SHORT_NAMES
+
+    return {f"{kind}/{name}": metrics[f"{pre}/{kind}/{name}"]
+            for name in (SHORT_NAMES[i] for i in BENCHMARK_SCENE_TYPES) for kind in ("iou", "recall")
+            if f"{pre}/{kind}/{name}" in metrics}
+
+
 def study_frame(name: str, profile: str, seeds: str | None = None, prefix: str = "val_best",
                 require: bool = False, data: DataRef | None = None) -> pd.DataFrame:
     """One line per (row, value) with the mean over seeds of acc, miou and every per-class recall:
@@ -175,9 +186,7 @@ def study_frame(name: str, profile: str, seeds: str | None = None, prefix: str =
                     "acc": 100 * m.get(f"{pre}/acc", np.nan), "miou": 100 * m.get(f"{pre}/miou", np.nan),
                     "scored_on": pre.split("_")[0], "run_id": run.info.run_id,
                     "run_key": run.data.tags.get(tracking.RUN_KEY, "")}
-            for k, v in m.items():
-                if k.startswith((f"{pre}/recall/", f"{pre}/iou/")):
-                    line[k.split("/", 1)[1]] = v
+            line.update(per_class(m, pre))
             lines.append(line)
     df = pd.DataFrame(lines)
     if df.empty:

@@ -95,6 +95,29 @@ def test_a_report_rewrites_its_experiments_lines_and_keeps_the_others(tmp_path, 
                                                                        ("table1", "a", 11.0)]
 
 
+def test_an_experiments_lines_keep_their_place_whichever_report_wrote_last(tmp_path, monkeypatch):
+    path = tmp_path / "costs.csv"
+
+    def frame(specs):
+        return pd.DataFrame([{"experiment": s.experiment, "row": s.row, "runs": 1, "seconds": s.data["s"],
+                              "device": "cpu", "matmul_gflops": 50.0, "data": "f00d"} for s in specs],
+                            columns=costs.COLUMNS)
+
+    monkeypatch.setattr(costs, "cost_frame", frame)
+    costs.write_costs([_spec("a", "table1", {"s": 10}), _spec("b", "table1", {"s": 20})], path)
+    costs.write_costs([_spec("pn@128", "sparsity-curve", {"s": 5})], path)
+    before = path.read_bytes()
+    costs.write_costs([_spec("a", "table1", {"s": 10}), _spec("b", "table1", {"s": 20})], path)
+    assert path.read_bytes() == before, "table1's report again, as after an import: the same file"
+    costs.write_costs([_spec("a", "table1", {"s": 11}), _spec("c", "table1", {"s": 3})], path,
+                      keep_unmeasured=True)  # a runner's refresh: b keeps its line and its place
+    df = costs.load_costs(path)
+    assert list(zip(df["experiment"], df["row"], df["seconds"])) == [
+        ("table1", "a", 11.0), ("table1", "b", 20.0), ("table1", "c", 3.0), ("sparsity-curve", "pn@128", 5.0)]
+    costs.write_costs([_spec("x", "crop-curve", {"s": 1})], path)
+    assert list(costs.load_costs(path)["experiment"])[-1] == "crop-curve", "a new experiment goes last"
+
+
 def test_costs_md_gives_each_rows_time_split_and_flags_a_part_above_ten_percent(tmp_path):
     line = {"experiment": "table1", "row": "pn", "runs": 2, "seconds": 600.0, "device": "cpu", "matmul_gflops": 50.0,
             "data": "f00d", **{f"{p}_s": 0.0 for p in costs.SPLIT}}

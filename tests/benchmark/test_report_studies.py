@@ -24,6 +24,7 @@ from benchmark.report import (
     study_frame,
     table1_frame,
 )
+from datamodules.scannet import BENCHMARK_SCENE_TYPES, SHORT_NAMES
 
 CLASSES = list(PAPER_TABLE2_RECALL)  # the 13 benchmark scene types, as the reports name them
 
@@ -237,12 +238,12 @@ def test_class_removal_deltas_against_the_run_without_removal(store, tmp_path, c
         acc, recall = REMOVAL[key][s.seed]
         metrics = {"val/acc": acc, "val/miou": acc / 2, "val/iou/bathroom": 0.1,
                    **{f"val/recall/{c}": recall.get(c, 0.5) for c in CLASSES}}
-        log_run(store, s, metrics)
+        log_run(store, s, dict(sorted(metrics.items())))  # by name, as a store rebuilt by `import` holds them
     assert report_class_removal(str(exp), "smoke", tmp_path / "results", data=ref) == 0
     out = tmp_path / "results" / "smoke"
     res = pd.read_csv(out / "class_removal.csv")
     assert list(res.columns[:3]) == ["model", "removed_class", "acc_change"]
-    assert sorted(res.columns[3:]) == sorted(CLASSES), "one recall change per scene type, no IoU"
+    assert list(res.columns[3:]) == [SHORT_NAMES[i] for i in BENCHMARK_SCENE_TYPES], "one recall change per scene type, in the benchmark's order; no IoU"
     assert list(zip(res["model"], res["removed_class"])) == [
         ("pointnet_xyz", "wall"), ("pointnet_xyz", "bed"), ("resnet14_color", "wall"), ("resnet14_color", "bed")]
     res = res.set_index(["model", "removed_class"])
@@ -431,3 +432,34 @@ def test_c11_is_the_seed_aware_interval_of_the_benchmark_types_recall_change(sto
     assert c11["ci_low"] < c11["d"] < c11["ci_high"], "the drawn scans make each recall uncertain"
     assert c11["ours"].startswith("2 evaluations (1 models x 2 classes)")
     assert c11["ci_high"] > 5 and c11["verdict"] == "inconclusive", "two scans a type: too few to tell"
+
+
+def test_a_studys_report_writes_the_protocol_table_that_table1s_report_writes(store, tmp_path):
+    """Every report rewrites findings.md: a study's must compare the same numbers as Table 1's (each
+    protocol's best-epoch validation), for every row that ran under both, not only the rows it reads
+    learning curves of."""
+    from benchmark.report import update_findings
+    from benchmark.report.findings import BY_SCAN
+
+    ref = DataRef("synthetic", tmp_path / "data")
+    val = {("table1", "pointnet_xyz"): 0.60, ("table1", "dgcnn_xyz"): 0.70,
+           (BY_SCAN, "pointnet_xyz"): 0.66, (BY_SCAN, "dgcnn_xyz"): 0.79}
+    for exp in ("table1", BY_SCAN):
+        for s in run_specs(exp, "quick", data=ref.identity()):
+            if (exp, s.row) in val:
+                acc = val[(exp, s.row)] + 0.01 * s.seed
+                scans = predictions([f"scene{i:04d}_00" for i in range(4)], [1, 2, 3, 8])
+                rid = log_run(store, s, {"val_best/acc": acc, "val_best/miou": acc / 2, "val_last/acc": acc,
+                                         "test/acc": acc - 0.1, "test/miou": acc / 3},
+                              predictions=scans, tmp=tmp_path / "art" / exp)
+                test = tmp_path / "art" / exp / rid / "test_predictions.csv"
+                scans.to_csv(test, index=False)
+                store.log_artifact(rid, str(test))
+    assert report_table1("table1", "quick", tmp_path / "t1", data=ref) == 0
+    update_findings("quick", tmp_path, None, ref)  # as sparsity's, crop's, ... reports call it
+    from_table1 = (tmp_path / "t1" / "quick" / "findings.md").read_text()
+    assert (tmp_path / "findings.md").read_text() == from_table1
+    lines = [" ".join(x.split()) for x in from_table1.split("## Protocol")[1].split("##")[0].splitlines()]
+    # rooms: the mean of seeds 0 and 1; scans: seed 0's validation (its test would read 10 lower)
+    assert "| DGCNN | XYZ only | 70.5 | 0.7 | 79.0 | - | 8.5 |" in lines
+    assert "| PointNet | XYZ only | 60.5 | 0.7 | 66.0 | - | 5.5 |" in lines
