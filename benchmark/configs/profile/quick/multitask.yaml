@@ -14,7 +14,8 @@
 #   the network: one epoch at a constant 1e-4 left the row at 39.7 % (f602c34); 7 epochs at 1e-3
 #   reached 69.2 / 69.2 % over two seeds with the train loss still falling fast (late gain 12.1
 #   pp); 14 epochs reach 76.9 / 76.4 % (seg mIoU 0.60, late gain 7.2: still not converged by the
-#   1 pp rule) at 97 min a run instead of 57 (results/README.md, "Cost against the targets").
+#   1 pp rule) at 97 min a run instead of 57 (that round's costs; 58 min a run in results/quick
+#   now, results/README.md, "Costs").
 data:
   batch_size: 4
 trainer:
