@@ -78,15 +78,17 @@ def test_the_matmul_probe_is_quick_and_plausible():
     assert costs.matmul_gflops() == rate, "measured once per process"
 
 
+def _measured(specs):
+    """cost_frame's stand-in: each spec measured at its data's ``s`` seconds."""
+    return pd.DataFrame([{"experiment": s.experiment, "row": s.row, "runs": 1, "seconds": s.data["s"],
+                          "device": "cpu", "matmul_gflops": 50.0, "data": "f00d"} for s in specs],
+                        columns=costs.COLUMNS)
+
+
 def test_a_report_rewrites_its_experiments_lines_and_keeps_the_others(tmp_path, monkeypatch):
     path = tmp_path / "costs.csv"
 
-    def frame(specs):
-        return pd.DataFrame([{"experiment": s.experiment, "row": s.row, "runs": 1, "seconds": s.data["s"],
-                              "device": "cpu", "matmul_gflops": 50.0, "data": "f00d"} for s in specs],
-                            columns=costs.COLUMNS)
-
-    monkeypatch.setattr(costs, "cost_frame", frame)
+    monkeypatch.setattr(costs, "cost_frame", _measured)
     costs.write_costs([_spec("a", "table1", {"s": 10}), _spec("b", "table1", {"s": 20})], path)
     costs.write_costs([_spec("pn@128", "sparsity-curve", {"s": 5})], path)
     costs.write_costs([_spec("a", "table1", {"s": 11})], path)  # table1 again: b's run is gone
@@ -98,12 +100,7 @@ def test_a_report_rewrites_its_experiments_lines_and_keeps_the_others(tmp_path, 
 def test_an_experiments_lines_keep_their_place_whichever_report_wrote_last(tmp_path, monkeypatch):
     path = tmp_path / "costs.csv"
 
-    def frame(specs):
-        return pd.DataFrame([{"experiment": s.experiment, "row": s.row, "runs": 1, "seconds": s.data["s"],
-                              "device": "cpu", "matmul_gflops": 50.0, "data": "f00d"} for s in specs],
-                            columns=costs.COLUMNS)
-
-    monkeypatch.setattr(costs, "cost_frame", frame)
+    monkeypatch.setattr(costs, "cost_frame", _measured)
     costs.write_costs([_spec("a", "table1", {"s": 10}), _spec("b", "table1", {"s": 20})], path)
     costs.write_costs([_spec("pn@128", "sparsity-curve", {"s": 5})], path)
     before = path.read_bytes()
