@@ -159,12 +159,11 @@ def _merged(old: pd.DataFrame, new: pd.DataFrame, experiments: set, keep_unmeasu
     experiment's at the end. So the file's order does not depend on which report wrote it last, and
     the reports of a store rebuilt by ``import`` write the committed costs.csv again."""
     fresh = {e: g for e, g in new.groupby("experiment", sort=False)}
-    parts, placed = [], set()
+    parts = []
     for e, g in old.groupby("experiment", sort=False):
         if e not in experiments:
             parts.append(g)
-            continue
-        if e in fresh and keep_unmeasured:  # a runner's refresh: the rows it did not measure keep their lines
+        elif e in fresh and keep_unmeasured:  # a runner's refresh: the rows it did not measure keep their lines
             mine = fresh[e].set_index("row", drop=False)
             rows = list(g["row"]) + [r for r in mine.index if r not in set(g["row"])]
             parts += [mine.loc[[r]] if r in mine.index else g[g["row"] == r].iloc[:1] for r in rows]
@@ -172,8 +171,7 @@ def _merged(old: pd.DataFrame, new: pd.DataFrame, experiments: set, keep_unmeasu
             parts.append(fresh[e])
         elif keep_unmeasured:
             parts.append(g)
-        placed.add(e)
-    parts += [g for e, g in fresh.items() if e not in placed]
+    parts += [g for e, g in fresh.items() if e not in set(old["experiment"])]
     return pd.concat(parts, ignore_index=True)
 
 
