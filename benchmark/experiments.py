@@ -96,6 +96,10 @@ def load_experiment(name: str) -> dict:
         from benchmark.user_rows import load_user_rows
 
         exp = {**exp, "rows": list(exp["rows"]) + load_user_rows(Path(extra), exp.get("row_overrides", []))}
+    if "rows_of" in exp:  # another experiment's trained rows (the doubling test: Table 1's, user rows included)
+        source = load_experiment(exp["rows_of"])
+        exp = {**exp, "rows": [r for r in source["rows"] if r.get("configs") and not r.get("baseline")]}
+        exp.setdefault("seeds", source.get("seeds", {}))
     return exp
 
 
@@ -124,9 +128,12 @@ def run_specs(name: str, profile: str, seeds: str | None = None, data: dict | No
     for r in exp["rows"]:
         if profile not in r.get("profiles", [profile]):  # a row limited to some profiles
             continue
+        overrides = [str(o) for o in r.get("overrides", [])]
+        if exp.get("epochs_factor") and r.get("configs"):
+            overrides += scaled_epochs(resolve(profile, _row_configs(r), overrides), exp["epochs_factor"])
         base = {"row": r["row"], "method": r["method"], "input": r.get("input", ""), "profile": profile,
                 "configs": _row_configs(r),
-                "overrides": [str(o) for o in r.get("overrides", [])],
+                "overrides": overrides,
                 "baseline": r.get("baseline"), "after": r.get("after", []), "params": dict(r.get("params", {})),
                 "data": dict(data or {}), "name": name_given, "python_path": list(r.get("python_path", [])),
                 "source_digest": str(r.get("source_digest", ""))}
@@ -149,6 +156,28 @@ def run_specs(name: str, profile: str, seeds: str | None = None, data: dict | No
     for spec in specs:
         spec.after_keys = {s.row: s.run_key for s in specs if s.row in spec.after and s.seed == spec.seed}
     return specs
+
+
+STAGED_SCHEDULE = "models.multitask.StagedMultiTaskSchedule"
+
+
+def scaled_epochs(config: dict, factor: int) -> list[str]:
+    """The overrides that train a resolved config ``factor`` times as long, as the row's own
+    overrides (so the run's command and its key show them): ``trainer.max_epochs`` times
+    ``factor``, or, for the staged multi-task schedule (which sets ``max_epochs`` itself), every
+    stage's epochs times ``factor``. A learning-rate schedule is defined over its run or stage, so
+    its warm-up and annealing stretch with it (models/lit.py, models/multitask.py)."""
+    trainer = config.get("trainer", {})
+    callbacks = trainer.get("callbacks") or []
+    if any(isinstance(c, dict) and c.get("class_path") == STAGED_SCHEDULE for c in callbacks):
+        scaled = []
+        for c in callbacks:
+            if isinstance(c, dict) and c.get("class_path") == STAGED_SCHEDULE:
+                stages = [{**s, "epochs": int(s["epochs"]) * factor} for s in c["init_args"]["stages"]]
+                c = {**c, "init_args": {**c["init_args"], "stages": stages}}
+            scaled.append(c)
+        return ["--trainer.callbacks", json.dumps(scaled, sort_keys=True)]
+    return ["--trainer.max_epochs", str(int(trainer.get("max_epochs", 1)) * factor)]
 
 
 def _row_configs(r: dict) -> list[str]:
