@@ -19,8 +19,8 @@ import errno
 import sys
 from pathlib import Path
 
-from benchmark.config import overlays, packaged, profile_config, relative_name
 from benchmark.errors import UsageError
+from benchmark.store.config import overlays, packaged, profile_config, relative_name
 
 TOOL_VERBS = ("synth", "prepare", "data", "run", "report", "reproduce", "import", "classify", "links", "status",
               "server")
@@ -39,7 +39,7 @@ def _config_args(argv: list[str]) -> list[tuple[int, str]]:
 
 
 def expand_profile(argv: list[str]) -> list[str]:
-    """``--profile P`` loads the run's config layers (benchmark.config): the profile's YAML first,
+    """``--profile P`` loads the run's config layers (benchmark.store.config): the profile's YAML first,
     and after each packaged model config the profile's overlay of it, so that ``fit`` resolves a
     model exactly as ``scenebench run`` trains it and flags given later win."""
     out, profile = list(argv), None
@@ -113,10 +113,10 @@ def quiet() -> None:
 
 def _run(argv: list[str]) -> None:
     if argv and argv[0] in TOOL_VERBS:
-        from benchmark import tools
+        from benchmark import verbs
 
-        sys.exit(getattr(tools, TOOL_FUNCTIONS.get(argv[0], argv[0]))(argv[1:]) or 0)
-    from benchmark.lightning_cli import run_lightning_cli
+        sys.exit(getattr(verbs, TOOL_FUNCTIONS.get(argv[0], argv[0]))(argv[1:]) or 0)
+    from benchmark.train.lightning_cli import run_lightning_cli
 
     run_lightning_cli(expand_profile(resolve_config_paths(argv)))
 
@@ -153,7 +153,7 @@ def main(argv: list[str] | None = None) -> None:
         print("scenebench: interrupted", file=sys.stderr)
         sys.exit(130)
     except Exception as e:
-        from benchmark.tracking import refused
+        from benchmark.store.tracking import refused
 
         line = refused(e)  # a server store's 401 or 403: what to set, not a traceback
         if line is None:

@@ -8,4 +8,4 @@ class UsageError(ValueError):
 
 class RunTakenOver(RuntimeError):
     """This runner's claim on a run expired while it worked and another runner took the run over
-    (benchmark/claims.py): its result is not recorded, the taker's is."""
+    (benchmark/run/claims.py): its result is not recorded, the taker's is."""

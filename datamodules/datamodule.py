@@ -238,7 +238,7 @@ class ScanNetDataModule(L.LightningDataModule):
 
     @property
     def labelled_test(self) -> bool:
-        """Whether the test part has labels: runs are then scored on it (benchmark.lightning_cli)."""
+        """Whether the test part has labels: runs are then scored on it (benchmark.train.lightning_cli)."""
         return self.test_list_path is not None
 
     def _test_ids(self, available: dict[str, int]) -> list[str] | None:

@@ -346,7 +346,7 @@ def bench_conv(s: Sizes, threads: int) -> list[Row]:
 # --- configs and data ----------------------------------------------------------------------------
 def model_config(name: str, profile: str = PROFILE) -> dict:
     """The merged config a ``scenebench run`` of this model in ``profile`` trains with."""
-    from benchmark.config import resolve
+    from benchmark.store.config import resolve
 
     return resolve(profile, [MODELS[name]])
 
@@ -370,7 +370,7 @@ def datamodule(cfg: dict, data_root: Path, batch_size: int | None):
 
 
 def data_scale(s: Sizes) -> float:
-    from benchmark.config import profile_settings
+    from benchmark.store.config import profile_settings
 
     return s.data_scale or float((profile_settings(PROFILE).get("synth") or {}).get("scale", 1.0))
 
@@ -473,7 +473,7 @@ def _latency_input(data_root: Path, cfg: dict, n: int) -> dict:
 
 def model_worker(name: str, data_root: Path, s: Sizes, threads: int, profile: str = PROFILE) -> dict:
     """Training step, FLOPs and peak RSS at ``threads`` threads, then (quick profile) latency at one thread."""
-    from benchmark.checkpoints import instantiate as _instantiate
+    from benchmark.train.checkpoints import instantiate as _instantiate
     from datamodules.batch import collate
     from models.optim import make_optimizer
 
@@ -510,7 +510,7 @@ def model_worker(name: str, data_root: Path, s: Sizes, threads: int, profile: st
     if backbone and backbone["class_path"].endswith(("PointNet2", "DGCNN")):
         # Model FLOPs of the architecture as written (PaLM's MFU), not of its factorised shortcut.
         # Every scene of a point batch costs the same: two scenes (BatchNorm needs two) suffice.
-        from benchmark.config import merge
+        from benchmark.store.config import merge
 
         literal_cfg = merge(cfg["model"], {"init_args": {"backbone": {"init_args": {"factorized": False}}}})
         literal = _instantiate(literal_cfg).train()
@@ -549,8 +549,8 @@ def variant_worker(name: str, data_root: Path, s: Sizes, threads: int, variant: 
     """Training steps of one model (quick profile) in float32 eager mode and as ``variant``
     (``compile``: ``torch.compile``; ``bf16-mixed``: the forward under bfloat16 autocast), same
     weights and batches."""
-    from benchmark.checkpoints import instantiate as _instantiate
-    from benchmark.config import merge
+    from benchmark.store.config import merge
+    from benchmark.train.checkpoints import instantiate as _instantiate
     from models.compile import compile_in_place
     from models.optim import make_optimizer
 

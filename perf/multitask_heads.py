@@ -25,7 +25,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from benchmark.checkpoints import load_module
+from benchmark.train.checkpoints import load_module
 from datamodules.datamodule import ScanNetDataModule
 from models.sparse import GlobalAvgPool, sparse_input
 from models.unet import ClassificationHead

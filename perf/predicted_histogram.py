@@ -2,7 +2,7 @@
 
 ``python -m perf.predicted_histogram CHECKPOINT [--data-root DIR] [--seed 0]``
 labels every point of every train and evaluation scan with the checkpoint's segmentation and
-classifies the normalised class histograms with the Random Forest of benchmark.baselines, on the
+classifies the normalised class histograms with the Random Forest of benchmark.train.baselines, on the
 checkpoint's own split and data settings (the ones Table 1's row takes from its source run).
 Prints accuracy and mIoU of the evaluation scans.
 Why: Table 1's row finds its network through the MLflow run of its experiment; a pilot trained
@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import argparse
 
-from benchmark.baselines import NETWORK_DATA_KEYS, BaselineResult, evaluate_baseline
+from benchmark.train.baselines import NETWORK_DATA_KEYS, BaselineResult, evaluate_baseline
 from perf.multitask_heads import checkpoint_data
 
 

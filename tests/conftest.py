@@ -32,11 +32,11 @@ def pytest_configure(config):
 # rule: with --dist loadfile --no-loadscope-reorder xdist hands whole modules to the workers in
 # collection order. By default it starts the modules with the most tests first, so the two-test
 # smoke end-to-end module (about 10 minutes) started last and ran alone on one core at the end.
-LONGEST_FIRST = ["tests/benchmark/test_table1_smoke.py", "tests/benchmark/test_training.py",
+LONGEST_FIRST = ["tests/benchmark/test_table1_smoke.py", "tests/benchmark/train/test_training.py",
                  "tests/reliability/test_team_server.py", "tests/reliability/test_cluster.py",
                  "tests/perf/test_bench.py", "tests/reliability/test_concurrency.py",
                  "tests/models/test_multitask.py", "tests/reliability/test_runner_faults.py",
-                 "tests/reliability/test_ui_browser.py", "tests/benchmark/test_dryrun.py",
+                 "tests/reliability/test_ui_browser.py", "tests/benchmark/report/test_dryrun.py",
                  "tests/reliability/test_fit_faults.py"]
 
 
@@ -119,14 +119,14 @@ def _cli_env(store, extra_env) -> dict[str, str]:
 
 def fork_cli(args, cwd, store, extra_env=None):
     """`scenebench ARGS` (fit, validate, report, classify) the way a runner starts its training
-    runs: forked from this worker's forkserver (benchmark/fit_process.py), which imported
+    runs: forked from this worker's forkserver (benchmark/run/fit_process.py), which imported
     Lightning, MLflow and pandas once, instead of about 11 s of imports in a new process.
     Returns CompletedProcess, like ``run_cli``."""
     import subprocess
     import tempfile
     from pathlib import Path
 
-    from benchmark.fit_process import FitProcess
+    from benchmark.run.fit_process import FitProcess
 
     fd, out = tempfile.mkstemp(suffix=".out")
     os.close(fd)

@@ -107,3 +107,34 @@ def test_the_checker_sees_function_level_imports_and_cycles():
     assert _cycles(graph) == [["a", "b", "c"]]
     deps = _graph()["benchmark.report.figures"]
     assert "datamodules.prepare" in deps, "imported inside a function"
+
+
+# benchmark's floors, bottom first (benchmark/__init__.py): a module imports only its own floor and
+# those below it; store and train are side by side, as are experiments and train.
+FLOORS = {"errors": 0, "store": 1, "experiments": 2, "train": 2, "report": 3, "run": 4, "verbs": 5, "cli": 6}
+
+
+def _floor(module: str) -> str:
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 else "benchmark"
+
+
+def test_benchmark_imports_run_one_way_down():
+    up = []
+    for m, deps in _graph().items():
+        if not m.startswith("benchmark.") or _floor(m) not in FLOORS:
+            continue
+        for d in deps:
+            if d.startswith("benchmark.") and _floor(d) != _floor(m) and FLOORS[_floor(d)] >= FLOORS[_floor(m)]:
+                up.append(f"{m} -> {d}")
+    assert up == []
+
+
+def test_benchmark_keeps_its_modules_in_folders():
+    top = sorted(p.name for p in (REPO / "benchmark").glob("*.py"))
+    assert len(top) <= 6, top
+    assert {p.name for p in (REPO / "benchmark").iterdir() if p.is_dir() and (p / "__init__.py").is_file()} \
+        == {"store", "experiments", "train", "report", "run"}
+    for folder in ("store", "experiments", "train", "report", "run"):
+        doc = ast.get_docstring(ast.parse((REPO / "benchmark" / folder / "__init__.py").read_text()))
+        assert doc and "import" in doc.lower(), f"benchmark/{folder}/__init__.py says what it holds and may import"

@@ -1,5 +1,5 @@
 # Which overlay of a profile applies to which model config: profile -> model config -> overlay(s),
-# applied right after the model config (benchmark/config.py). An overlay makes one model cheaper
+# applied right after the model config (benchmark/store/config.py). An overlay makes one model cheaper
 # in that profile (fewer sampled centres, coarser voxels, shorter stages) and never changes a
 # layer width, so parameter counts are the same in every profile.
 smoke:

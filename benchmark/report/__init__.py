@@ -3,7 +3,8 @@
 Every number comes from a FINISHED run of the experiment, found by its run key
 (:mod:`benchmark.report.frames`); nothing is recomputed from checkpoints here, so a report can be
 rebuilt anywhere the store is reachable. Frames become tables (:mod:`.tables`) and figures
-(:mod:`.figures`); every file of a report also lands in one MLflow report run.
+(:mod:`.figures`); every file of a report also lands in one MLflow report run. The report imports
+``benchmark.store`` and ``benchmark.experiments`` (which runs exist), never the runner or a fit.
 """
 from __future__ import annotations
 
@@ -11,11 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmark import tracking
-from benchmark.config import dry_run
-from benchmark.dataset import DataRef, data_ref, readable_data
 from benchmark.errors import UsageError
-from benchmark.experiments import load_experiment, run_specs
+from benchmark.experiments.specs import load_experiment, run_specs
 from benchmark.report import curves, figures
 from benchmark.report.findings import (
     BEYOND,
@@ -46,6 +44,9 @@ from benchmark.report.paper import TABLE2_RECALL as PAPER_TABLE2_RECALL
 from benchmark.report.predictions import folder as predictions_folder
 from benchmark.report.predictions import has_test, write_predictions
 from benchmark.report.tables import atomic_write_text, copy_text_artifact, write_table
+from benchmark.store import tracking
+from benchmark.store.config import dry_run
+from benchmark.store.dataset import DataRef, data_ref, readable_data
 
 __all__ = ["PAPER_TABLE1", "PAPER_TABLE2_RECALL", "REPORTS", "atomic_write_text", "best_model", "build_report",
            "study_frame", "table1_frame", "write_table"]
@@ -54,7 +55,7 @@ __all__ = ["PAPER_TABLE1", "PAPER_TABLE2_RECALL", "REPORTS", "atomic_write_text"
 def log_report_run(name: str, profile: str, files: list[Path], data: DataRef | None) -> None:
     """Every figure and table of a report also lands in MLflow, in one report run per experiment,
     profile and data, rewritten by each report (a report that changes nothing adds no run)."""
-    from benchmark.identity import git_state
+    from benchmark.store.identity import git_state
 
     commit, dirty = git_state()
     key = {tracking.EXPERIMENT: name, tracking.PROFILE: profile, tracking.STAGE: "report",
@@ -316,9 +317,9 @@ def build_report(name: str, profile: str, out: Path = Path("results"), data: str
 
 def write_run_records(experiments: list[str], profile: str, out_dir: Path, seeds: str | None,
                       data: DataRef | None) -> list[Path]:
-    """A record of every finished run of these experiments that has none yet (benchmark/records.py):
+    """A record of every finished run of these experiments that has none yet (benchmark/store/records.py):
     what a fresh store is rebuilt from (`scenebench import`)."""
-    from benchmark.records import prune_blobs, write_records
+    from benchmark.store.records import prune_blobs, write_records
 
     ident = identity(profile, data)
     written = write_records([s for exp in experiments for s in run_specs(exp, profile, seeds, ident)], out_dir)
@@ -330,10 +331,10 @@ def write_run_records(experiments: list[str], profile: str, out_dir: Path, seeds
 
 def update_costs(experiments: list[str], profile: str, out_dir: Path, seeds: str | None,
                  data: DataRef | None, keep_unmeasured: bool = False) -> Path | None:
-    """costs.csv: what the rows of these experiments cost (benchmark/costs.py), which the next
+    """costs.csv: what the rows of these experiments cost (benchmark/experiments/costs.py), which the next
     ``run`` reads for its time estimate; each report rewrites its experiments' lines from the store
     and keeps the others'."""
-    from benchmark.costs import cost_frame, cpu_kinds, write_costs
+    from benchmark.experiments.costs import cost_frame, cpu_kinds, write_costs
 
     ident = identity(profile, data)
     specs = [s for exp in experiments for s in run_specs(exp, profile, seeds, ident)]

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from benchmark import tracking
+from benchmark.store import tracking
 
 
 def history(run_id: str, key: str) -> pd.Series:

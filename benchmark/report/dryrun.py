@@ -15,11 +15,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from benchmark.config import DRY_RUN_LAYER, configs_dir, resolve
-from benchmark.dataset import DataRef
-from benchmark.experiments import RunSpec, run_specs
+from benchmark.experiments.specs import RunSpec, run_specs
 from benchmark.report.frames import identity
-from benchmark.tracking import RUN_KEY, find_runs
+from benchmark.store.config import DRY_RUN_LAYER, configs_dir, resolve
+from benchmark.store.dataset import DataRef
+from benchmark.store.tracking import RUN_KEY, find_runs
 
 COLUMNS = ["row", "method", "input", "status", "batch", "accumulate", "dry_batch", "inputs", "inputs_per_scene", "s_per_batch",
            "first_batch_s", "s_per_val_scene", "peak_rss_gib", "peak_gpu_gib", "epochs", "epoch_h", "full_run_days",

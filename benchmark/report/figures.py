@@ -6,15 +6,15 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from benchmark.dataset import DataRef, data_ref
 from benchmark.report import plots
 from benchmark.report.frames import is_missing
 from benchmark.report.paper import POINTNET2_BY_POINTS
+from benchmark.store.dataset import DataRef, data_ref
 
 
 def profile_data(profile: str, data: DataRef | None = None):
     """The profile's split of the data (a set-up ScanNetDataModule) for the figures of scans."""
-    from benchmark.config import profile_settings
+    from benchmark.store.config import profile_settings
     from datamodules.datamodule import ScanNetDataModule
 
     settings = dict(profile_settings(profile)["data"])

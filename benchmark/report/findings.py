@@ -37,10 +37,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from benchmark.dataset import DataRef
 from benchmark.report.frames import finished_runs_by_spec, identity, is_missing, run_predictions
 from benchmark.report.predictions import ARTIFACTS, BY_SCAN, Scored, has_test
 from benchmark.report.uncertainty import LEVEL, Interval, interval
+from benchmark.store.dataset import DataRef
 
 BASELINES = ("colour_hist", "class_hist_pred", "class_hist_oracle")  # Table 1's geometry-free rows
 
@@ -142,7 +142,7 @@ class StoreSource:
 
     def study(self, name: str) -> dict[tuple[str, object], list[Scored]]:
         """(model row, value) -> its runs, for a study experiment."""
-        from benchmark.experiments import run_specs
+        from benchmark.experiments.specs import run_specs
 
         specs = run_specs(name, self.profile, self.seeds, identity(self.profile, self.data))
         found = finished_runs_by_spec(specs)
@@ -298,7 +298,7 @@ def table1_runs(profile: str, seeds: str | None = None, data: DataRef | None = N
                 experiment: str = "table1") -> dict[str, list[Scored]]:
     """row -> finished runs of Table 1 (the room-disjoint split, or ``table1-by-scan``; or of any
     experiment whose rows are plain, as class-histograms-128), what the claims and the comparisons read."""
-    from benchmark.experiments import run_specs
+    from benchmark.experiments.specs import run_specs
 
     found = finished_runs_by_spec(run_specs(experiment, profile, seeds, identity(profile, data)))
     split = "val" if experiment == BY_SCAN else "test"  # the paper's protocol: its own validation
@@ -377,7 +377,7 @@ def protocol_inflation(rooms: pd.DataFrame, scans: pd.DataFrame) -> pd.DataFrame
 
 def write_findings(df: pd.DataFrame, out_dir: Path, profile: str, inflation: pd.DataFrame | None = None,
                    beyond: pd.DataFrame | None = None) -> list[Path]:
-    from benchmark.report.tables import atomic_write_text
+    from benchmark.store.files import atomic_write_text
 
     atomic_write_text(out_dir / "findings.csv", df.to_csv(index=False, float_format="%.2f"))
     rooms = df[df["protocol"] == "rooms"] if "protocol" in df else df

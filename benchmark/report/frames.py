@@ -1,6 +1,6 @@
 """MLflow runs -> DataFrames: the numbers of a report, read from FINISHED runs alone.
 
-Runs are found by their run key (benchmark.experiments.RunSpec.run_key), which holds the data's
+Runs are found by their run key (benchmark.experiments.specs.RunSpec.run_key), which holds the data's
 identity: a frame reads only the runs of the data it is asked about.
 """
 from __future__ import annotations
@@ -8,12 +8,12 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from benchmark import tracking
-from benchmark.dataset import DataRef, data_ref
 from benchmark.errors import UsageError
-from benchmark.experiments import RunSpec, load_experiment, run_specs
+from benchmark.experiments.specs import RunSpec, load_experiment, run_specs
 from benchmark.report.paper import TABLE1
 from benchmark.report.predictions import ARTIFACTS, has_test
+from benchmark.store import tracking
+from benchmark.store.dataset import DataRef, data_ref
 
 
 def identity(profile: str, data: DataRef | None) -> dict:

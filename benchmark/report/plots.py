@@ -14,7 +14,7 @@ OKABE_ITO = ["#0072B2", "#E69F00", "#009E73", "#D55E00", "#CC79A7", "#56B4E9", "
 
 
 def save(fig, path: Path) -> Path:
-    from benchmark.report.tables import atomic_write
+    from benchmark.store.files import atomic_write
 
     try:
         return atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=130, bbox_inches="tight"))

@@ -32,11 +32,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from benchmark import tracking
-from benchmark.records import file_bytes
+from benchmark.store import tracking
+from benchmark.store.records import file_bytes
 
 BY_SCAN = "table1-by-scan"
-# split -> a run's file of it. The test one is benchmark.provenance.TEST_PREDICTIONS, not imported:
+# split -> a run's file of it. The test one is benchmark.train.provenance.TEST_PREDICTIONS, not imported:
 # provenance brings Lightning and its MLflow logger, and results/ are read without MLflow.
 ARTIFACTS = {"test": "test_predictions.csv", "val": "predictions.csv"}
 _SEED = re.compile(r"^seed(\d+)\.csv(?:\.gz)?$")  # .csv: the layout before gzip, still read
@@ -80,7 +80,7 @@ def write_predictions(root: Path, runs: dict[str, list], keep: tuple[str, ...] =
     (``root``: the experiment's ``folder``), their file of ``split``; folders of rows that have no
     file now are removed, except the names in ``keep`` (the studies' folders inside Table 1's).
     A run without that file is named on stdout and left out."""
-    from benchmark.report.tables import atomic_write
+    from benchmark.store.files import atomic_write
 
     root.mkdir(parents=True, exist_ok=True)
     for f in root.parent.glob("*.csv"):  # the first layout: a row's first seed, flat in predictions/
@@ -119,8 +119,8 @@ def write_predictions(root: Path, runs: dict[str, list], keep: tuple[str, ...] =
 
 def _keep_recorded(root: Path, old: Path, new: Path | None) -> None:
     """Before a row's files are replaced (by ``new``'s) or removed: the bytes a run record refers to
-    are kept under records/blobs/ (benchmark/records.py), so that every record still imports."""
-    from benchmark.records import keep_bytes
+    are kept under records/blobs/ (benchmark/store/records.py), so that every record still imports."""
+    from benchmark.store.records import keep_bytes
 
     profile_dir = next((p.parent for p in root.parents if p.name == "predictions"), None)         if root.name != "predictions" else root.parent
     if profile_dir is None:

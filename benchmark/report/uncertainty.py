@@ -39,7 +39,7 @@ seeds are trained independently of the other rows'):
   degrees of freedom; without one the interval is undefined (NaN: the verdict says so).
 
 The gradient of ``f`` is taken by forward differences at the estimate (the claims' statistics are
-differences, means, maxima and absolute values: linear between kinks; ``_gradient``). tests/benchmark/
+differences, means, maxima and absolute values: linear between kinks; ``_gradient``). tests/benchmark/report/
 test_uncertainty.py checks the coverage by simulation.
 """
 from __future__ import annotations

@@ -72,11 +72,11 @@ from .scenes import FREQUENCY, build
 from .sensor import capture
 
 # Bumped whenever the same (seed, scans, scale) would give other scans, so that a dataset written
-# by an older generator is rewritten (benchmark.dataset compares it with the .complete marker).
+# by an older generator is rewritten (benchmark.store.dataset compares it with the .complete marker).
 GENERATOR_VERSION = 2  # 2: finishes by room function
 SPACE_SIZES = (1, 2, 3)
 SPACE_SIZE_P = (0.3, 0.45, 0.25)
-TEST_FIRST_SPACE = 5000  # the held-out test rooms' space ids start here (benchmark.dataset)
+TEST_FIRST_SPACE = 5000  # the held-out test rooms' space ids start here (benchmark.store.dataset)
 
 
 @dataclass(frozen=True)

@@ -7,7 +7,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from benchmark.costs import SPLIT
+from benchmark.experiments.costs import SPLIT
 from benchmark.report import PAPER_TABLE1
 from tests.conftest import fork_cli, run_cli
 

@@ -153,7 +153,7 @@ def test_two_source_folders_share_one_cache(tmp_path):
 def test_a_scan_whose_folder_is_gone_leaves_the_cache(tmp_path):
     import shutil
 
-    from benchmark.identity import data_fingerprint
+    from benchmark.store.identity import data_fingerprint
 
     for i in range(3):
         make_scan(tmp_path / "scans", i)

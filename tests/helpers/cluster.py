@@ -16,7 +16,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from benchmark.tracking import CREDENTIALS
+from benchmark.store.tracking import CREDENTIALS
 from tests.helpers.ui import REPO, free_port, stop
 
 SLURM_CONF = """ClusterName=scenebench

@@ -6,7 +6,7 @@ from lightning.pytorch import Callback
 
 
 class KillAtEpochStart(Callback):
-    affects_results = False  # the resumed run, without this callback, is the same run (benchmark/lightning_cli.py)
+    affects_results = False  # the resumed run, without this callback, is the same run (benchmark/train/lightning_cli.py)
 
     def __init__(self, epoch: int = 1):
         self.epoch = epoch

@@ -8,7 +8,7 @@ import torch
 from lightning.pytorch import Callback
 from lightning.pytorch.callbacks import ModelCheckpoint
 
-from benchmark.callbacks import StepSeeder
+from benchmark.train.callbacks import StepSeeder
 from datamodules.datamodule import ScanNetDataModule
 from models.multitask import MultiTaskSceneNet, StagedMultiTaskSchedule
 from models.unet import Res16UNet34C

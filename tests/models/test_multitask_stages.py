@@ -1,6 +1,6 @@
 """StagedMultiTaskSchedule with the stages of the packaged configs, a real Trainer and the real U-Net:
 each stage's optimiser, learning rate and poly decay step by step, what trains and what is frozen,
-and a resume from the checkpoint at a stage boundary (tests/benchmark/test_callbacks.py covers the
+and a resume from the checkpoint at a stage boundary (tests/benchmark/train/test_callbacks.py covers the
 freeze of stage 2 over whole epochs and a resume in the middle of a stage)."""
 import copy
 import math

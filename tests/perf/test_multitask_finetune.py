@@ -10,7 +10,7 @@ def test_finetuning_moves_every_part_and_validates_each_epoch(tiny_dataset):
     root, _ = tiny_dataset
     torch.manual_seed(0)
     module = MultiTaskSceneNet(Res16UNet34C(in_channels=3))
-    module.eval()  # as benchmark.checkpoints.load_module returns it
+    module.eval()  # as benchmark.train.checkpoints.load_module returns it
     before = {k: v.clone() for k, v in module.network.state_dict().items() if v.is_floating_point()}
     lines = []
     data = {"data_root": str(root), "input": "voxels", "voxel_size": 0.25, "use_color": True, "batch_size": 4}

@@ -10,7 +10,7 @@ from perf.precise_bn import recompute_statistics, run
 def _module():
     torch.manual_seed(0)
     module = MultiTaskSceneNet(Res16UNet34C(in_channels=3))
-    module.eval()  # as benchmark.checkpoints.load_module returns it
+    module.eval()  # as benchmark.train.checkpoints.load_module returns it
     return module
 
 

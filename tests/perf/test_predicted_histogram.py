@@ -2,7 +2,7 @@
 import lightning as L
 import torch
 
-from benchmark.baselines import evaluate_baseline
+from benchmark.train.baselines import evaluate_baseline
 from datamodules.datamodule import ScanNetDataModule
 from models.multitask import MultiTaskSceneNet, StagedMultiTaskSchedule
 from models.unet import Res16UNet34C

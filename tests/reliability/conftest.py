@@ -27,9 +27,9 @@ BASELINES = [
 
 
 def complete_marker() -> str:
-    """The text benchmark.dataset.ensure_data writes once the profile's synthetic set is complete."""
-    from benchmark.config import profile_settings
-    from benchmark.dataset import complete_marker as marker
+    """The text benchmark.store.dataset.ensure_data writes once the profile's synthetic set is complete."""
+    from benchmark.store.config import profile_settings
+    from benchmark.store.dataset import complete_marker as marker
     from datamodules.synthetic import GENERATOR_VERSION
 
     return marker(profile_settings(PROFILE).get("synth") or {}, GENERATOR_VERSION)
@@ -37,7 +37,7 @@ def complete_marker() -> str:
 
 @pytest.fixture(scope="session")
 def smoke_data(tmp_path_factory) -> Path:
-    from benchmark.config import profile_settings
+    from benchmark.store.config import profile_settings
     from datamodules.prepare import prepare
 
     root = tmp_path_factory.mktemp("smoke_data") / profile_settings(PROFILE)["data"]["data_root"]
@@ -50,7 +50,7 @@ def smoke_data(tmp_path_factory) -> Path:
 @pytest.fixture
 def smoke_cwd(smoke_data, tmp_path) -> Path:
     """A fresh working directory holding a copy of the dataset (mtimes kept: the cache stays valid)."""
-    from benchmark.config import profile_settings
+    from benchmark.store.config import profile_settings
 
     cwd = tmp_path / "work"
     shutil.copytree(smoke_data, cwd / profile_settings(PROFILE)["data"]["data_root"])
@@ -81,7 +81,7 @@ def runs_in_store(db: Path) -> list[dict]:
     claims left out."""
     con = sqlite3.connect(db)
     try:
-        # the runs that record work, not the runners' claims on it (benchmark/claims.py)
+        # the runs that record work, not the runners' claims on it (benchmark/run/claims.py)
         rows = con.execute("select r.run_uuid, r.status, t.value from runs r left join tags t "
                            "on t.run_uuid = r.run_uuid and t.key = 'row' join experiments e "
                            "on e.experiment_id = r.experiment_id where e.name != 'scenebench-claims'").fetchall()

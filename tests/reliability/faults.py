@@ -26,7 +26,7 @@ def _die() -> None:
 class KillMidEpoch(Callback):
     """SIGKILL after training batch ``batch`` of epoch ``epoch``: a death in the middle of an epoch."""
 
-    affects_results = False  # the resumed run, without this callback, is the same run (benchmark/lightning_cli.py)
+    affects_results = False  # the resumed run, without this callback, is the same run (benchmark/train/lightning_cli.py)
 
     def __init__(self, epoch: int = 1, batch: int = 1):
         self.epoch, self.batch = epoch, batch

@@ -14,7 +14,7 @@ import yaml
 from plyfile import PlyData, PlyElement
 
 from benchmark.cli import main
-from benchmark.config import configs_dir
+from benchmark.store.config import configs_dir
 from datamodules.batch import collate
 from datamodules.datamodule import SceneDataset
 from datamodules.prepare import cache_path, load_cached, prepare
@@ -103,7 +103,7 @@ def test_stray_files_beside_and_inside_scan_folders(tmp_path):
 # --- degenerate clouds through the data path and every model ---------------------------------------------
 def _model_configs():
     """Each model as the smoke profile resolves it (its cheaper PointNet++ sampling: same layers)."""
-    from benchmark.config import resolve
+    from benchmark.store.config import resolve
 
     for path in sorted((configs_dir() / "model").glob("*.yaml")):
         yield path.stem, resolve("smoke", [f"model/{path.name}"])
@@ -131,7 +131,7 @@ def degenerate_cache(tmp_path_factory):
 
 @pytest.mark.parametrize("name, cfg", list(_model_configs()), ids=lambda v: v if isinstance(v, str) else "")
 def test_single_point_and_duplicate_scans_run_through_every_model(degenerate_cache, name, cfg):
-    from benchmark.checkpoints import instantiate as _instantiate
+    from benchmark.train.checkpoints import instantiate as _instantiate
 
     cache, ids = degenerate_cache
     augment = yaml.safe_load((configs_dir() / "profile" / "smoke.yaml").read_text())["data"]["augment"]
@@ -168,7 +168,7 @@ def test_scannet_folder_without_colour_is_one_clear_error(tmp_path):
 
 def _checkpoint(path, config: str):
     """A checkpoint as `scenebench fit` writes it (weights plus the model and input settings)."""
-    from benchmark.checkpoints import instantiate as _instantiate
+    from benchmark.train.checkpoints import instantiate as _instantiate
 
     cfg = yaml.safe_load((configs_dir() / "model" / config).read_text())
     model = _instantiate(cfg["model"])
@@ -202,7 +202,7 @@ BIG = """
 import json, sys, time
 import numpy as np, torch
 from pathlib import Path
-from benchmark.classify import model_input
+from benchmark.train.classify import model_input
 from datamodules.batch import collate
 from datamodules.datamodule import SceneDataset
 from datamodules.prepare import prepare

@@ -59,7 +59,7 @@ def test_every_run_trains_in_a_slurm_job_of_its_own(cluster, smoke_cwd):
 
     from mlflow.tracking import MlflowClient
 
-    from benchmark.claims import CLAIMER, CLAIMS_EXPERIMENT, STATE
+    from benchmark.run.claims import CLAIMER, CLAIMS_EXPERIMENT, STATE
     client = MlflowClient(f"sqlite:///{db}")
     claims = client.search_runs([client.get_experiment_by_name(CLAIMS_EXPERIMENT).experiment_id])
     held = [c for c in claims if c.data.tags.get(STATE) == "done"]

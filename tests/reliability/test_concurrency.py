@@ -111,7 +111,7 @@ def test_make_ui_serves_the_store_on_loopback_and_two_runners_share_it(smoke_cwd
 ENSURE = """
 import sys, time
 from pathlib import Path
-import benchmark.dataset as dataset
+import benchmark.store.dataset as dataset
 import datamodules.prepare, datamodules.synthetic as synthetic  # imported first: both start writing at once
 root = sys.argv[1]
 dataset.profile_settings = lambda profile: {"data": {"data_root": root}, "synth": {"scans": 48, "seed": 0, "scale": 0.02}}

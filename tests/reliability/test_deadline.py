@@ -11,7 +11,7 @@ import time
 import pandas as pd
 import pytest
 
-from benchmark.costs import COLUMNS
+from benchmark.experiments.costs import COLUMNS
 from tests.reliability.conftest import runs_in_store, start_runner, write_experiment
 from tests.reliability.test_runner_faults import DEEP
 
@@ -21,8 +21,8 @@ AHEAD_S = 60  # "a minute ahead": the runner's start-up and the short baseline f
 
 
 def test_a_runner_with_a_deadline_starts_only_what_fits_and_stops_at_it(smoke_cwd, monkeypatch):
-    from benchmark.dataset import data_ref
-    from benchmark.status import status_frame
+    from benchmark.run.status import status_frame
+    from benchmark.store.dataset import data_ref
 
     cwd = smoke_cwd
     rows = [{"row": "short", "method": "short", "baseline": "class_histogram_oracle", "params": {"n_estimators": 5}},

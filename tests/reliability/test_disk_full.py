@@ -132,7 +132,7 @@ def test_full_disk_during_a_checkpoint_write_keeps_the_previous_one(request, tmp
     """The checkpoint writer `scenebench fit` installs (test_fit_faults.py kills it mid-write)."""
     import torch
 
-    from benchmark.checkpoints import AtomicCheckpointIO
+    from benchmark.train.checkpoints import AtomicCheckpointIO
     from tests.reliability.faults import install
 
     folder = request.getfixturevalue("small_tmpfs") if how == "tmpfs" else tmp_path / "run"

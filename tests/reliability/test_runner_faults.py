@@ -9,8 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from benchmark import fit_process
-from benchmark.experiments import STOP_S
+from benchmark.run import fit_process
+from benchmark.run.runner import STOP_S
 from tests.helpers.processes import alive
 from tests.reliability.conftest import runs_in_store, start_runner, write_experiment
 
@@ -25,7 +25,7 @@ ROWS = [{"row": "oracle", "method": "oracle", "baseline": "class_histogram_oracl
 # the runner SIGKILLs itself right after its first run is recorded FINISHED, before it claims the next
 KILL_AFTER_FIRST_RUN = """
 import os, signal
-import benchmark.experiments as E
+import benchmark.run.runner as E
 _baseline = E._baseline
 def _baseline_then_die(spec, data_root, *rest, **kw):
     ok = _baseline(spec, data_root, *rest, **kw)
@@ -42,7 +42,7 @@ def _children(pid: int) -> list[int]:
 
 
 def _trainers(pid: int) -> list[int]:
-    """The runner's training processes, forked by its forkserver (benchmark/fit_process.py) and
+    """The runner's training processes, forked by its forkserver (benchmark/run/fit_process.py) and
     named ``scenebench fit``; the runner also runs short-lived helpers (git, for provenance)."""
     out = []
     for c in [g for k in _children(pid) for g in _children_or_none(k)]:
@@ -119,7 +119,7 @@ def test_an_interrupted_runner_lets_go_of_its_runs_at_once(smoke_cwd, monkeypatc
     stopped `status` shows nothing running (the claims end `interrupted`), the training runs end
     KILLED, the runner exits 130,
     no process is left and nothing warns of leaked semaphores."""
-    from benchmark.status import status_frame
+    from benchmark.run.status import status_frame
 
     cwd = smoke_cwd
     rows = [{**DEEP, "row": f"pn{i}", "overrides": [*DEEP["overrides"], "--model.init_args.lr", str(1e-3 * (i + 1))]}

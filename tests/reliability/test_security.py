@@ -2,7 +2,7 @@
 
 `make ui` binding 127.0.0.1 only is checked live in test_concurrency.py; a split list's scene id
 that tries to leave the data root, in tests/datamodules/test_splits.py; an untrusted checkpoint
-with pickled objects, in tests/benchmark/test_baselines.py.
+with pickled objects, in tests/benchmark/train/test_baselines.py.
 """
 from __future__ import annotations
 
@@ -18,8 +18,8 @@ from tests.reliability.conftest import REPO, write_experiment
 
 PACKAGES = ("benchmark", "models", "datamodules")
 # The one place allowed to unpickle: checkpoints this suite wrote itself (found through its own
-# MLflow runs), after loading with weights_only=True has failed (benchmark/checkpoints.py).
-TRUSTED_FALLBACK = {("benchmark/checkpoints.py", "load_module")}
+# MLflow runs), after loading with weights_only=True has failed (benchmark/train/checkpoints.py).
+TRUSTED_FALLBACK = {("benchmark/train/checkpoints.py", "load_module")}
 
 
 def _calls():
@@ -65,7 +65,7 @@ def test_no_unpickling_of_untrusted_files():
 
 def test_resuming_a_fit_refuses_pickled_objects(tmp_path):
     """The checkpoint reader `scenebench fit` resumes through holds the file to plain data."""
-    from benchmark.checkpoints import AtomicCheckpointIO
+    from benchmark.train.checkpoints import AtomicCheckpointIO
 
     io = AtomicCheckpointIO()
     plain, odd = tmp_path / "plain.ckpt", tmp_path / "odd.ckpt"
@@ -83,7 +83,7 @@ def test_make_ui_binds_loopback_only():
 
 @pytest.mark.parametrize("config", ["../../../etc/passwd", "/etc/passwd", "model/../../../pyproject.toml"])
 def test_experiment_configs_cannot_leave_the_configs_folder(tmp_path, config):
-    from benchmark.experiments import run_specs
+    from benchmark.experiments.specs import run_specs
 
     exp = write_experiment(tmp_path / "evil.yaml", "evil", [{"row": "r", "method": "m", "configs": [config]}])
     with pytest.raises(UsageError, match="is not a packaged config"):
@@ -91,7 +91,7 @@ def test_experiment_configs_cannot_leave_the_configs_folder(tmp_path, config):
 
 
 def test_packaged_configs_are_accepted():
-    from benchmark.experiments import run_specs
+    from benchmark.experiments.specs import run_specs
 
     specs = run_specs("table1", "smoke")
     assert all(p.is_file() for s in specs for p in s.config_paths)

@@ -1,4 +1,4 @@
-"""The team server lets only the team in (benchmark/server.py): PostgreSQL asks every connection for
+"""The team server lets only the team in (benchmark/store/server.py): PostgreSQL asks every connection for
 a password, MLflow's basic auth answers 401 to a request without credentials and changes nothing,
 the secrets are their owner's alone, and a runner without credentials, or with wrong ones, is one
 line and exit 2 with nothing claimed; a member added by the admin trains through the server."""
@@ -15,7 +15,7 @@ import urllib.request
 
 import pytest
 
-from benchmark.claims import CLAIMS_EXPERIMENT
+from benchmark.run.claims import CLAIMS_EXPERIMENT
 from tests.helpers.cluster import team_server
 from tests.reliability.conftest import BASELINES, runner_env, start_runner, write_experiment
 

@@ -44,7 +44,7 @@ def _runs(url: str, experiment: str) -> list:
 
 
 def _claims(url: str) -> list:
-    from benchmark.claims import CLAIMS_EXPERIMENT
+    from benchmark.run.claims import CLAIMS_EXPERIMENT
 
     return _runs(url, CLAIMS_EXPERIMENT)
 

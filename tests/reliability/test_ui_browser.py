@@ -55,7 +55,7 @@ def _wait_text(browser, present: list[str], timeout: float = 60.0) -> str:
 
 @pytest.fixture
 def table1_store(smoke_cwd):
-    from benchmark.config import profile_settings
+    from benchmark.store.config import profile_settings
 
     root = smoke_cwd / profile_settings("smoke")["data"]["data_root"]
     spaces = sorted({d.name[:9] for d in (root / "scans").iterdir() if d.is_dir()})[:4]  # four rooms, all their scans
@@ -82,7 +82,7 @@ def test_make_ui_shows_the_runs_with_accuracy_and_a_run_with_its_curves(smoke_cw
     ARTIFACTS.mkdir(parents=True, exist_ok=True)
     with serve_ui(smoke_cwd, store) as (base, _, log):
         links = log.read_text()
-        from benchmark.tracking import run_page, runs_page
+        from benchmark.store.tracking import run_page, runs_page
 
         assert runs_page(base, exp.experiment_id) in links, links  # `make ui` says where to look
         browser = _browser()

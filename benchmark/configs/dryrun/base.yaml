@@ -1,8 +1,8 @@
-# The dry run's layer, last over a row's configs (benchmark/config.py, `make table1 DRYRUN=1`):
+# The dry run's layer, last over a row's configs (benchmark/store/config.py, `make table1 DRYRUN=1`):
 # the profile's own model, data and batch settings, on a small synthetic set at the profile's
 # density (data/<profile>-dryrun), for three training batches and one validation batch, so that
 # every row goes through the real run's code (data module, augmentation, voxelisation, Trainer,
-# checkpoints, MLflow, predictions) at the real run's size. benchmark/callbacks.py's CostMeter
+# checkpoints, MLflow, predictions) at the real run's size. benchmark/train/callbacks.py's CostMeter
 # logs what it costs; `scenebench report table1 --dry-run` projects the full run from it.
 synth: {scans: 64, test_scans: 16}
 trainer:

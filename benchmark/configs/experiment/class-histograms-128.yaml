@@ -3,7 +3,7 @@
 # the same 128 points holds (81 %). The multi-task net is trained on the first 128 points of each
 # scan's FPS order (voxelised at the profile's voxel size, as the sparsity study's ResNet14), its
 # best-segmentation checkpoint labels the same 128 points of every train and val scan, and a
-# Random Forest classifies the histograms (benchmark/baselines.py). Finding C9 reads this study.
+# Random Forest classifies the histograms (benchmark/train/baselines.py). Finding C9 reads this study.
 name: class-histograms-128
 rows:
   - {row: multitask_color_128, method: Multi-task (128 points), input: XYZ+colour, configs: [model/multitask_color.yaml], overrides: [--data.voxel_num_points, "128"]}

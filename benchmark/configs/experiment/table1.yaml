@@ -6,7 +6,7 @@
 # the multi-task network's segmentation).
 name: table1
 # `scenebench run table1 --extra-rows my_rows.yaml` adds the user's own backbones as rows
-# (benchmark/user_rows.py, docs/own_model.md).
+# (benchmark/experiments/user_rows.py, docs/own_model.md).
 extra_rows: true
 rows:
   - {row: colour_hist, method: Colour histogram, input: "colour", baseline: colour_histogram}

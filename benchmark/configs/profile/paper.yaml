@@ -9,7 +9,7 @@ seed_everything: 0
 # the numbers, so run keys leave them out). A run longer than `time` minutes is requeued and resumes.
 slurm: {gpus: 1, cpus: 8, mem: 64, time: 1440}
 # Scenes per optimiser step. A device that holds fewer: --data.batch_size 4 (or 8) and the CLI
-# accumulates the gradients of 16 / batch_size batches (benchmark/lightning_cli.py: accumulation).
+# accumulates the gradients of 16 / batch_size batches (benchmark/train/lightning_cli.py: accumulation).
 effective_batch_size: 16
 trainer:
   max_epochs: 300
