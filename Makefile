@@ -23,8 +23,8 @@ LAUNCH_ARGS = $(if $(filter slurm,$(LAUNCHER)),--launcher slurm $(SLURM_ARGS)) $
 # A dry run measures each row's cost: one runner, so no two rows share the cores.
 JOBS_ARG = $(if $(DRYRUN),,$(if $(filter-out 1,$(JOBS)),--jobs $(JOBS)))
 
-.PHONY: help install test test-fast data import server table1 table1-by-scan table2 sparsity-curve crop-curve class-removal class-histograms-128 figures \
-        reproduce all-results bench ui lint clean
+.PHONY: help install test test-fast data import server table1 table1-by-scan convergence table2 sparsity-curve crop-curve class-removal class-histograms-128 figures \
+        reproduce compare all-results bench ui lint clean
 
 help:  ## list every target
 	@grep -E '^[a-zA-Z0-9_-]+:.*## ' $(MAKEFILE_LIST) | sed -E 's/:.*## /\t/' | awk -F'\t' '{printf "  make %-16s %s\n", $$1, $$2}'
@@ -65,6 +65,10 @@ table1-by-scan: install  ## Table 1 under the paper's by-scan protocol (all 12 r
 	$(VENV)/bin/scenebench run table1-by-scan $(RUN_ARGS) $(LAUNCH_ARGS) $(JOBS_ARG)
 	$(VENV)/bin/scenebench report table1 $(RUN_ARGS)
 
+convergence: install  ## the doubling test: every trained Table 1 row at twice its epochs (seed 0; both seeds where its seeds spread by more than 1 pp), then Table 1's report with doubling_gain and converged
+	$(VENV)/bin/scenebench run convergence $(RUN_ARGS) $(LAUNCH_ARGS) $(JOBS_ARG)
+	$(VENV)/bin/scenebench report convergence $(RUN_ARGS)
+
 table2: install  ## Table 2: per-class recall and IoU of the best model
 	$(VENV)/bin/scenebench run table2 $(RUN_ARGS) $(LAUNCH_ARGS) $(JOBS_ARG)
 	$(VENV)/bin/scenebench report table2 $(RUN_ARGS)
@@ -93,7 +97,12 @@ reproduce: install  ## retrain one committed row from a fresh store, compare its
 	@test -n "$(ROW)" || { echo "make reproduce: set ROW= (a row of results/$(PROFILE)/table1.csv) and SEED=" >&2; exit 2; }
 	$(VENV)/bin/scenebench reproduce $(ROW) --seed $(or $(SEED),0) --profile $(PROFILE) --experiment $(or $(EXPERIMENT),table1) --jobs $(JOBS)
 
-all-results: table1 table1-by-scan table2 sparsity-curve crop-curve class-removal class-histograms-128 figures  ## every table and figure
+compare: install  ## two Table 1 rows against each other: d with its seed-aware interval, P(a > b), the verdict and the seeds a difference needs (A=pointnet2_xyz B=resnet14_xyz [PROTOCOL=rooms|by_scan] [PROFILE=quick])
+	@test -n "$(A)" -a -n "$(B)" || { echo "make compare: set A= and B= (rows of results/$(PROFILE)/table1.csv)" >&2; exit 2; }
+	$(VENV)/bin/scenebench compare $(A) $(B) --profile $(PROFILE) --protocol $(or $(PROTOCOL),rooms) \
+	  $(if $(EXTRA_ROWS),--extra-rows $(EXTRA_ROWS))
+
+all-results: table1 table1-by-scan convergence table2 sparsity-curve crop-curve class-removal class-histograms-128 figures  ## every table and figure
 
 bench: install  ## performance benchmarks -> results/bench/ (the first run makes ocnn's scratch venv; BENCH_ARGS="--sections compile --out results/bench/compile": one section)
 	$(PY) -m perf.bench $(BENCH_ARGS)

@@ -22,8 +22,8 @@ from pathlib import Path
 from benchmark.errors import UsageError
 from benchmark.store.config import overlays, packaged, profile_config, relative_name
 
-TOOL_VERBS = ("synth", "prepare", "data", "run", "report", "reproduce", "import", "classify", "links", "status",
-              "server")
+TOOL_VERBS = ("synth", "prepare", "data", "run", "report", "reproduce", "compare", "import", "classify", "links",
+              "status", "server")
 TOOL_FUNCTIONS = {"import": "import_records"}  # a verb that is a Python keyword
 
 

@@ -1,5 +1,5 @@
-"""The suite's own verbs beside Lightning's: synth, prepare, data, run, report, reproduce, classify, links,
-status, server.
+"""The suite's own verbs beside Lightning's: synth, prepare, data, run, report, reproduce, compare, classify,
+links, status, server.
 
 Each takes its argv list and returns an exit status; expected faults raise the error types
 that ``benchmark.cli.main`` turns into one line.
@@ -303,7 +303,7 @@ def _use_extra_rows(a: argparse.Namespace) -> None:
     from benchmark.experiments.specs import EXTRA_ROWS_ENV
     from benchmark.store.config import DRY_RUN_ENV
 
-    if a.dry_run:
+    if getattr(a, "dry_run", False):
         os.environ[DRY_RUN_ENV] = "1"
 
     if a.extra_rows is not None:
@@ -391,6 +391,31 @@ def report(argv: list[str]) -> int:
     tracking.check_access()
     return build_report(a.experiment, a.profile, out=Path(a.out), data=a.data, scannet_root=a.scannet_root,
                         seeds=a.seeds)
+
+
+def compare(argv: list[str]) -> int:
+    from benchmark.report.compare import compare_rows
+
+    p = _parser("compare", "two Table 1 rows against each other: the difference with its seed-aware interval, "
+                           "P(a > b), the verdict, and the seeds a difference needs")
+    p.add_argument("a")
+    p.add_argument("b")
+    p.add_argument("--profile", default="quick")
+    p.add_argument("--protocol", default="rooms", choices=("rooms", "by_scan"),
+                   help="rooms: the held-out test rooms (default); by_scan: the paper's by-scan protocol")
+    p.add_argument("--data", default="synthetic", choices=SOURCES)
+    p.add_argument("--scannet-root", default=None)
+    p.add_argument("--results", type=Path, default=Path("results"),
+                   help="where the committed predictions are read when the store lacks the runs")
+    p.add_argument("--extra-rows", default=None, type=Path,
+                   help="your own backbones' rows file (docs/own_model.md), to compare one of them")
+    a = p.parse_args(argv)
+    _use_extra_rows(a)
+    from benchmark.store import tracking
+
+    tracking.check_access()
+    print(compare_rows(a.a, a.b, a.profile, a.protocol, a.results, a.data, a.scannet_root))
+    return 0
 
 
 def import_records(argv: list[str]) -> int:

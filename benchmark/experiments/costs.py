@@ -204,6 +204,7 @@ def write_time_split(df: pd.DataFrame, path: Path) -> Path:
     from benchmark.store.files import atomic_write_text
 
     split = time_split(df)
+    split = split.astype(object).where(split.notna(), None)  # tabulate prints NaN as nan, None as missingval
     text = ("Where each row's run time goes (median over its finished runs, from the runs' workload/time/* "
             "metrics; benchmark/experiments/costs.py): minutes a run, then each part's share in %. `over`: the parts "
             f"other than training steps above {SHARE_LIMIT:.0f} % of the row's time.\n\n"

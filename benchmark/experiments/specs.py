@@ -14,6 +14,8 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import yaml
+
 from benchmark.errors import UsageError
 from benchmark.store import tracking
 from benchmark.store.config import (
@@ -151,7 +153,24 @@ def run_specs(name: str, profile: str, seeds: str | None = None, data: dict | No
                 specs.append(RunSpec(experiment=mlflow_name, seed=s, **base))
     for spec in specs:
         spec.after_keys = {s.row: s.run_key for s in specs if s.row in spec.after and s.seed == spec.seed}
+    if "spread_seeds_above" in exp and not seeds and specs:
+        specs = _where_seeds_spread(specs, exp, profile, data, seed_list[0])
     return specs
+
+
+def _where_seeds_spread(specs: list[RunSpec], exp: dict, profile: str, data: dict | None, first: int) -> list[RunSpec]:
+    """The doubling test's seeds: the first everywhere, the others only for a row whose own runs
+    (``rows_of``'s finished runs, every seed) spread by more than ``spread_seeds_above`` pp of best
+    validation accuracy (max - min). A row with fewer than two finished runs there gets the first
+    seed only, until they finish."""
+    limit = float(exp["spread_seeds_above"])
+    accs: dict[str, list[float]] = {}
+    for s in run_specs(exp["rows_of"], profile, None, data):
+        run = finished_run(s)
+        if run is not None and "val_best/acc" in run.data.metrics:
+            accs.setdefault(s.row, []).append(100 * run.data.metrics["val_best/acc"])
+    spread = {row: max(a) - min(a) for row, a in accs.items() if len(a) >= 2}
+    return [s for s in specs if s.seed == first or spread.get(s.row, float("nan")) > limit]
 
 
 STAGED_SCHEDULE = "models.multitask.StagedMultiTaskSchedule"
@@ -172,7 +191,10 @@ def scaled_epochs(config: dict, factor: int) -> list[str]:
                 stages = [{**s, "epochs": int(s["epochs"]) * factor} for s in c["init_args"]["stages"]]
                 c = {**c, "init_args": {**c["init_args"], "stages": stages}}
             scaled.append(c)
-        return ["--trainer.callbacks", json.dumps(scaled, sort_keys=True)]
+        # YAML, not JSON: the override is read back as YAML (parse_overrides, LightningCLI), where
+        # JSON's 1e-05 is a string and YAML's own 1.0e-05 a float
+        return ["--trainer.callbacks", yaml.safe_dump(scaled, default_flow_style=True, sort_keys=True,
+                                                      width=1 << 20).strip()]
     return ["--trainer.max_epochs", str(int(trainer.get("max_epochs", 1)) * factor)]
 
 

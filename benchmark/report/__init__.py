@@ -14,7 +14,9 @@ import numpy as np
 
 from benchmark.errors import UsageError
 from benchmark.experiments.specs import load_experiment, run_specs
-from benchmark.report import curves, figures
+from benchmark.report import curves, doubling, figures
+from benchmark.report.compare import report_frame as compare_frame
+from benchmark.report.compare import write_compare
 from benchmark.report.findings import (
     BEYOND,
     BY_SCAN,
@@ -107,10 +109,13 @@ def profile_note(profile: str) -> str:
 
 
 def update_findings(profile: str, out_dir: Path, seeds: str | None, data: DataRef | None,
-                    frames: dict | None = None) -> list[Path]:
+                    frames: dict | None = None, runs: dict | None = None,
+                    not_converged: set[str] | None = None) -> list[Path]:
     """findings.{md,csv} from every study with finished runs (each report rewrites them), with the
     by-scan protocol's inflation of each Table 1 row where both protocols ran. ``frames``: the two
-    Table 1 frames (experiment -> table1_frame) when the caller has read them already."""
+    Table 1 frames (experiment -> table1_frame) and ``runs`` (Table 1's, from ``table1_runs``) when
+    the caller has read them already; ``not_converged``: the rows the doubling test found still
+    gaining (read here when not given)."""
     frames = frames or {}
     rooms = table = frames.get("table1")
     if rooms is None:  # a study's report: the learning curves of the compared rows only
@@ -119,13 +124,15 @@ def update_findings(profile: str, out_dir: Path, seeds: str | None, data: DataRe
     scans = frames.get(BY_SCAN)  # on its validation, as Table 1's report reads it: the same findings.md
     scans = table1_frame(BY_SCAN, profile, seeds, data, scored_on="val") if scans is None else scans
     inflation = protocol_inflation(table, scans) if (scans["seeds"] > 0).any() else None
-    runs = table1_runs(profile, seeds, data)  # read once: the claims and the comparisons use them
+    runs = runs if runs is not None else table1_runs(profile, seeds, data)  # read once: claims and comparisons
     undertrained = set(rooms.loc[rooms["undertrained"], "row"]) if "undertrained" in rooms else set()
+    if not_converged is None:
+        not_converged = doubling.not_converged(doubling.doubling_gains(profile, seeds, data))
     return write_findings(findings(profile, seeds, data, runs), out_dir, profile, inflation,
-                          beyond_the_paper(runs, undertrained))
+                          beyond_the_paper(runs, undertrained), not_converged)
 
 
-def table1_caption(profile: str, df, by_scan: bool) -> str:
+def table1_caption(profile: str, df, by_scan: bool, gains=None) -> str:
     """What Table 1 (``by_scan``: on the by-scan split) reports, from its frame's ``scored_on``."""
     test = (df["scored_on"] == "test").any()
     if by_scan:
@@ -145,18 +152,23 @@ def table1_caption(profile: str, df, by_scan: bool) -> str:
             f"zero, as the quick profile's cosine and poly schedules do, a small late gain shows that the schedule "
             f"ended, not that more epochs would not help: a row given too few epochs can still read converged); "
             f"undertrained = a late gain above 1 pp; "
-            f"seg_miou = best validation segmentation mIoU; paper_* = the paper's numbers.")
+            + (doubling.caption(gains) + " " if gains is not None and not gains.empty else "")
+            + "seg_miou = best validation segmentation mIoU; paper_* = the paper's numbers.")
 
 
 def report_table1(name: str, profile: str, out: Path, seeds: str | None = None, data: DataRef | None = None) -> int:
     out_dir = out / profile
-    files, missing, frames = [], [], {}
+    files, missing, frames, not_converged = [], [], {}, set()
     for exp, stem in ((name, "table1"), (BY_SCAN, "table1_by_scan")):
         df = frames[exp] = table1_frame(exp, profile, seeds, data, scored_on="val" if exp == BY_SCAN else "test")
         if exp == BY_SCAN and not (df["seeds"] > 0).any():
             continue
         df = frames[exp] = convergence(df)
-        write_table(df, out_dir, stem, table1_caption(profile, df, exp == BY_SCAN), note=profile_note(profile))
+        gains = doubling.doubling_gains(profile, seeds, data, exp) if exp == name else None
+        if gains is not None:
+            df = frames[exp] = doubling.with_doubling(df, gains)
+            not_converged = doubling.not_converged(gains)
+        write_table(df, out_dir, stem, table1_caption(profile, df, exp == BY_SCAN, gains), note=profile_note(profile))
         files += [out_dir / f"{stem}.{ext}" for ext in ("csv", "md", "tex")]
         specs = run_specs(exp, profile, seeds, identity(profile, data))
         say_left_out(exp, profile, specs, data)
@@ -165,19 +177,23 @@ def report_table1(name: str, profile: str, out: Path, seeds: str | None = None, 
         if exp == name:
             tested = {row: [r for r in rs if has_test(r)] for row, rs in runs.items()}
             write_predictions(predictions_folder(out_dir, where, "test"), {k: v for k, v in tested.items() if v},
-                              keep=STUDIES, split="test")
-        write_predictions(predictions_folder(out_dir, where, "val"), runs, keep=STUDIES)
+                              keep=(*STUDIES, doubling.CONVERGENCE), split="test")
+        write_predictions(predictions_folder(out_dir, where, "val"), runs, keep=(*STUDIES, doubling.CONVERGENCE))
         if exp == name:
             missing = df[df["seeds"] == 0]["row"].tolist()
         data_curves = curves.curves(runs, specs)
         if data_curves:
             files.append(curves.learning_curves_figure(data_curves, out_dir / f"learning_curves{stem[6:]}.png",
                                                        f"Learning curves, {stem.replace('_', ' ')} ({profile})"))
-    files += update_findings(profile, out_dir, seeds, data, frames)
+    runs = table1_runs(profile, seeds, data)
+    files += update_findings(profile, out_dir, seeds, data, frames, runs, not_converged)
+    if runs:  # every pair of rows, per protocol (benchmark/report/compare.py)
+        by_scan = table1_runs(profile, seeds, data, BY_SCAN) if (frames[BY_SCAN]["seeds"] > 0).any() else None
+        files += write_compare(compare_frame(runs, by_scan), out_dir, profile)
     log_report_run(name, profile, files, data)
     print((out_dir / "table1.md").read_text())
     print((out_dir / "findings.md").read_text().splitlines()[0].lstrip("# "))
-    print(f"wrote {out_dir}/table1.csv, .md, .tex, findings.md, learning curves"
+    print(f"wrote {out_dir}/table1.csv, .md, .tex, findings.md, compare.csv, .md, .png, learning curves"
           + (f" (rows without runs: {', '.join(missing)})" if missing else ""))
     return 0
 
@@ -290,7 +306,21 @@ def report_dryrun(profile: str, out: Path, data: DataRef | None) -> int:
     return 1 if bad else 0
 
 
-REPORTS = {"table1": report_table1, "table2": report_table2, "sparsity-curve": report_sparsity,
+def report_convergence(name: str, profile: str, out: Path, seeds: str | None = None,
+                       data: DataRef | None = None) -> int:
+    """The doubling test: its runs' predictions under results/, then Table 1's report, whose
+    table gains the doubling_gain and converged columns (benchmark/report/doubling.py)."""
+    study_frame(name, profile, None, require=True, data=data)  # one line, exit 2, where it has no runs
+    specs = run_specs(name, profile, None, identity(profile, data))
+    runs = finished_runs_by_spec(specs)
+    tested = {row: [r for r in rs if has_test(r)] for row, rs in runs.items()}
+    write_predictions(predictions_folder(out / profile, doubling.CONVERGENCE, "test"),
+                      {k: v for k, v in tested.items() if v}, split="test")
+    write_predictions(predictions_folder(out / profile, doubling.CONVERGENCE, "val"), runs)
+    return report_table1("table1", profile, out, seeds, data)
+
+
+REPORTS = {"table1": report_table1, "convergence": report_convergence, "table2": report_table2, "sparsity-curve": report_sparsity,
            "crop-curve": report_crop, "class-removal": report_class_removal, "figures": report_figures,
            "class-histograms-128": report_histograms_128}
 

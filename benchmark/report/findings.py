@@ -376,7 +376,10 @@ def protocol_inflation(rooms: pd.DataFrame, scans: pd.DataFrame) -> pd.DataFrame
 
 
 def write_findings(df: pd.DataFrame, out_dir: Path, profile: str, inflation: pd.DataFrame | None = None,
-                   beyond: pd.DataFrame | None = None) -> list[Path]:
+                   beyond: pd.DataFrame | None = None, not_converged: set[str] = frozenset()) -> list[Path]:
+    """findings.{csv,md}; ``not_converged``: rows the doubling test found still gaining, named under
+    each claim that rests on one (benchmark/report/doubling.py)."""
+    from benchmark.report.doubling import CLAIM_ROWS
     from benchmark.store.files import atomic_write_text
 
     atomic_write_text(out_dir / "findings.csv", df.to_csv(index=False, float_format="%.2f"))
@@ -406,6 +409,9 @@ def write_findings(df: pd.DataFrame, out_dir: Path, profile: str, inflation: pd.
         if len(other) and other.iloc[0]["verdict"] != "not run":
             o = other.iloc[0]
             lines += [f"- by-scan protocol: {o['verdict']}, d {ci(o)}; {o['ours'] or '-'}"]
+        rests = [row for row in CLAIM_ROWS.get(r["claim"], ()) if row in not_converged]
+        if rests:
+            lines += ["- rests on rows not converged (the doubling test gained 1 pp or more): " + ", ".join(rests)]
         lines.append("")
     if inflation is not None and not inflation.empty:
         from benchmark.report.tables import _shown

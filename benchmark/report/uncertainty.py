@@ -145,13 +145,17 @@ def _scan_part(x: dict[str, np.ndarray], g: dict[str, float], groups: dict[str, 
 
 
 def interval(columns: dict[str, pd.DataFrame | np.ndarray], stat, groups: dict[str, str] | None = None,
-             fallback: tuple[float, float] | None = None, level: float = LEVEL) -> Interval:
+             fallback: tuple[float, float] | None = None, level: float = LEVEL, pool_dof: str = "sum") -> Interval:
     """The seed-aware interval of ``stat`` (a function of {column: accuracy in %}).
 
     ``columns``: column -> DataFrame (index: scan id, one 0/1 column per seed, the seeds' labels
     shared within a group); ``groups``: column -> its group (default: each column its own);
     ``fallback``: (per-seed variance per unit weight in pp², its degrees of freedom) when no group
     has two seeds (``Interval.seed_unit`` and ``seed_dof`` of the same claim on another protocol).
+    ``pool_dof``: the pooled seed variance's degrees of freedom, ``sum`` (the groups' S - 1 added:
+    exact where the groups' seeds vary alike) or ``satterthwaite`` (the pool as a weighted sum of
+    the groups' own variances, Satterthwaite's effective degrees of freedom: fewer where one
+    group's seeds vary far more than another's, so the interval widens instead of under-covering).
     """
     from scipy import stats as st
 
@@ -165,7 +169,7 @@ def interval(columns: dict[str, pd.DataFrame | np.ndarray], stat, groups: dict[s
     keys = list(x)
     v_scan = _scan_part(x, g, groups, rooms) / n
     # seed part: each group's seed variance per unit weight, pooled over the claim's groups
-    units, dofs, loads = [], [], []
+    units, dofs, loads, own = [], [], [], []
     for grp in dict.fromkeys(groups[k] for k in keys):
         cols = [k for k in keys if groups[k] == grp and g[k] != 0]
         if not cols:
@@ -177,8 +181,11 @@ def interval(columns: dict[str, pd.DataFrame | np.ndarray], stat, groups: dict[s
             per_seed = sum(g[k] * 100 * x[k][:, :seeds].mean(0) for k in cols)  # (seeds,)
             units.append(float(np.var(per_seed, ddof=1)) / weight2)
             dofs.append(seeds - 1.0)
+            own.append(units[-1] * loads[-1])  # this group's own estimate of its share of the seed part
     if dofs:
         unit, dof_seed = float(np.dot(dofs, units) / np.sum(dofs)), float(np.sum(dofs))
+        if pool_dof == "satterthwaite" and sum(own) > 0:
+            dof_seed = float(sum(own) ** 2 / sum(o ** 2 / d for o, d in zip(own, dofs)))
     elif fallback is not None:
         unit, dof_seed = fallback
     else:

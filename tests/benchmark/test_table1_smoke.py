@@ -75,6 +75,11 @@ def test_table1_smoke_end_to_end_then_nothing_to_train(smoke_table1):
     # smoke trains one seed a row: the seeds' part of the uncertainty is unknown, so no interval
     assert (ran["verdict"] == "inconclusive").all() and ran["d"].notna().all() and ran["ci_low"].isna().all()
     assert ran["ours"].str.endswith("(one seed a row: no seed variance, no interval)").all()
+    pairs = pd.read_csv(out / "compare.csv")
+    assert len(pairs) == 12 * 11 // 2 and (pairs["protocol"] == "rooms").all(), "every pair of rows once"
+    assert list(pairs["a"][:2]) == [next(iter(PAPER_TABLE1))] * 2 and list(pairs["b"][:2]) == list(PAPER_TABLE1)[1:3]
+    assert set(pairs["verdict"]) == {"no detectable difference"}, "one seed a row: no interval, no verdict"
+    assert (out / "compare.png").stat().st_size > 0 and "## held-out test rooms" in (out / "compare.md").read_text()
     tables = {p.name: p.read_bytes() for p in out.glob("table1.*")}
     recorded = {p: p.read_bytes() for p in (out / "records").rglob("*.json.gz")}
     assert len(recorded) == 12, "a record of every finished run"
@@ -104,6 +109,8 @@ def test_table1_smoke_end_to_end_then_nothing_to_train(smoke_table1):
     scans = pd.read_csv(out / "table1_by_scan.csv").set_index("row")
     assert scans.loc[["colour_hist", "pointnet_xyz"], "seeds"].tolist() == [1, 1]
     assert "by-scan split inflates" in (out / "findings.md").read_text()
+    pairs = pd.read_csv(out / "compare.csv")
+    assert (pairs["protocol"] == "by_scan").sum() == 1, "the by-scan protocol's pair of its two rows"
     assert (scans.loc[["colour_hist", "pointnet_xyz"], "scored_on"] == "val").all(), "its own validation"
     assert scans.loc[["colour_hist", "pointnet_xyz"], "test_acc"].notna().all()
     assert sorted(p.name for p in (out / "predictions" / "by_scan").iterdir()) == ["colour_hist", "pointnet_xyz"]

@@ -6,6 +6,8 @@
 name: convergence
 rows_of: table1
 epochs_factor: 2
-# Seed 0 in every profile; quick adds seed 1 (benchmark/report: a row's second seed is read only
-# where its Table 1 runs spread by more than 1 pp on validation).
-seeds: {smoke: [0], quick: [0], paper: [0]}
+# The first seed for every row; the others of Table 1's seeds only for a row whose Table 1 runs
+# spread by more than 1 pp of best validation accuracy (max - min over its seeds), where one
+# doubled seed would say little (benchmark/experiments/specs.py).
+seeds: {smoke: [0], quick: [0, 1], paper: [0, 1, 2]}
+spread_seeds_above: 1.0

@@ -7,6 +7,7 @@ from __future__ import annotations
 import time
 from types import SimpleNamespace
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -127,6 +128,9 @@ def test_costs_md_gives_each_rows_time_split_and_flags_a_part_above_ten_percent(
     assert split.loc["rn", "over"] == "-", "5 % validation, 5 % test"
     md = costs.write_time_split(df, tmp_path / "costs.md").read_text()
     assert "| table1       | pn    |" in md and "above 10 %" in md
+    evaluation = {**line, "experiment": "table2", "row": "pn@1.0", **{f"{p}_s": np.nan for p in costs.SPLIT}}
+    md = costs.write_time_split(pd.DataFrame([line, evaluation], columns=costs.COLUMNS), tmp_path / "costs.md").read_text()
+    assert "nan" not in md and "| table2       | pn@1.0 |" in md, "an evaluation-only row has no split: dashes"
 
 
 def test_the_time_left_is_the_cost_models_and_nothing_where_a_run_has_no_estimate():

@@ -17,6 +17,7 @@ from benchmark.report import (
     PAPER_TABLE1,
     PAPER_TABLE2_RECALL,
     report_class_removal,
+    report_convergence,
     report_sparsity,
     report_table1,
     study_frame,
@@ -463,3 +464,51 @@ def test_a_studys_report_writes_the_protocol_table_that_table1s_report_writes(st
     # rooms: the mean of seeds 0 and 1; scans: seed 0's validation (its test would read 10 lower)
     assert "| DGCNN | XYZ only | 70.5 | 0.7 | 79.0 | - | 8.5 |" in lines
     assert "| PointNet | XYZ only | 60.5 | 0.7 | 66.0 | - | 5.5 |" in lines
+
+
+def test_the_doubling_test_gives_table1_its_gain_and_verdict_and_the_findings_name_what_rests_on_it(store, tmp_path):
+    """Doubled runs 0.5 pp (PointNet) and 3 pp (DGCNN, both seeds: its seeds spread by 2 pp) above the
+    rows' own runs of the same seed: PointNet converged, DGCNN not, and C3 (which reads DGCNN) says so."""
+    ref = DataRef("synthetic", tmp_path / "data")
+    own = {"pointnet_xyz": [0.600, 0.605], "dgcnn_xyz": [0.700, 0.720]}
+    gain = {"pointnet_xyz": 0.005, "dgcnn_xyz": 0.03}
+
+    def log(spec, acc, sub):
+        scans = predictions([f"scene{i:04d}_00" for i in range(4)], [1, 2, 3, 8])
+        rid = log_run(store, spec, {"val_best/acc": acc, "val_best/miou": acc / 2, "val_last/acc": acc,
+                                    "test/acc": acc - 0.1, "test/miou": acc / 3}, predictions=scans,
+                      tmp=tmp_path / "art" / sub)
+        test = tmp_path / "art" / sub / rid / "test_predictions.csv"
+        scans.to_csv(test, index=False)
+        store.log_artifact(rid, str(test))
+
+    for s in run_specs("table1", "quick", data=ref.identity()):
+        if s.row in own:
+            log(s, own[s.row][s.seed], "t1")
+    doubled = run_specs("convergence", "quick", data=ref.identity())
+    assert sorted((s.row, s.seed) for s in doubled if s.row in own) == [("dgcnn_xyz", 0), ("dgcnn_xyz", 1),
+                                                                         ("pointnet_xyz", 0)], \
+        "a second seed only where the row's own seeds spread by more than 1 pp"
+    assert next(s for s in doubled if s.row == "dgcnn_xyz").config["trainer"]["max_epochs"] == 48, "24 doubled"
+    for s in doubled:
+        if s.row in own:
+            log(s, own[s.row][s.seed] + gain[s.row], "conv")
+    assert report_convergence("convergence", "quick", tmp_path / "r", data=ref) == 0
+    out = tmp_path / "r" / "quick"
+    df = pd.read_csv(out / "table1.csv").set_index("row")
+    assert list(df.columns[list(df.columns).index("undertrained") + 1:][:3]) == ["doubling_gain", "doubling_seeds",
+                                                                               "converged"]
+    assert df.loc["pointnet_xyz", "doubling_gain"] == pytest.approx(0.5) and df.loc["pointnet_xyz", "converged"]
+    assert df.loc["dgcnn_xyz", "doubling_gain"] == pytest.approx(3.0) and not df.loc["dgcnn_xyz", "converged"]
+    assert df.loc["dgcnn_xyz", "doubling_seeds"] == 2 and df.loc["pointnet_xyz", "doubling_seeds"] == 1
+    assert df["converged"].isna().sum() == len(df) - 2, "rows the test did not double: empty"
+    assert "twice the epochs" in (out / "table1.md").read_text()
+    md = (out / "findings.md").read_text()
+    c3 = md.split("## C3")[1].split("## ")[0]
+    assert "rests on rows not converged (the doubling test gained 1 pp or more): dgcnn_xyz" in c3
+    assert "not converged" not in md.split("## C4")[1].split("## ")[0], "C4 reads PointNet only"
+    for split in ("val", "test"):
+        assert (out / "predictions" / split / "convergence" / "dgcnn_xyz" / "seed1.csv.gz").is_file()
+    assert report_table1("table1", "quick", tmp_path / "r", data=ref) == 0
+    assert (out / "predictions" / "val" / "convergence" / "pointnet_xyz" / "seed0.csv.gz").is_file(), \
+        "Table 1's report keeps the doubling test's files"
