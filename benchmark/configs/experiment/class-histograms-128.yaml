@@ -9,4 +9,5 @@ rows:
   - {row: multitask_color_128, method: Multi-task (128 points), input: XYZ+colour, configs: [model/multitask_color.yaml], overrides: [--data.voxel_num_points, "128"]}
   - {row: class_hist_oracle_128, method: "Point class histogram (oracle, 128 points)", input: "labels", baseline: class_histogram_oracle_128}
   - {row: class_hist_pred_128, method: "Point class histogram (pred, 128 points)", input: "labels", baseline: class_histogram_predicted_128, after: [multitask_color_128]}
-seeds: {smoke: [0], quick: [0], paper: [0]}
+# Two seeds in quick and paper: a study of one seed a row gives finding C9 no interval.
+seeds: {smoke: [0], quick: [0, 1], paper: [0, 1]}

@@ -13,4 +13,5 @@ vary:
   smoke: [32, 128]
   quick: [128, 512, 1024, 2048]
   paper: [32, 64, 128, 256, 512, 1024, 2048, 4096, 8192, 16384, null]
-seeds: {smoke: [0], quick: [0], paper: [0]}
+# Two seeds in quick and paper: a study of one seed a row gives finding C8 no interval.
+seeds: {smoke: [0], quick: [0, 1], paper: [0, 1]}

@@ -36,7 +36,7 @@ def test_smoke_evaluates_fewer_rows_and_quick_every_deep_row():
         assert len(run_specs(name, "smoke")) == 2
         assert len(run_specs(name, "quick")) == 9 * 2  # every deep row of the paper, two seeds
     assert len(run_specs("sparsity-curve", "smoke")) == 4  # 2 rows x 2 point counts
-    assert len(run_specs("sparsity-curve", "quick")) == 8  # 2 rows x 4 point counts
+    assert len(run_specs("sparsity-curve", "quick")) == 16  # 2 rows x 4 point counts x 2 seeds (C8 gets an interval)
 
 
 # --- run keys ------------------------------------------------------------------------------------
