@@ -214,7 +214,7 @@ def write_compare(df: pd.DataFrame, out_dir: Path, profile: str) -> list[Path]:
             "P(a > b)": [f"{p:.2f} [{lo:.2f}, {hi:.2f}]" if np.isfinite(p) else "-"
                          for p, lo, hi in zip(part["p_better"], part["p_low"], part["p_high"])],
             "verdict": part["verdict"], "mdd": part["mdd"].map(lambda v: f"{v:.1f}" if np.isfinite(v) else "-")})
-        lines += [shown.to_markdown(index=False), ""]
+        lines += [shown.to_markdown(index=False, disable_numparse=True), ""]  # the cells are formatted already
     atomic_write_text(out_dir / "compare.md", "\n".join(lines))
     return [out_dir / "compare.csv", out_dir / "compare.md", compare_figure(df, out_dir / "compare.png", profile)]
 
