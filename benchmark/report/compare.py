@@ -45,6 +45,7 @@ POWER = 0.80
 # findings' rule, exact only for alike rows: with two seeds a row and one row's seed variance 16x
 # the other's it called 8 % of null pairs different, tests/benchmark/report/test_compare.py).
 POOL_DOF = "satterthwaite"
+COLOUR_LIMIT = 20.0  # pp: compare.png's colour scale ends there (the cells beyond take its end colours)
 MAX_SEEDS = 100  # seeds_needed above this reads as "more than 100"
 VERDICTS = ("a better", "b better", "no detectable difference")
 COLUMNS = ["protocol", "a", "b", "acc_a", "acc_b", "seeds_a", "seeds_b", "d", "ci_low", "ci_high", "p_better",
@@ -227,9 +228,10 @@ def compare_figure(df: pd.DataFrame, path: Path, profile: str) -> Path:
     rows_of = {p: list(dict.fromkeys([*df.loc[df["protocol"] == p, "a"], *df.loc[df["protocol"] == p, "b"]]))
                for p in protocols}
     n = max(len(r) for r in rows_of.values())
-    fig, axes = plt.subplots(1, len(protocols), figsize=(0.45 * n * len(protocols) + 2.5, 0.45 * n + 1.8),
-                             squeeze=False)
-    lim = float(np.nanmax(np.abs(df["d"]))) if len(df) else 1.0
+    fig, axes = plt.subplots(1, len(protocols), figsize=(0.42 * n * len(protocols) + 2.5, 0.42 * n + 1.6),
+                             squeeze=False, layout="constrained")
+    # the networks differ by a few to 20 pp; the colour histogram's 60 would wash them out
+    lim = min(COLOUR_LIMIT, float(np.nanmax(np.abs(df["d"])))) if len(df) and np.isfinite(df["d"]).any() else 1.0
     for ax, p in zip(axes[0], protocols):
         rows = rows_of[p]
         m = np.full((len(rows), len(rows)), np.nan)
@@ -243,7 +245,7 @@ def compare_figure(df: pd.DataFrame, path: Path, profile: str) -> Path:
         ax.set_xticks(range(len(rows)), rows, rotation=90, fontsize=7)
         ax.set_yticks(range(len(rows)), rows, fontsize=7)
         ax.set_title("held-out test rooms" if p == "rooms" else "by-scan protocol", fontsize=9)
-    fig.colorbar(im, ax=axes[0].tolist(), shrink=0.8, label="d = acc(row) - acc(column), pp")
+    fig.colorbar(im, ax=axes[0].tolist(), shrink=0.8, extend="both", label="d = acc(row) - acc(column), pp")
     fig.suptitle(f"Every pair of Table 1 rows ({profile}): a dot where the 95 % interval clears 0", fontsize=9)
     return save(fig, path)
 
