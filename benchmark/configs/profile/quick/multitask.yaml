@@ -16,6 +16,10 @@
 #   pp); 14 epochs reach 76.9 / 76.4 % (seg mIoU 0.60, late gain 7.2: still not converged by the
 #   1 pp rule) at 97 min a run instead of 57 (that round's costs; 58 min a run in results/quick
 #   now, results/README.md, "Costs").
+# Float32, not bf16-mixed: a pilot at these epochs under bf16-mixed (perf/configs/pilot57_doubling.yaml,
+# seed 0) reached 75.3 % best validation accuracy (281 / 373 scans) against float32's 76.4 / 76.9 %
+# (results/quick, two seeds), below the rule pinned before it ran (at least the lower float32 seed
+# minus the seeds' spread: 283 / 373).
 data:
   batch_size: 4
 trainer:
