@@ -1,0 +1,118 @@
+# Pilot of issue 57 (an experiment file, not packaged; session 34, at af764fd's code):
+# `scenebench run perf/configs/pilot57_doubling.yaml --profile quick --jobs 2`, read back with
+# `scenebench status perf/configs/pilot57_doubling.yaml --profile quick`: seed 0 of every trained Table 1 row at twice its
+# quick epochs (the doubling test), and the multi-task net under bf16-mixed at its own and at
+# doubled epochs. Rule for bf16, pinned before any number: bf16 is taken for the multi-task net
+# if its seed-0 best validation accuracy at the quick epochs is at least the lower float32 seed's
+# (results/quick: 285/373) minus the float32 seeds' spread (2/373), i.e. >= 283/373 = 75.87 %.
+# Measured (best validation accuracy, seed 0, against results/quick's seed 0 at the quick epochs;
+# the test rooms read by nothing here), session 34 on the 2-core AMD EPYC beside test runs:
+# - multitask_color_bf16 (21 epochs): 75.3 % (float32: 76.9 / 76.4): below the bf16 rule, float32 stays.
+# - resnet14_xyz_x2 (32 epochs): 74.8 % against 70.0: +4.8 pp.
+# - resnet14_color_x2 (32 epochs): 69.4 % against 64.3: +5.1 pp.
+# - pointnet2_xyz_x2 (80 epochs): 76.4 % against 73.5: +2.9 pp.
+# - multitask_color_bf16_x2 (42 epochs): 79.4 % at epoch 38 of 42 (still training at this commit) against bf16 at 21: 75.3: +4.1 pp.
+# - not run in session 34: dgcnn_*, pointnext_*, pointnet2_color, pointnet_*.
+name: pilot57
+rows:
+- row: multitask_color_bf16_x2
+  method: Multi-task bf16, stages doubled
+  input: XYZ+colour
+  configs:
+  - model/multitask_color.yaml
+  overrides:
+  - --model.init_args.precision
+  - bf16-mixed
+  - --trainer.callbacks
+  - '[{"class_path": "models.multitask.StagedMultiTaskSchedule", "init_args": {"stages": [{"alpha": 0.0, "epochs": 6, "freeze": [], "name": "segmentation", "optimizer": {"lr": 0.001, "name": "adam"}, "scheduler": "poly"}, {"alpha": 1.0, "batch_size": 16, "epochs": 8, "freeze": ["encoder", "decoder", "seg_head"], "name": "classifier", "optimizer": {"lr": 0.001, "name": "adam"}, "scheduler": "none"}, {"alpha": 0.5, "batch_size": 16, "epochs": 28, "freeze": [], "name": "finetune", "optimizer": {"lr": 0.001, "name": "adam"}, "scheduler": "poly"}]}}]'
+- row: multitask_color_bf16
+  method: Multi-task bf16
+  input: XYZ+colour
+  configs:
+  - model/multitask_color.yaml
+  overrides:
+  - --model.init_args.precision
+  - bf16-mixed
+- row: resnet14_xyz_x2
+  method: ResNet14
+  input: XYZ only
+  configs:
+  - model/resnet14_xyz.yaml
+  overrides:
+  - --trainer.max_epochs
+  - '32'
+- row: resnet14_color_x2
+  method: ResNet14
+  input: XYZ+colour
+  configs:
+  - model/resnet14_color.yaml
+  overrides:
+  - --trainer.max_epochs
+  - '32'
+- row: pointnet2_xyz_x2
+  method: PointNet++
+  input: XYZ only
+  configs:
+  - model/pointnet2_xyz.yaml
+  overrides:
+  - --trainer.max_epochs
+  - '80'
+- row: dgcnn_color_x2
+  method: DGCNN
+  input: XYZ+colour
+  configs:
+  - model/dgcnn_color.yaml
+  overrides:
+  - --trainer.max_epochs
+  - '48'
+- row: pointnext_xyz_x2
+  method: PointNeXt-S (not in the paper)
+  input: XYZ only
+  configs:
+  - model/pointnext_xyz.yaml
+  overrides:
+  - --trainer.max_epochs
+  - '80'
+- row: pointnext_color_x2
+  method: PointNeXt-S (not in the paper)
+  input: XYZ+colour
+  configs:
+  - model/pointnext_color.yaml
+  overrides:
+  - --trainer.max_epochs
+  - '80'
+- row: pointnet2_color_x2
+  method: PointNet++
+  input: XYZ+colour
+  configs:
+  - model/pointnet2_color.yaml
+  overrides:
+  - --trainer.max_epochs
+  - '80'
+- row: dgcnn_xyz_x2
+  method: DGCNN
+  input: XYZ only
+  configs:
+  - model/dgcnn_xyz.yaml
+  overrides:
+  - --trainer.max_epochs
+  - '48'
+- row: pointnet_color_x2
+  method: PointNet
+  input: XYZ+colour
+  configs:
+  - model/pointnet_color.yaml
+  overrides:
+  - --trainer.max_epochs
+  - '48'
+- row: pointnet_xyz_x2
+  method: PointNet
+  input: XYZ only
+  configs:
+  - model/pointnet_xyz.yaml
+  overrides:
+  - --trainer.max_epochs
+  - '48'
+seeds:
+  quick:
+  - 0
