@@ -11,7 +11,7 @@
 # - resnet14_xyz_x2 (32 epochs): 74.8 % against 70.0: +4.8 pp.
 # - resnet14_color_x2 (32 epochs): 69.4 % against 64.3: +5.1 pp.
 # - pointnet2_xyz_x2 (80 epochs): 76.4 % against 73.5: +2.9 pp.
-# - multitask_color_bf16_x2 (42 epochs): 81.8 % at epoch 40 of 42 (the last validation seen before the session ended) against bf16 at 21 epochs: 75.3: +6.5 pp at least.
+# - multitask_color_bf16_x2 (42 epochs): 81.8 % (best at epoch 40, last 80.7) against bf16 at 21 epochs: 75.3: +6.5 pp.
 # - not run in session 34: dgcnn_*, pointnext_*, pointnet2_color, pointnet_*.
 name: pilot57
 rows:
