@@ -91,6 +91,16 @@ def study_predictions(name: str, profile: str, seeds: str | None, data: DataRef 
                              split=split)
 
 
+def write_both_splits(out_dir: Path, experiment: str, runs: dict, test: bool = True, keep: tuple[str, ...] = ()) -> None:
+    """An experiment's runs' predictions on validation and (``test``) on the held-out test, where
+    a run has them (benchmark/report/predictions.py); ``keep``: folders inside that stay."""
+    if test:
+        tested = {row: [r for r in rs if has_test(r)] for row, rs in runs.items()}
+        write_predictions(predictions_folder(out_dir, experiment, "test"), {k: v for k, v in tested.items() if v},
+                          keep=keep, split="test")
+    write_predictions(predictions_folder(out_dir, experiment, "val"), runs, keep=keep)
+
+
 def scored_text(df) -> str:
     """Which split a study's numbers come from (its frame's ``scored_on``)."""
     split = set("/".join(df["scored_on"]).split("/")) if "scored_on" in df else {"val"}
@@ -174,11 +184,7 @@ def report_table1(name: str, profile: str, out: Path, seeds: str | None = None, 
         say_left_out(exp, profile, specs, data)
         runs = finished_runs_by_spec(specs)
         where = "table1" if exp == name else BY_SCAN  # `name` may be an experiment file's path
-        if exp == name:
-            tested = {row: [r for r in rs if has_test(r)] for row, rs in runs.items()}
-            write_predictions(predictions_folder(out_dir, where, "test"), {k: v for k, v in tested.items() if v},
-                              keep=(*STUDIES, doubling.CONVERGENCE), split="test")
-        write_predictions(predictions_folder(out_dir, where, "val"), runs, keep=(*STUDIES, doubling.CONVERGENCE))
+        write_both_splits(out_dir, where, runs, test=exp == name, keep=(*STUDIES, doubling.CONVERGENCE))
         if exp == name:
             missing = df[df["seeds"] == 0]["row"].tolist()
         data_curves = curves.curves(runs, specs)
@@ -313,10 +319,7 @@ def report_convergence(name: str, profile: str, out: Path, seeds: str | None = N
     study_frame(name, profile, None, require=True, data=data)  # one line, exit 2, where it has no runs
     specs = run_specs(name, profile, None, identity(profile, data))
     runs = finished_runs_by_spec(specs)
-    tested = {row: [r for r in rs if has_test(r)] for row, rs in runs.items()}
-    write_predictions(predictions_folder(out / profile, doubling.CONVERGENCE, "test"),
-                      {k: v for k, v in tested.items() if v}, split="test")
-    write_predictions(predictions_folder(out / profile, doubling.CONVERGENCE, "val"), runs)
+    write_both_splits(out / profile, doubling.CONVERGENCE, runs)
     return report_table1("table1", profile, out, seeds, data)
 
 

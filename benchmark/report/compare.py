@@ -286,8 +286,7 @@ def pair_runs(a: str, b: str, profile: str, protocol: str, results: Path, data: 
         from benchmark.store.dataset import readable_data
 
         ref = readable_data(profile, data, scannet_root)
-        got = {exp: {r: v for r, v in table1_runs(profile, None, ref, exp).items() if r in (a, b) and v}
-               for exp in wanted}
+        got = {exp: {r: v for r, v in table1_runs(profile, None, ref, exp, {a, b}).items() if v} for exp in wanted}
         if all(len(v) == 2 for v in got.values()):
             return got[PROTOCOLS[protocol]], got[PROTOCOLS["rooms"]], "the store"
     files = FilesSource(results / profile)

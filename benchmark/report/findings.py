@@ -295,12 +295,14 @@ def _histograms_128(c: Claim, runs: dict) -> None:
 
 
 def table1_runs(profile: str, seeds: str | None = None, data: DataRef | None = None,
-                experiment: str = "table1") -> dict[str, list[Scored]]:
+                experiment: str = "table1", rows: set[str] | None = None) -> dict[str, list[Scored]]:
     """row -> finished runs of Table 1 (the room-disjoint split, or ``table1-by-scan``; or of any
-    experiment whose rows are plain, as class-histograms-128), what the claims and the comparisons read."""
+    experiment whose rows are plain, as class-histograms-128), what the claims and the comparisons
+    read; ``rows``: those rows only (their predictions alone are fetched)."""
     from benchmark.experiments.specs import run_specs
 
-    found = finished_runs_by_spec(run_specs(experiment, profile, seeds, identity(profile, data)))
+    specs = run_specs(experiment, profile, seeds, identity(profile, data))
+    found = finished_runs_by_spec([s for s in specs if rows is None or s.row in rows])
     split = "val" if experiment == BY_SCAN else "test"  # the paper's protocol: its own validation
     return {row: [scored(r, split) for r in rs] for row, rs in found.items()}
 
