@@ -20,7 +20,9 @@ laid out on ``--jobs`` runners in the runner's order. A run whose row has no mea
 measured on another kind of device or on other data, gets no estimate; it is named instead. The
 runners' own start-up (imports and the data check, about 10-20 s each on the 2-core machine,
 recorded as ``workload/runner_startup_s`` on a runner's first run; the ``runner_startup_s`` column)
-comes first on each runner, which start 2 s apart.
+comes first on each runner, which start 2 s apart. A row whose epochs changed since its cost was
+measured (the ``epochs`` column, ``workload/max_epochs``) has its training steps and validation
+scaled to the new epochs.
 """
 from __future__ import annotations
 
@@ -42,7 +44,7 @@ DEVICE_TAG = "machine.device"
 SPLIT = ("train_steps", "validation", "test", "checkpoint", "tracking", "other", "startup", "finalize", "runner")
 STARTUP = "workload/runner_startup_s"  # on a runner's first run: its process start to that run's start
 COLUMNS = ["experiment", "row", "runs", "seconds", "device", "matmul_gflops", "data", *(f"{p}_s" for p in SPLIT),
-           "runner_startup_s", "threads", "cpu"]
+           "runner_startup_s", "threads", "cpu", "epochs"]
 CPU_TAG = "machine.cpu"  # benchmark.train.provenance.CPU_TAG (not imported: it brings torch)
 
 
@@ -117,11 +119,12 @@ def cost_frame(specs: list) -> pd.DataFrame:
             continue
         r = rows.setdefault((spec.experiment, spec.row),
                             {"seconds": [], "rate": [], "device": set(), "split": [], "startup": [],
-                             "threads": set(), "cpu": set()})
+                             "threads": set(), "cpu": set(), "epochs": []})
         r["seconds"].append(seconds)
         r["split"].append(run_split(run))
         r["startup"].append(run.data.metrics.get(STARTUP, float("nan")))
         r["rate"].append(run.data.metrics.get(MATMUL, float("nan")))
+        r["epochs"].append(run.data.metrics.get(MAX_EPOCHS, float("nan")))
         r["device"].add(run.data.tags.get(DEVICE_TAG, "?"))
         r["threads"].add(run.data.tags.get("torch_threads", "?"))  # what `reproduce` trains with again
         r["cpu"].add(run.data.tags.get(CPU_TAG, "?"))  # where it is to be expected byte for byte
@@ -132,7 +135,8 @@ def cost_frame(specs: list) -> pd.DataFrame:
             "matmul_gflops": round(float(pd.Series(r["rate"]).median()), 2), "data": r["data"],
             **{f"{p}_s": round(float(pd.DataFrame(r["split"])[p].median()), 1) for p in SPLIT},
             "runner_startup_s": round(float(pd.Series(r["startup"]).median()), 1),
-            "threads": "+".join(sorted(r["threads"])), "cpu": " + ".join(sorted(r["cpu"]))}
+            "threads": "+".join(sorted(r["threads"])), "cpu": " + ".join(sorted(r["cpu"])),
+            "epochs": float(pd.Series(r["epochs"]).median())}
            for (e, row), r in rows.items()]
     return pd.DataFrame(out, columns=COLUMNS)
 
@@ -270,7 +274,20 @@ def _cost(spec, by_key: dict) -> tuple[float | None, str]:
     if spec.data.get("fingerprint") and str(c.data) != spec.data["fingerprint"]:
         return None, "measured on other data"
     scale = 1.0 if np.isnan(c.matmul_gflops) else c.matmul_gflops / matmul_gflops()  # NaN: not measured
-    return c.seconds * scale, ""
+    return _at_epochs(c, getattr(spec, "epochs", None)) * scale, ""
+
+
+def _at_epochs(c, epochs: int | None) -> float:
+    """A row's measured seconds at ``epochs``: its training steps and validation scale with the
+    epochs, its test, start-up and the rest do not (the whole run scales where the split was
+    never recorded). Unchanged where either count is unknown."""
+    had = float(getattr(c, "epochs", float("nan")))
+    if not epochs or np.isnan(had) or had <= 0 or epochs == had:
+        return float(c.seconds)
+    per_epoch = sum(float(getattr(c, f"{p}_s", float("nan"))) for p in ("train_steps", "validation"))
+    if np.isnan(per_epoch):
+        return float(c.seconds) * epochs / had
+    return float(c.seconds) + per_epoch * (epochs / had - 1.0)
 
 
 def run_seconds(spec, costs: pd.DataFrame | None) -> float | None:

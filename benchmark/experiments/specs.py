@@ -62,6 +62,11 @@ class RunSpec:
         return resolve(self.profile, self.configs, self.overrides)
 
     @property
+    def epochs(self) -> int | None:
+        """The epochs the run trains (benchmark.experiments.specs.total_epochs), None for a baseline."""
+        return None if self.baseline or self.is_evaluation else total_epochs(self.config)
+
+    @property
     def run_key(self) -> str:
         """What the run's numbers depend on, hashed: the resolved config (not the files' text, so a
         comment or the order of keys changes nothing), the data's identity, row, seed and params."""
@@ -176,6 +181,21 @@ def _where_seeds_spread(specs: list[RunSpec], exp: dict, profile: str, data: dic
 STAGED_SCHEDULE = "models.multitask.StagedMultiTaskSchedule"
 
 
+def _staged(config: dict) -> list[dict]:
+    return [c for c in config.get("trainer", {}).get("callbacks") or []
+            if isinstance(c, dict) and c.get("class_path") == STAGED_SCHEDULE]
+
+
+def total_epochs(config: dict) -> int | None:
+    """The epochs a resolved config trains: ``trainer.max_epochs``, or the sum of the staged
+    multi-task schedule's stages (which sets ``max_epochs`` itself); None where neither is set."""
+    staged = _staged(config)
+    if staged:
+        return sum(int(s["epochs"]) for c in staged for s in c["init_args"]["stages"])
+    epochs = config.get("trainer", {}).get("max_epochs")
+    return None if epochs is None else int(epochs)
+
+
 def scaled_epochs(config: dict, factor: int) -> list[str]:
     """The overrides that train a resolved config ``factor`` times as long, as the row's own
     overrides (so the run's command and its key show them): ``trainer.max_epochs`` times
@@ -184,7 +204,7 @@ def scaled_epochs(config: dict, factor: int) -> list[str]:
     its warm-up and annealing stretch with it (models/lit.py, models/multitask.py)."""
     trainer = config.get("trainer", {})
     callbacks = trainer.get("callbacks") or []
-    if any(isinstance(c, dict) and c.get("class_path") == STAGED_SCHEDULE for c in callbacks):
+    if _staged(config):
         scaled = []
         for c in callbacks:
             if isinstance(c, dict) and c.get("class_path") == STAGED_SCHEDULE:

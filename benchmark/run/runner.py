@@ -158,19 +158,6 @@ def _alarm(at: float | None):
         signal.signal(signal.SIGALRM, old)
 
 
-def deadline_order(specs: list[RunSpec], seconds: dict[str, float | None]) -> list[RunSpec]:
-    """Under a deadline: rows that others wait for first (runner_order), then the runs with a
-    measured cost (``seconds``: run key -> estimate), longest first, then those without one (they
-    start only when nothing else fits)."""
-    gating = {r for s in specs for r in s.after}
-
-    def key(spec: RunSpec):
-        est = seconds.get(spec.run_key)
-        return (spec.row not in gating, est is None, -(est or 0.0))
-
-    return sorted(specs, key=key)
-
-
 def fits(seconds: float | None, at: float | None) -> bool | None:
     """Whether a run of estimate ``seconds`` should end before the deadline ``at`` if it started
     now: True or False, None where it has no estimate."""
@@ -334,11 +321,27 @@ def _baseline(spec: RunSpec, data_root: Path, label: str = "", held=None) -> boo
     return True
 
 
-def runner_order(specs: list[RunSpec]) -> list[RunSpec]:
-    """Rows that others wait for start first: with runners side by side, a long prerequisite
-    (the multi-task net) then trains beside the other rows instead of alone at the end."""
+def run_order(specs: list[RunSpec], seconds: dict[str, float | None]) -> list[RunSpec]:
+    """The order the runners take runs in: rows that others wait for first (a long prerequisite,
+    the multi-task net, then trains beside the other rows instead of alone at the end), then the
+    runs with a measured cost (``seconds``: run key -> estimate, benchmark.experiments.costs),
+    longest first, then those without one in the experiment's order. Longest first leaves the
+    short runs to fill in at the end, instead of a long run alone on one runner while the others
+    idle; under a deadline it starts the long runs while they still fit."""
     gating = {r for s in specs for r in s.after}
-    return sorted(specs, key=lambda s: s.row not in gating)
+
+    def key(spec: RunSpec):
+        est = seconds.get(spec.run_key)
+        return (spec.row not in gating, est is None, -(est or 0.0))
+
+    return sorted(specs, key=key)
+
+
+def run_seconds_of(specs: list[RunSpec], costs) -> dict[str, float | None]:
+    """run key -> the run's expected seconds on this machine (None: no measured cost)."""
+    from benchmark.experiments.costs import run_seconds
+
+    return {s.run_key: run_seconds(s, costs) for s in specs}
 
 
 def announce(name: str, specs: list[RunSpec], profile: str, jobs: int) -> None:
@@ -346,12 +349,13 @@ def announce(name: str, specs: list[RunSpec], profile: str, jobs: int) -> None:
     measured costs (benchmark/experiments/costs.py); printed once, before the first run."""
     from benchmark.experiments.costs import costs_path, eta_text, load_costs
 
-    todo = [s for s in runner_order(specs) if finished_run(s) is None]
+    where = costs_path(profile)
+    table = load_costs(where)
+    todo = [s for s in run_order(specs, run_seconds_of(specs, table)) if finished_run(s) is None]
     if not todo:
         return
-    where = costs_path(profile)
     print(f"[{name}] {len(todo)} run{'s' * (len(todo) != 1)} to train ({len(specs) - len(todo)} finished): "
-          f"{eta_text(todo, load_costs(where), jobs, where)}", flush=True)
+          f"{eta_text(todo, table, jobs, where)}", flush=True)
     trained = next((s for s in todo if s.configs), None)  # a baseline has no data loaders
     workers = int((trained.config.get("data") or {}).get("num_workers") or 0) if trained else 0
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
@@ -382,7 +386,6 @@ def run_experiment(name: str, profile: str, data: str = "synthetic", scannet_roo
         status = run_experiment(exp["source"], profile, data, scannet_root, seeds, devices, retries, only_rows=rows)
         if status:
             return status
-    pending = runner_order(specs)
     failures: dict[str, int] = {}
     progress = Progress(specs, profile)
     already = progress.done()
@@ -391,12 +394,9 @@ def run_experiment(name: str, profile: str, data: str = "synthetic", scannet_roo
         return 0
     if "SCENEBENCH_JOBS" not in os.environ:  # one of --jobs runners: the parent has announced them
         announce(specs[0].experiment, specs, profile, 1)
-    at, left, seconds = deadline(), [], {}
-    if at is not None:  # the longest that fit first: a run cut by the deadline starts over next time
-        from benchmark.experiments.costs import run_seconds
-
-        seconds = {s.run_key: run_seconds(s, progress.costs) for s in specs}  # costs.csv is read once
-        pending = deadline_order(pending, seconds)
+    at, left = deadline(), []
+    seconds = run_seconds_of(specs, progress.costs)  # costs.csv is read once
+    pending = run_order(specs, seconds)
     with _alarm(at):
         status = _run_pending(name, specs, pending, progress, failures, data_root, devices, retries,
                               (at, seconds), left)

@@ -13,6 +13,24 @@
 # - pointnet2_xyz_x2 (80 epochs): 76.4 % against 73.5: +2.9 pp.
 # - multitask_color_bf16_x2 (42 epochs): 81.8 % (best at epoch 40, last 80.7) against bf16 at 21 epochs: 75.3: +6.5 pp.
 # - not run in session 34: dgcnn_*, pointnext_*, pointnet2_color, pointnet_*.
+# Session 35 (the same box, nothing beside the pilots until the make-test measurement at the end):
+# the undoubled rows, and the next doubling of the three rows that gained >= 1 pp (pointnet2_xyz_x4
+# at 160, resnet14_*_x4 at 64); the multi-task net's next doubling (84 epochs, about 4 h a run in
+# float32) is not piloted: the budget cannot hold it (below).
+# How the epochs are chosen, pinned in session 35 before any second-round number was read:
+# - epochs are per network (profile/quick/<network>.yaml: a network's xyz and colour rows share
+#   them). A network's doubling E -> 2E is worth taking when a row of it gained >= 1 pp by it
+#   (seed 0, best validation); a network whose every row gained < 1 pp by its last doubling stays
+#   at that doubling's E: converged.
+# - the budgets, projected by `python -m perf.budget --profile quick` (costs.csv, the runs' training
+#   and validation scaled to their epochs, JOBS=2, this box): the paper's 12 rows of Table 1 <= 4.5 h,
+#   `make all-results` (the doubling test included) <= 10 h.
+# - starting from the quick epochs, the doublings worth taking are taken one at a time, the one with
+#   the largest mean gain of its rows per added all-results hour first, each only if both budgets
+#   still hold with it; a doubling that does not fit is skipped, and its network stays where it is,
+#   converged False.
+# - the multi-task net's gain at 21 -> 42 is the bf16-mixed pilots' (+6.5 pp): the float32 pair was
+#   not run (the doubling of a float32 stage schedule by bf16's is the proxy).
 name: pilot57
 rows:
 - row: multitask_color_bf16_x2
@@ -113,6 +131,30 @@ rows:
   overrides:
   - --trainer.max_epochs
   - '48'
+- row: pointnet2_xyz_x4
+  method: PointNet++
+  input: XYZ only
+  configs:
+  - model/pointnet2_xyz.yaml
+  overrides:
+  - --trainer.max_epochs
+  - '160'
+- row: resnet14_xyz_x4
+  method: ResNet14
+  input: XYZ only
+  configs:
+  - model/resnet14_xyz.yaml
+  overrides:
+  - --trainer.max_epochs
+  - '64'
+- row: resnet14_color_x4
+  method: ResNet14
+  input: XYZ+colour
+  configs:
+  - model/resnet14_color.yaml
+  overrides:
+  - --trainer.max_epochs
+  - '64'
 seeds:
   quick:
   - 0

@@ -61,6 +61,22 @@ def test_rows_without_a_measured_cost_get_no_estimate_and_are_named():
         "no estimate (no measured costs in results/quick/costs.csv)"
 
 
+def test_a_row_whose_epochs_changed_has_its_training_and_validation_scaled():
+    table = _costs({"a": 100.0, "b": 100.0, "c": 100.0})
+    table["epochs"] = [10.0, 10.0, float("nan")]
+    table.loc[0, ["train_steps_s", "validation_s", "test_s"]] = [60.0, 20.0, 15.0]  # b: no split recorded
+
+    def at(row, epochs):
+        return costs.estimate([SimpleNamespace(**vars(_spec(row)), epochs=epochs)], table, 1)[0]
+
+    assert at("a", 20) == pytest.approx(180.0), "the 80 s of steps and validation twice, the rest once"
+    assert at("a", 5) == pytest.approx(60.0)
+    assert at("a", 10) == pytest.approx(100.0)
+    assert at("b", 40) == pytest.approx(400.0), "no split: the whole run scales"
+    assert at("c", 40) == pytest.approx(100.0), "measured epochs unknown: as measured"
+    assert at("a", None) == pytest.approx(100.0), "a baseline trains no epochs"
+
+
 def test_a_resumed_run_costs_its_last_attempt_scaled_to_all_epochs():
     def run(**metrics):
         return SimpleNamespace(data=SimpleNamespace(metrics=metrics))

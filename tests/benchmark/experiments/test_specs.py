@@ -187,3 +187,17 @@ def test_an_evaluation_whose_claim_was_lost_meanwhile_records_nothing(pointnet_c
     assert _evaluate(spec, train_dataset, held=taker)
     taker.release(True)
     assert finished_run(spec) is not None and len(tracking.find_runs(spec.experiment, run_key=spec.run_key)) == 1
+
+
+def test_a_runs_epochs_are_its_max_epochs_or_its_stages_and_the_doubling_test_doubles_them(tmp_path, monkeypatch):
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'mlflow.db'}")  # an empty store
+    table1 = {s.row: s for s in run_specs("table1", "quick") if s.seed == 0}
+    stages = next(c for c in table1["multitask_color"].config["trainer"]["callbacks"]
+                  if isinstance(c, dict) and c["class_path"].endswith("StagedMultiTaskSchedule"))["init_args"]["stages"]
+    assert table1["multitask_color"].epochs == sum(s["epochs"] for s in stages)
+    assert table1["pointnet_xyz"].epochs == table1["pointnet_xyz"].config["trainer"]["max_epochs"]
+    assert table1["colour_hist"].epochs is None, "a baseline trains no epochs"
+    doubled = {s.row: s for s in run_specs("convergence", "quick") if s.seed == 0}
+    trained = {r for r, s in table1.items() if s.epochs}
+    assert set(doubled) == trained
+    assert all(doubled[r].epochs == 2 * table1[r].epochs for r in trained)
