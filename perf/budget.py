@@ -8,8 +8,9 @@ validation scaled to the epochs the configs give it now. The epochs a cost was m
 file's ``epochs`` column, or, in a file written before it had one, the median
 ``workload/max_epochs`` of the row's committed records (results/<profile>/records/). A row of the
 doubling test (convergence) costs its Table 1 row's measurement at its own epochs. Which runs
-exist is what ``scenebench run`` would train, read from the store (the doubling test's second
-seeds depend on Table 1's runs there: run ``make import`` first).
+exist is what ``scenebench run`` would train, read from the store: the doubling test's second
+seeds depend on Table 1's runs there (run ``make import`` first), and a row whose Table 1 runs are
+not all there is counted at both seeds, an upper bound.
 
 ``--times NETWORK=K`` projects a choice not made yet: the network's epochs in the profile
 (profile/<profile>/NETWORK.yaml: ``trainer.max_epochs``, or every stage of the multi-task
@@ -34,7 +35,7 @@ import yaml
 
 from benchmark.experiments import costs
 from benchmark.experiments import specs as specs_module
-from benchmark.experiments.specs import run_specs
+from benchmark.experiments.specs import finished_run, load_experiment, run_specs
 from benchmark.run.runner import run_order, run_seconds_of
 from benchmark.store import config
 from benchmark.store.dataset import data_ref
@@ -65,6 +66,22 @@ def cost_table(profile: str) -> pd.DataFrame:
     return pd.concat([table, *borrowed], ignore_index=True)
 
 
+def with_unknown_spreads(name: str, profile: str, data: dict, specs: list) -> list:
+    """The doubling test trains a second seed of a row only where the row's own runs spread
+    (benchmark.experiments.specs: spread_seeds_above); a row whose runs are not all in the store
+    yet (epochs changed, say) is counted at every seed: the budget's upper bound."""
+    exp = load_experiment(name)
+    if "spread_seeds_above" not in exp:
+        return specs
+    every = run_specs(name, profile, ",".join(str(s) for s in exp["seeds"][profile]), data)
+    finished = {}
+    for s in run_specs(exp["rows_of"], profile, None, data):
+        finished.setdefault(s.row, []).append(finished_run(s) is not None)
+    unknown = {row for row, done in finished.items() if not all(done)}
+    chosen = {(s.row, s.seed) for s in specs}
+    return [s for s in every if (s.row, s.seed) in chosen or s.row in unknown]
+
+
 def project(profile: str, jobs: int, here: bool = False) -> dict:
     """``here``: scale by this machine's matmul rate against the measuring one's (as ``scenebench
     run`` does); by default the costs stand as measured, since a probe beside running jobs reads low."""
@@ -74,7 +91,7 @@ def project(profile: str, jobs: int, here: bool = False) -> dict:
     data = data_ref(profile).identity()
     out = {"profile": profile, "jobs": jobs, "experiments": {}}
     for name in ALL_RESULTS:
-        specs = run_specs(name, profile, None, data)
+        specs = with_unknown_spreads(name, profile, data, run_specs(name, profile, None, data))
         seconds = run_seconds_of(specs, table)
         specs = run_order(specs, seconds)  # as the runners take them
         wall, missing = costs.estimate(specs, table, jobs)

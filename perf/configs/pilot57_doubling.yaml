@@ -17,6 +17,20 @@
 # the undoubled rows, and the next doubling of the three rows that gained >= 1 pp (pointnet2_xyz_x4
 # at 160, resnet14_*_x4 at 64); the multi-task net's next doubling (84 epochs, about 4 h a run in
 # float32) is not piloted: the budget cannot hold it (below).
+# Measured in session 35 (seed 0, best validation, against results/quick's seed 0; scans of 373):
+# - dgcnn_xyz_x2 (48): 78.0 % against 71.0: +7.0 pp.   dgcnn_color_x2 (48): 76.7 against 75.1: +1.6.
+# - pointnet2_color_x2 (80): 58.7 against 54.7: +4.0.   pointnet2_xyz_x4 (160): 83.6 against 76.4 at 80: +7.2.
+# - pointnext_xyz_x2 (80): 76.9 against 71.0: +5.9.    pointnext_color_x2 (80): 73.5 against 68.6: +4.8.
+# - resnet14_xyz_x4 (64): 79.9 against 74.8 at 32: +5.1.   resnet14_color_x4 (64): 72.7 against 69.4: +3.2.
+# - pointnet_xyz_x2 (48): 59.2 against 55.5: +3.8.     pointnet_color_x2 (48): 60.6 against 58.5: +2.1.
+# Every doubling gained >= 1 pp: no network is converged at any epochs piloted. The rule below,
+# applied by `python -m perf.budget --times ...` one candidate at a time (gain per added hour:
+# PointNet 2.95 pp for 0.22 h, ResNet14 4.97 for 0.40 and then 4.15 for 0.78; PointNeXt-S 5.36 for
+# 1.1 h gave 10.10 h, DGCNN 4.29 for 1.8 h 10.79, PointNet++ 3.49 for 1.7 h 10.72, the multi-task
+# net 6.5 for 4.9 h 13.9: none fit), chose PointNet 48, ResNet14 64, the others as they were;
+# `make all-results` 8.98 h, Table 1's paper rows 2.15 h. A first pass of the rule counted a
+# changed row's doubling test at one seed (the store had no runs at its new epochs to spread) and
+# took PointNeXt-S too (9.09 h); counted at both seeds, the upper bound, it no longer fits.
 # How the epochs are chosen, pinned in session 35 before any second-round number was read:
 # - epochs are per network (profile/quick/<network>.yaml: a network's xyz and colour rows share
 #   them). A network's doubling E -> 2E is worth taking when a row of it gained >= 1 pp by it

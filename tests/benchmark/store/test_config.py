@@ -88,8 +88,8 @@ def test_overlays_apply_to_the_models_they_name():
     assert quick["model"]["init_args"]["backbone"]["init_args"]["npoint"] == [64, 16]
     assert "npoint" not in paper["model"]["init_args"]["backbone"]["init_args"], "paper: the model's own 512 / 128"
     default = yaml.safe_load((configs_dir() / "profile" / "quick.yaml").read_text())["trainer"]["max_epochs"]
-    assert resolve("quick", ["model/resnet14_xyz.yaml"])["trainer"]["max_epochs"] == 16 != default
-    assert resolve("quick", ["model/pointnet_xyz.yaml"])["trainer"]["max_epochs"] == 24 != default
+    assert resolve("quick", ["model/resnet14_xyz.yaml"])["trainer"]["max_epochs"] == 64 != default
+    assert resolve("quick", ["model/pointnet_xyz.yaml"])["trainer"]["max_epochs"] == 48 != default
     # a model the profile has no overlay for keeps the profile's own epochs (smoke has none for ResNet14)
     smoke = yaml.safe_load((configs_dir() / "profile" / "smoke.yaml").read_text())["trainer"]["max_epochs"]
     assert resolve("smoke", ["model/resnet14_xyz.yaml"])["trainer"]["max_epochs"] == smoke

@@ -15,5 +15,11 @@
 # 12 (results/README.md, "What DGCNN needs to converge"); again with 5dfb189's EdgeConv
 # reduction: 76.1 / 75.1 %, late gain 0.0 / 2.7 pp, 30 min a run: 24 epochs. results/README.md
 # says whether the committed DGCNN rows were trained with 24 or the earlier 12.
+# The doubling pilot of issue 57 (perf/configs/pilot57_doubling.yaml: seed 0, best validation,
+# against results/quick at commit 8727846) and its epoch rule, pinned before the second round's
+# numbers (`python -m perf.budget --profile quick` projects the budgets):
+# 24 -> 48 epochs gained 7.0 / 1.6 pp (xyz / colour: 78.0 / 76.7 %). The rule could not fit it (1.8 h of
+# `make all-results`, which would then take 10.8 h against its 10 h budget), so 24 stays,
+# converged False.
 trainer:
   max_epochs: 24

@@ -20,6 +20,11 @@
 # seed 0) reached 75.3 % best validation accuracy (281 / 373 scans) against float32's 76.4 / 76.9 %
 # (results/quick, two seeds), below the rule pinned before it ran (at least the lower float32 seed
 # minus the seeds' spread: 283 / 373).
+# Doubled (6 + 8 + 28 epochs, bf16-mixed as the proxy of float32's doubling) it reached 81.8 %,
+# +6.5 pp: not converged at 21. The epoch rule of issue 57 (perf/configs/pilot57_doubling.yaml)
+# could not fit that doubling: about 5 h more of `make all-results` (Table 1's two seeds, the
+# by-scan table, the doubling test at 84 epochs and the 128-point study), 12.6 h against the 10 h
+# budget even alone. So 3 + 4 + 14 stays, converged False.
 data:
   batch_size: 4
 trainer:

@@ -14,6 +14,12 @@
 # of 5.2 / 4.0 pp (xyz / colour). At 20 epochs (260c746's Table 1) 66.4 / 56.0 %, late gains
 # still 5.4 / 5.9 pp. At 40 (a pilot, seeds 0 and 1, two runs side by side, 782-791 s a run):
 # xyz 73.5 / 73.5 %, colour 54.7 / 56.3, late gains 1.4 / 0.3 pp on average over the seeds.
+# The doubling pilot of issue 57 (perf/configs/pilot57_doubling.yaml: seed 0, best validation,
+# against results/quick at commit 8727846) and its epoch rule, pinned before the second round's
+# numbers (`python -m perf.budget --profile quick` projects the budgets):
+# 40 -> 80 epochs gained 2.9 / 4.0 pp (xyz / colour: 76.4 / 58.7 %), and xyz 80 -> 160 another 7.2
+# (83.6 %): far from converged. The rule could not fit the first doubling (1.7 h of `make
+# all-results`, which would then take 10.7 h against its 10 h budget), so 40 stays, converged False.
 trainer:
   max_epochs: 40
 model:

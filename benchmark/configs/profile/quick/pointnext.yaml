@@ -11,6 +11,12 @@
 # closest relative, PointNet++ (profile/quick/pointnet2.yaml), so that the modern backbone is
 # compared at the budget of the 2017 one. At 10 it scored 47.6 / 51.5 % (xyz / colour) against
 # PointNet++'s 73.7, at a small late gain that showed only that its cosine schedule had ended.
+# The doubling pilot of issue 57 (perf/configs/pilot57_doubling.yaml: seed 0, best validation,
+# against results/quick at commit 8727846) and its epoch rule, pinned before the second round's
+# numbers (`python -m perf.budget --profile quick` projects the budgets):
+# 40 -> 80 epochs gained 5.9 / 4.8 pp (xyz / colour: 76.9 / 73.5 %). The rule could not fit it once
+# PointNet's and ResNet14's doublings had been taken (1.1 h of `make all-results`, which would
+# then take 10.1 h against its 10 h budget), so 40 stays, PointNet++'s epochs, converged False.
 model:
   init_args:
     precision: bf16-mixed
