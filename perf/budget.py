@@ -6,7 +6,7 @@ Each run's cost is its row's measured cost in results/<profile>/costs.csv, laid 
 runners in the runners' order (benchmark.run.runner.run_order, benchmark.experiments.costs.estimate), with its training steps and
 validation scaled to the epochs the configs give it now. The epochs a cost was measured at are the
 file's ``epochs`` column, or, in a file written before it had one, the median
-``workload/max_epochs`` of the row's committed records (results/<profile>/records/). A row of the
+``workload/max_epochs`` of the row's committed records (costs.load_costs). A row of the
 doubling test (convergence) costs its Table 1 row's measurement at its own epochs. Which runs
 exist is what ``scenebench run`` would train, read from the store: the doubling test's second
 seeds depend on Table 1's runs there (run ``make import`` first), and a row whose Table 1 runs are
@@ -23,10 +23,8 @@ all of `make all-results`.
 from __future__ import annotations
 
 import argparse
-import gzip
 import json
 import shutil
-import statistics
 import tempfile
 from pathlib import Path
 
@@ -46,21 +44,10 @@ NOT_IN_THE_PAPER = ("pointnext_",)  # Table 1's rows that the 4.5 h budget state
 BORROWS = {"convergence": "table1"}  # an experiment whose rows are measured as another's
 
 
-def measured_epochs(profile: str, experiment: str, row: str) -> float:
-    values = []
-    for f in (Path("results") / profile / "records" / experiment / row).glob("*.json.gz"):
-        metric = json.loads(gzip.decompress(f.read_bytes())).get("metrics", {}).get(costs.MAX_EPOCHS)
-        if metric:
-            values.append(metric["value"][-1])
-    return statistics.median(values) if values else float("nan")
-
-
 def cost_table(profile: str) -> pd.DataFrame:
     table = costs.load_costs(costs.costs_path(profile))
     if table is None:
         raise SystemExit(f"no costs in {costs.costs_path(profile)}")
-    if "epochs" not in table:
-        table["epochs"] = [measured_epochs(profile, e, r) for e, r in zip(table["experiment"], table["row"])]
     borrowed = [table[table["experiment"] == source].assign(experiment=name) for name, source in BORROWS.items()
                 if not (table["experiment"] == name).any()]
     return pd.concat([table, *borrowed], ignore_index=True)

@@ -21,8 +21,8 @@ measured on another kind of device or on other data, gets no estimate; it is nam
 runners' own start-up (imports and the data check, about 10-20 s each on the 2-core machine,
 recorded as ``workload/runner_startup_s`` on a runner's first run; the ``runner_startup_s`` column)
 comes first on each runner, which start 2 s apart. A row whose epochs changed since its cost was
-measured (the ``epochs`` column, ``workload/max_epochs``) has its training steps and validation
-scaled to the new epochs.
+measured (the ``epochs`` column, ``workload/max_epochs``; for a file written before the column,
+the row's run records beside it) has its training steps and validation scaled to the new epochs.
 """
 from __future__ import annotations
 
@@ -226,7 +226,28 @@ def load_costs(path: Path) -> pd.DataFrame | None:
         df = pd.read_csv(path, dtype={"data": str})
     except (OSError, ValueError):  # missing, or not a costs file: no estimate
         return None
-    return df if set(COLUMNS[:7]) <= set(df.columns) else None  # the split is for reading, not needed
+    if not set(COLUMNS[:7]) <= set(df.columns):  # the split is for reading, not needed
+        return None
+    if "epochs" not in df:  # written before the column: the epochs of the records beside it
+        df["epochs"] = [recorded_epochs(path.parent / "records", e, r) for e, r in zip(df["experiment"], df["row"])]
+    return df
+
+
+def recorded_epochs(records: Path, experiment: str, row: str) -> float:
+    """The median ``workload/max_epochs`` of a row's run records (benchmark.store.records), NaN
+    where it has none (a baseline, an evaluation, or no records)."""
+    import gzip
+    import json
+
+    values = []
+    for f in (records / experiment / row).glob("*.json.gz"):
+        try:
+            metric = json.loads(gzip.decompress(f.read_bytes())).get("metrics", {}).get(MAX_EPOCHS)
+        except (OSError, ValueError):  # a bad record is import's to name, not the estimate's
+            continue
+        if metric and metric.get("value"):
+            values.append(float(metric["value"][-1]))
+    return float(np.median(values)) if values else float("nan")
 
 
 def estimate(specs: list, costs: pd.DataFrame | None, jobs: int, busy: list[float] | None = None,
