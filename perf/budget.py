@@ -34,7 +34,7 @@ import yaml
 from benchmark.experiments import costs
 from benchmark.experiments import specs as specs_module
 from benchmark.experiments.specs import finished_run, load_experiment, run_specs
-from benchmark.run.runner import run_order, run_seconds_of
+from benchmark.run.runner import run_order
 from benchmark.store import config
 from benchmark.store.dataset import data_ref
 
@@ -79,7 +79,7 @@ def project(profile: str, jobs: int, here: bool = False) -> dict:
     out = {"profile": profile, "jobs": jobs, "experiments": {}}
     for name in ALL_RESULTS:
         specs = with_unknown_spreads(name, profile, data, run_specs(name, profile, None, data))
-        seconds = run_seconds_of(specs, table)
+        seconds = costs.run_seconds_by_key(specs, table)
         specs = run_order(specs, seconds)  # as the runners take them
         wall, missing = costs.estimate(specs, table, jobs)
         out["experiments"][name] = {"runs": len(specs), "run_h": sum(s or 0.0 for s in seconds.values()) / 3600,
@@ -100,7 +100,7 @@ def with_epochs_times(profile: str, times: dict[str, int], where: Path) -> None:
         path = copy / "profile" / profile / f"{network}.yaml"
         layer = yaml.safe_load(path.read_text()) if path.is_file() else None
         trainer = (layer or {}).get("trainer") or {}
-        staged = [c for c in trainer.get("callbacks") or [] if isinstance(c, dict) and "stages" in c.get("init_args", {})]
+        staged = specs_module.staged_schedules(layer or {})
         if not staged and "max_epochs" not in trainer:
             raise SystemExit(f"{path.relative_to(copy)} sets no epochs")
         for c in staged:

@@ -317,6 +317,12 @@ def run_seconds(spec, costs: pd.DataFrame | None) -> float | None:
     return _cost(spec, _by_key(costs))[0]
 
 
+def run_seconds_by_key(specs: list, costs: pd.DataFrame | None) -> dict[str, float | None]:
+    """run key -> :func:`run_seconds` of each of ``specs`` (the costs indexed once)."""
+    by_key = _by_key(costs)
+    return {s.run_key: _cost(s, by_key)[0] for s in specs}
+
+
 def left_text(todo: list, costs: pd.DataFrame | None, jobs: int) -> str | None:
     """``about 20 min`` for the runs of ``todo`` on ``jobs`` runners that start now, None unless
     every one of them has an estimate (a wrong number is worse than none)."""

@@ -181,7 +181,8 @@ def _where_seeds_spread(specs: list[RunSpec], exp: dict, profile: str, data: dic
 STAGED_SCHEDULE = "models.multitask.StagedMultiTaskSchedule"
 
 
-def _staged(config: dict) -> list[dict]:
+def staged_schedules(config: dict) -> list[dict]:
+    """The staged multi-task schedule callbacks of a config (or of a profile layer)."""
     return [c for c in config.get("trainer", {}).get("callbacks") or []
             if isinstance(c, dict) and c.get("class_path") == STAGED_SCHEDULE]
 
@@ -189,7 +190,7 @@ def _staged(config: dict) -> list[dict]:
 def total_epochs(config: dict) -> int | None:
     """The epochs a resolved config trains: ``trainer.max_epochs``, or the sum of the staged
     multi-task schedule's stages (which sets ``max_epochs`` itself); None where neither is set."""
-    staged = _staged(config)
+    staged = staged_schedules(config)
     if staged:
         return sum(int(s["epochs"]) for c in staged for s in c["init_args"]["stages"])
     epochs = config.get("trainer", {}).get("max_epochs")
@@ -204,7 +205,7 @@ def scaled_epochs(config: dict, factor: int) -> list[str]:
     its warm-up and annealing stretch with it (models/lit.py, models/multitask.py)."""
     trainer = config.get("trainer", {})
     callbacks = trainer.get("callbacks") or []
-    if _staged(config):
+    if staged_schedules(config):
         scaled = []
         for c in callbacks:
             if isinstance(c, dict) and c.get("class_path") == STAGED_SCHEDULE:

@@ -337,21 +337,14 @@ def run_order(specs: list[RunSpec], seconds: dict[str, float | None]) -> list[Ru
     return sorted(specs, key=key)
 
 
-def run_seconds_of(specs: list[RunSpec], costs) -> dict[str, float | None]:
-    """run key -> the run's expected seconds on this machine (None: no measured cost)."""
-    from benchmark.experiments.costs import run_seconds
-
-    return {s.run_key: run_seconds(s, costs) for s in specs}
-
-
 def announce(name: str, specs: list[RunSpec], profile: str, jobs: int) -> None:
     """``[table1] 28 runs to train (0 finished): about 3.9 h with JOBS=2 on this machine``, from the
     measured costs (benchmark/experiments/costs.py); printed once, before the first run."""
-    from benchmark.experiments.costs import costs_path, eta_text, load_costs
+    from benchmark.experiments.costs import costs_path, eta_text, load_costs, run_seconds_by_key
 
     where = costs_path(profile)
     table = load_costs(where)
-    todo = [s for s in run_order(specs, run_seconds_of(specs, table)) if finished_run(s) is None]
+    todo = [s for s in run_order(specs, run_seconds_by_key(specs, table)) if finished_run(s) is None]
     if not todo:
         return
     print(f"[{name}] {len(todo)} run{'s' * (len(todo) != 1)} to train ({len(specs) - len(todo)} finished): "
@@ -368,6 +361,7 @@ def announce(name: str, specs: list[RunSpec], profile: str, jobs: int) -> None:
 def run_experiment(name: str, profile: str, data: str = "synthetic", scannet_root: str | None = None,
                    seeds: str | None = None, devices: str | None = None, retries: int = 1,
                    only_rows: set[str] | None = None) -> int:
+    from benchmark.experiments.costs import run_seconds_by_key
     from benchmark.store.dataset import ensure_data
 
     if only_rows is None and not run_specs(name, profile, seeds):  # before any data is made for it
@@ -395,7 +389,7 @@ def run_experiment(name: str, profile: str, data: str = "synthetic", scannet_roo
     if "SCENEBENCH_JOBS" not in os.environ:  # one of --jobs runners: the parent has announced them
         announce(specs[0].experiment, specs, profile, 1)
     at, left = deadline(), []
-    seconds = run_seconds_of(specs, progress.costs)  # costs.csv is read once
+    seconds = run_seconds_by_key(specs, progress.costs)  # costs.csv is read once
     pending = run_order(specs, seconds)
     with _alarm(at):
         status = _run_pending(name, specs, pending, progress, failures, data_root, devices, retries,
