@@ -229,25 +229,31 @@ def load_costs(path: Path) -> pd.DataFrame | None:
     if not set(COLUMNS[:7]) <= set(df.columns):  # the split is for reading, not needed
         return None
     if "epochs" not in df:  # written before the column: the epochs of the records beside it
-        df["epochs"] = [recorded_epochs(path.parent / "records", e, r) for e, r in zip(df["experiment"], df["row"])]
+        df["epochs"] = [recorded_epochs(path.parent / "records", e, r, float(sec))
+                        for e, r, sec in zip(df["experiment"], df["row"], df["seconds"])]
     return df
 
 
-def recorded_epochs(records: Path, experiment: str, row: str) -> float:
-    """The median ``workload/max_epochs`` of a row's run records (benchmark.store.records), NaN
-    where it has none (a baseline, an evaluation, or no records)."""
+def recorded_epochs(records: Path, experiment: str, row: str, seconds: float) -> float:
+    """The ``workload/max_epochs`` of the run records (benchmark.store.records) behind a costs line
+    of ``seconds``: where a row's records hold runs at several epochs (a regeneration under way
+    adds its own beside the old), the epochs whose runs' median cost is nearest the line's. NaN
+    where the row has no such records (a baseline, an evaluation, or none)."""
     import gzip
     import json
 
-    values = []
+    by_epochs: dict[float, list[float]] = {}
     for f in (records / experiment / row).glob("*.json.gz"):
         try:
-            metric = json.loads(gzip.decompress(f.read_bytes())).get("metrics", {}).get(MAX_EPOCHS)
+            metrics = json.loads(gzip.decompress(f.read_bytes())).get("metrics", {})
         except (OSError, ValueError):  # a bad record is import's to name, not the estimate's
             continue
-        if metric and metric.get("value"):
-            values.append(float(metric["value"][-1]))
-    return float(np.median(values)) if values else float("nan")
+        m = {k: v["value"][-1] for k, v in metrics.items() if isinstance(v, dict) and v.get("value")}
+        if MAX_EPOCHS in m and RUN_S in m:
+            by_epochs.setdefault(float(m[MAX_EPOCHS]), []).append(float(m[RUN_S]) * _scale(m))
+    if not by_epochs:
+        return float("nan")
+    return min(by_epochs, key=lambda e: abs(float(np.median(by_epochs[e])) - seconds))
 
 
 def estimate(specs: list, costs: pd.DataFrame | None, jobs: int, busy: list[float] | None = None,

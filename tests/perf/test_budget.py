@@ -56,9 +56,18 @@ def test_the_projection_scales_training_and_validation_to_the_epochs_and_borrows
 def test_a_costs_file_without_epochs_takes_them_from_the_committed_records(checkout):
     table = pd.read_csv(checkout).drop(columns=["epochs"])
     table.to_csv(checkout, index=False)
-    record = checkout.parent / "records" / "table1" / "resnet14_xyz" / "seed0-0123.json.gz"
-    record.parent.mkdir(parents=True)
-    record.write_bytes(gzip.compress(json.dumps({"metrics": {costs.MAX_EPOCHS: {"value": [8.0]}}}).encode()))
+
+    def record(name, epochs, run_s):
+        path = checkout.parent / "records" / "table1" / "resnet14_xyz" / f"{name}.json.gz"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        metrics = {costs.MAX_EPOCHS: {"value": [epochs]}, costs.RUN_S: {"value": [run_s]}}
+        path.write_bytes(gzip.compress(json.dumps({"metrics": metrics}).encode()))
+
+    record("seed0-0123", 8.0, 100.0)  # the runs costs.csv's 100 s were measured on
     filled = budget.cost_table("quick").set_index(["experiment", "row"])["epochs"]
     assert filled[("table1", "resnet14_xyz")] == 8.0
     assert pd.isna(filled[("table1", "resnet14_color")]), "no record: no scaling"
+    record("seed0-4567", 32.0, 390.0)  # a regeneration's run at other epochs, beside the old one
+    record("seed1-89ab", 32.0, 410.0)
+    filled = budget.cost_table("quick").set_index(["experiment", "row"])["epochs"]
+    assert filled[("table1", "resnet14_xyz")] == 8.0, "the epochs of the runs the line's cost is from"
