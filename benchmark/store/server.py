@@ -20,6 +20,11 @@ Who gets in:
   makes members readers (the admin grants more through MLflow's permission API);
   ``NO_PERMISSIONS`` lets no one but the admin in. Runners carry MLflow's own variables,
   ``MLFLOW_TRACKING_USERNAME`` and ``MLFLOW_TRACKING_PASSWORD``.
+- **A checked password is remembered for a minute** (MLflow's ``auth_cache_ttl_seconds``, off by
+  default): without it every request hashes the password again (PBKDF2 or scrypt, made slow on
+  purpose), about 0.2 s a request on a busy 2-core box, 12 times a cached one's, and a runner makes
+  several for every run (claims, heartbeats, lookups). The price: a password changed through
+  MLflow's API still lets a process that used it in the last minute in, for up to that minute.
 - ``--host`` is the bind address, 127.0.0.1 unless you mean to expose it; another one also sets
   MLflow's DNS-rebinding guard (``--allowed-hosts``) to that host, and the server says that it is
   reachable from the network. MLflow's AI gateway, which the benchmark does not use, stays off.
@@ -153,6 +158,7 @@ def backend_uri(pg_port: int) -> str:
 
 
 LOOPBACK = ("127.0.0.1", "localhost", "::1")
+AUTH_CACHE_S = 60  # how long MLflow keeps a checked password (the module's docstring says why)
 
 
 def write_auth_config(folder: Path, default_permission: str) -> Path:
@@ -164,7 +170,8 @@ def write_auth_config(folder: Path, default_permission: str) -> Path:
             f"default_permission = {default_permission}\n"
             f"database_uri = sqlite:///{folder / 'auth.db'}\n"
             f"admin_username = {ADMIN}\n"
-            "authorization_function = mlflow.server.auth:authenticate_request_basic_auth\n")
+            "authorization_function = mlflow.server.auth:authenticate_request_basic_auth\n"
+            f"auth_cache_ttl_seconds = {AUTH_CACHE_S}\n")
     fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
     with os.fdopen(fd, "w") as f:
         f.write(text)
