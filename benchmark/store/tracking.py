@@ -39,7 +39,9 @@ def _create_sqlite_store(uri: str) -> None:
 
     Two processes opening a new store at once both run MLflow's schema migrations and one
     crashes (``table _alembic_tmp_experiments already exists``); after the first has finished,
-    opening the store only reads the schema version.
+    opening the store only reads the schema version. A new store starts as a copy of this MLflow
+    version's empty store (:func:`_empty_store`): its migrations, about 100 of them, take 4 to 7 s
+    a store on this 2-core box, and the test suite makes dozens.
     """
     import fcntl
 
@@ -51,7 +53,77 @@ def _create_sqlite_store(uri: str) -> None:
     db.parent.mkdir(parents=True, exist_ok=True)
     with open(db.with_name(f".{db.name}.lock"), "a") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
-        MlflowClient(uri)  # opening the store creates and migrates it when needed
+        template = None if db.exists() else _empty_store()
+        if template is not None and not _copy_store(template, db):
+            template.unlink(missing_ok=True)  # unreadable: made again by the next new store
+            template = None
+        try:
+            MlflowClient(uri)  # opening the store creates and migrates it when needed
+        except Exception:
+            if template is None:
+                raise
+            db.unlink(missing_ok=True)  # a template gone bad: remade next time, this store migrated in place
+            template.unlink(missing_ok=True)
+            MlflowClient(uri)
+
+
+def _empty_store() -> Path | None:
+    """This MLflow version's migrated store with no experiment, made once in the user's cache
+    (``$XDG_CACHE_HOME/scenebench``, else ``~/.cache/scenebench``); None where it cannot be made.
+    Its Default experiment is deleted: MLflow makes one on opening a store without it, with the
+    artifact location of the process that opens it, not the template's."""
+    import fcntl
+    import sqlite3
+    import tempfile
+
+    import mlflow
+    from mlflow.tracking import MlflowClient
+
+    cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "scenebench"
+    path = cache / f"empty-store-mlflow-{mlflow.__version__}.db"
+    if path.exists():
+        return path
+    tmp = None
+    try:
+        cache.mkdir(parents=True, exist_ok=True)
+        with open(cache / f".{path.name}.lock", "a") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            if not path.exists():
+                fd, name = tempfile.mkstemp(dir=cache, prefix=f".{path.name}.")  # a new name: MLflow keeps
+                os.close(fd)  # the store of every URI it has opened
+                tmp = Path(name)
+                MlflowClient(f"sqlite:///{tmp}")
+                con = sqlite3.connect(tmp)
+                try:
+                    with con:
+                        con.execute("delete from experiments")
+                finally:
+                    con.close()
+                os.replace(tmp, path)
+    except Exception:  # noqa: BLE001 - only a shortcut: without it the store is migrated in place
+        if tmp is not None:
+            tmp.unlink(missing_ok=True)
+        return None
+    return path
+
+
+def _copy_store(template: Path, db: Path) -> bool:
+    """``template`` copied to ``db`` whole or not at all (SQLite's backup, then a rename)."""
+    import sqlite3
+
+    tmp = db.with_name(f".{db.name}.{os.getpid()}.new")
+    try:
+        src, dst = sqlite3.connect(f"file:{template}?mode=ro", uri=True), sqlite3.connect(tmp)
+        try:
+            src.backup(dst)
+        finally:
+            src.close()
+            dst.close()
+        os.replace(tmp, db)
+        return True
+    except (OSError, sqlite3.Error):
+        tmp.unlink(missing_ok=True)
+        return False
 
 
 _CLIENTS: dict[tuple[int, str], object] = {}
