@@ -5,8 +5,8 @@
 Each run's cost is its row's measured cost in results/<profile>/costs.csv, laid out on ``--jobs``
 runners in the runners' order (benchmark.run.runner.run_order, benchmark.experiments.costs.estimate), with its training steps and
 validation scaled to the epochs the configs give it now. The epochs a cost was measured at are the
-file's ``epochs`` column, or, in a file written before it had one, the median
-``workload/max_epochs`` of the row's committed records (costs.load_costs). A row of the
+file's ``epochs`` column, or, in a file written before it had one, the ``workload/max_epochs`` of
+the row's committed records whose median cost is the line's (costs.load_costs). A row of the
 doubling test (convergence) costs its Table 1 row's measurement at its own epochs. Which runs
 exist is what ``scenebench run`` would train, read from the store: the doubling test's second
 seeds depend on Table 1's runs there (run ``make import`` first), and a row whose Table 1 runs are

@@ -99,8 +99,13 @@ def _scale(m: dict) -> float:
 
 def run_cost(run) -> float | None:
     """A finished run's seconds for all its epochs (module docstring), None when never measured."""
-    seconds = run.data.metrics.get(RUN_S)
-    return None if seconds is None else float(seconds) * _scale(run.data.metrics)
+    return _metrics_cost(run.data.metrics)
+
+
+def _metrics_cost(metrics: dict) -> float | None:
+    """:func:`run_cost` from a run's latest metric values (a store's run, or a record's)."""
+    seconds = metrics.get(RUN_S)
+    return None if seconds is None else float(seconds) * _scale(metrics)
 
 
 def run_split(run) -> dict[str, float]:
@@ -250,7 +255,7 @@ def recorded_epochs(records: Path, experiment: str, row: str, seconds: float) ->
             continue
         m = {k: v["value"][-1] for k, v in metrics.items() if isinstance(v, dict) and v.get("value")}
         if MAX_EPOCHS in m and RUN_S in m:
-            by_epochs.setdefault(float(m[MAX_EPOCHS]), []).append(float(m[RUN_S]) * _scale(m))
+            by_epochs.setdefault(float(m[MAX_EPOCHS]), []).append(_metrics_cost(m))
     if not by_epochs:
         return float("nan")
     return min(by_epochs, key=lambda e: abs(float(np.median(by_epochs[e])) - seconds))

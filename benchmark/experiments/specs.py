@@ -183,8 +183,11 @@ STAGED_SCHEDULE = "models.multitask.StagedMultiTaskSchedule"
 
 def staged_schedules(config: dict) -> list[dict]:
     """The staged multi-task schedule callbacks of a config (or of a profile layer)."""
-    return [c for c in config.get("trainer", {}).get("callbacks") or []
-            if isinstance(c, dict) and c.get("class_path") == STAGED_SCHEDULE]
+    return [c for c in config.get("trainer", {}).get("callbacks") or [] if _is_staged(c)]
+
+
+def _is_staged(callback) -> bool:
+    return isinstance(callback, dict) and callback.get("class_path") == STAGED_SCHEDULE
 
 
 def total_epochs(config: dict) -> int | None:
@@ -208,7 +211,7 @@ def scaled_epochs(config: dict, factor: int) -> list[str]:
     if staged_schedules(config):
         scaled = []
         for c in callbacks:
-            if isinstance(c, dict) and c.get("class_path") == STAGED_SCHEDULE:
+            if _is_staged(c):
                 stages = [{**s, "epochs": int(s["epochs"]) * factor} for s in c["init_args"]["stages"]]
                 c = {**c, "init_args": {**c["init_args"], "stages": stages}}
             scaled.append(c)
