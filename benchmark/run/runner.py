@@ -401,7 +401,8 @@ def _run_pending(name: str, specs: list[RunSpec], pending: list[RunSpec], progre
                  data_root: Path, devices: str | None, retries: int, deadline: tuple[float | None, dict],
                  left: list) -> int:
     """Train every run of ``pending`` (run_experiment); with a deadline (``deadline``: its time and
-    each run key's estimate), start none that would end after it (``left``: those left for it). A
+    each run key's estimate), start none that would end after it (``left``: those left for it), nor
+    one whose prerequisite is left (a runner would otherwise wait for it until the deadline). A
     run without a measured cost starts only when no run with one fits."""
     at, seconds = deadline
     first_run = True
@@ -413,6 +414,11 @@ def _run_pending(name: str, specs: list[RunSpec], pending: list[RunSpec], progre
                 progressed = True
                 continue
             waiting = [s for s in specs if s.row in spec.after and s.seed == spec.seed]
+            if any(s in left for s in waiting):  # it cannot start before its prerequisite: it is left too
+                pending.remove(spec)
+                left.append(spec)
+                progressed = True
+                continue
             if any(finished_run(s) is None for s in waiting):
                 continue
             fit = fits(seconds.get(spec.run_key), at)

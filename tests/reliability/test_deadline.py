@@ -63,3 +63,39 @@ def test_a_runner_with_a_deadline_starts_only_what_fits_and_stops_at_it(smoke_cw
     after = pd.read_csv(cwd / "results" / "smoke" / "costs.csv").set_index("row")
     assert after.loc["long", "seconds"] == 7200.0, "a row not measured again keeps its cost"
     assert after.loc["short", "seconds"] != 5.0 and after.loc["short", "runs"] == 1, "the finished run's own cost"
+
+
+def test_a_runner_ends_before_its_deadline_once_what_is_left_waits_on_a_run_that_does_not_fit(smoke_cwd,
+                                                                                                 monkeypatch):
+    """A run that waits on a prerequisite left for the deadline is left too: the runner ends after
+    what fits instead of waiting for the deadline with nothing to start."""
+    cwd = smoke_cwd
+    rows = [{"row": "short", "method": "short", "baseline": "class_histogram_oracle", "params": {"n_estimators": 5}},
+            {"row": "long", "method": "long", "baseline": "colour_histogram"},
+            {"row": "after_long", "method": "after long", "baseline": "class_histogram_oracle",
+             "params": {"n_estimators": 5}, "after": ["long"]}]
+    exp = write_experiment(cwd / "waits.yaml", "waits", rows)
+    uri = f"sqlite:///{cwd / 'mlflow.db'}"
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
+    monkeypatch.chdir(cwd)
+    from benchmark.store.dataset import data_ref
+
+    fingerprint = data_ref("smoke").identity()["fingerprint"]
+    costs = pd.DataFrame([{"experiment": "waits", "row": row, "runs": 1, "seconds": s, "device": "cpu",
+                           "matmul_gflops": float("nan"), "data": fingerprint}
+                          for row, s in (("short", 5.0), ("long", 7200.0), ("after_long", 5.0))], columns=COLUMNS)
+    (cwd / "results" / "smoke").mkdir(parents=True)
+    costs.to_csv(cwd / "results" / "smoke" / "costs.csv", index=False)
+
+    at = dt.datetime.now() + dt.timedelta(hours=1)  # far enough that a runner waiting for it times the test out
+    runner = start_runner(exp, cwd, uri, args=("--until", at.isoformat(timespec="seconds")))
+    try:
+        out, err = runner.communicate(timeout=300)
+    finally:
+        runner.kill()
+    assert runner.returncode == 3, out[-2000:] + err[-3000:]
+    assert "baseline short" in out and "baseline long" not in out and "baseline after_long" not in out, out[-2000:]
+    last = out.strip().splitlines()[-1]
+    assert re.fullmatch(rf"\[waits\] until {at:%H:%M}: 1 of 3 runs finished, 2 left: about 2\.0 h with JOBS=1 on "
+                        r"this machine", last), last
+    assert "Traceback" not in err, err[-3000:]
