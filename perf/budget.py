@@ -7,7 +7,8 @@ runners in the runners' order (benchmark.run.runner.run_order, benchmark.experim
 validation scaled to the epochs the configs give it now. The epochs a cost was measured at are the
 file's ``epochs`` column, or, in a file written before it had one, the ``workload/max_epochs`` of
 the row's committed records whose median cost is the line's (costs.load_costs). A row of the
-doubling test (convergence) costs its Table 1 row's measurement at its own epochs. Which runs
+doubling test (convergence) not measured yet costs its Table 1 row's measurement at its own
+epochs, as the runner estimates it (benchmark.experiments.costs, ``RunSpec.cost_of``). Which runs
 exist is what ``scenebench run`` would train, read from the store: the doubling test's second
 seeds depend on Table 1's runs there (run ``make import`` first), and a row whose Table 1 runs are
 not all there is counted at both seeds, an upper bound.
@@ -41,16 +42,13 @@ from benchmark.store.dataset import data_ref
 ALL_RESULTS = ("table1", "table1-by-scan", "convergence", "table2", "sparsity-curve", "crop-curve",
                "class-removal", "class-histograms-128", "figures")  # the Makefile's all-results
 NOT_IN_THE_PAPER = ("pointnext_",)  # Table 1's rows that the 4.5 h budget states apart
-BORROWS = {"convergence": "table1"}  # an experiment whose rows are measured as another's
 
 
 def cost_table(profile: str) -> pd.DataFrame:
     table = costs.load_costs(costs.costs_path(profile))
     if table is None:
         raise SystemExit(f"no costs in {costs.costs_path(profile)}")
-    borrowed = [table[table["experiment"] == source].assign(experiment=name) for name, source in BORROWS.items()
-                if not (table["experiment"] == name).any()]
-    return pd.concat([table, *borrowed], ignore_index=True)
+    return table
 
 
 def with_unknown_spreads(name: str, profile: str, data: dict, specs: list) -> list:

@@ -23,6 +23,9 @@ recorded as ``workload/runner_startup_s`` on a runner's first run; the ``runner_
 comes first on each runner, which start 2 s apart. A row whose epochs changed since its cost was
 measured (the ``epochs`` column, ``workload/max_epochs``; for a file written before the column,
 the row's run records beside it) has its training steps and validation scaled to the new epochs.
+A run of the doubling test (convergence: Table 1's rows at twice their epochs) whose row it has not
+measured yet costs its Table 1 row's measurement so scaled (``RunSpec.cost_of``): the runners take
+the multi-task net first, and ``--until`` knows what fits.
 """
 from __future__ import annotations
 
@@ -298,6 +301,8 @@ def _by_key(costs: pd.DataFrame | None) -> dict:
 def _cost(spec, by_key: dict) -> tuple[float | None, str]:
     """(the run's expected seconds on this machine, or None and why there is no estimate)."""
     c = by_key.get((spec.experiment, spec.row))
+    if c is None and getattr(spec, "cost_of", ""):  # not measured yet: the same row's cost at its own epochs
+        c = by_key.get((spec.cost_of, spec.row))
     if c is None:
         return None, "no measured cost"
     kind = device_kind()

@@ -47,6 +47,7 @@ class RunSpec:
     name: str = ""  # the experiment's YAML (as run_specs was given it)
     python_path: list[str] = field(default_factory=list)  # a user row's module folders (not its identity)
     source_digest: str = ""  # a user row's: its source under python_path (benchmark.experiments.user_rows), in its identity
+    cost_of: str = ""  # the MLflow experiment whose measured cost of this row stands in until its own is measured
 
     @property
     def is_evaluation(self) -> bool:
@@ -125,6 +126,10 @@ def run_specs(name: str, profile: str, seeds: str | None = None, data: dict | No
     if "source" in exp and not seeds:
         seed_list = load_experiment(exp["source"]).get("seeds", {}).get(profile, [0])
     mlflow_name = exp.get("mlflow_experiment", name)
+    cost_of = ""  # the doubling test's runs: the same rows at other epochs (benchmark.experiments.costs)
+    if "rows_of" in exp:
+        source = load_experiment(exp["rows_of"])
+        cost_of = source.get("mlflow_experiment", source.get("name", exp["rows_of"]))
     if dry_run():  # its own MLflow experiment, one seed (config.py: the dry run)
         mlflow_name, seed_list = f"{mlflow_name}-dryrun", seed_list[:1]
     specs = []
@@ -139,7 +144,7 @@ def run_specs(name: str, profile: str, seeds: str | None = None, data: dict | No
                 "overrides": overrides,
                 "baseline": r.get("baseline"), "after": r.get("after", []), "params": dict(r.get("params", {})),
                 "data": dict(data or {}), "name": name_given, "python_path": list(r.get("python_path", [])),
-                "source_digest": str(r.get("source_digest", ""))}
+                "source_digest": str(r.get("source_digest", "")), "cost_of": cost_of}
         for s in seed_list:
             if "vary" in exp:
                 for v in exp["vary"].get(profile, []):  # a profile the study gives no values: no runs

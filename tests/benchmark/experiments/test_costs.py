@@ -77,6 +77,20 @@ def test_a_row_whose_epochs_changed_has_its_training_and_validation_scaled():
     assert at("a", None) == pytest.approx(100.0), "a baseline trains no epochs"
 
 
+def test_a_doubled_run_not_measured_yet_costs_its_table1_rows_measurement_at_its_own_epochs():
+    table = _costs({"a": 100.0, "b": 100.0})
+    table["epochs"] = [10.0, 10.0]
+    table.loc[0, ["train_steps_s", "validation_s", "test_s"]] = [60.0, 20.0, 15.0]
+    table = pd.concat([table, _costs({"b": 500.0}).assign(experiment="convergence", epochs=20.0)], ignore_index=True)
+
+    def doubled(row):
+        return SimpleNamespace(**vars(_spec(row, experiment="convergence")), epochs=20, cost_of="table1")
+
+    assert costs.run_seconds(doubled("a"), table) == pytest.approx(180.0), "Table 1's steps and validation twice"
+    assert costs.run_seconds(doubled("b"), table) == pytest.approx(500.0), "measured: its own cost"
+    assert costs.run_seconds(SimpleNamespace(**vars(_spec("a", experiment="convergence")), epochs=20), table) is None
+
+
 def test_a_resumed_run_costs_its_last_attempt_scaled_to_all_epochs():
     def run(**metrics):
         return SimpleNamespace(data=SimpleNamespace(metrics=metrics))

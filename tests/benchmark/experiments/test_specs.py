@@ -201,3 +201,5 @@ def test_a_runs_epochs_are_its_max_epochs_or_its_stages_and_the_doubling_test_do
     trained = {r for r, s in table1.items() if s.epochs}
     assert set(doubled) == trained
     assert all(doubled[r].epochs == 2 * table1[r].epochs for r in trained)
+    assert {s.cost_of for s in doubled.values()} == {"table1"}, "Table 1's costs stand in for the doubled runs'"
+    assert {s.cost_of for s in table1.values()} == {""}
