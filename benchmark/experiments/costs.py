@@ -3,9 +3,14 @@
 Every run the runner finishes gets three records (``record``): ``workload/run_s``, the seconds
 the runner spent on it, ``workload/matmul_gflops``, this machine's single-thread float32 matmul
 rate (``matmul_gflops``, a probe of a fraction of a second), and the tag ``machine.device`` (``cpu``
-or ``cuda``). A training run that was resumed trained only part of its epochs in its last attempt;
-its cost is that attempt's seconds scaled to all epochs (``workload/epochs_run`` of
-``workload/max_epochs``, logged by benchmark.train.callbacks.CostMeter).
+or ``cuda``). A training run that was resumed trained only part of its epochs in its last attempt
+(``workload/epochs_run`` of ``workload/max_epochs``, logged by benchmark.train.callbacks.CostMeter);
+its cost is that attempt's seconds plus its earlier epochs' (``earlier_attempts_s``: from the run's
+start to the end of the epoch before the last attempt's first, ``train/loss``'s timestamp), not
+that attempt scaled to all epochs: the multi-task net's stages cost 1 to 5 minutes an epoch, so a
+resumed fine-tuning stage scaled to all epochs overstates the run by a third. Where the history
+lacks that epoch, the last attempt is scaled. A run resumed more than once also counts the time
+between its earlier attempts.
 
 Every report writes ``results/<profile>/costs.csv`` (``write_costs``): per experiment and row, the
 median cost of its finished runs, the device they ran on, their median matmul rate, the data they
@@ -102,18 +107,39 @@ def _scale(m: dict) -> float:
 
 def run_cost(run) -> float | None:
     """A finished run's seconds for all its epochs (module docstring), None when never measured."""
-    return _metrics_cost(run.data.metrics)
+    earlier = earlier_attempts_s(run)
+    if earlier is None:
+        return _metrics_cost(run.data.metrics)
+    return float(run.data.metrics[RUN_S]) + earlier
+
+
+def earlier_attempts_s(run) -> float | None:
+    """A resumed run's seconds before its last attempt: from its start to the end of the epoch
+    before the last attempt's first (the first ``train/loss`` logged at that epoch). None where
+    it was not resumed, or its history lacks that epoch."""
+    m = run.data.metrics
+    done, total = m.get(EPOCHS_RUN), m.get(MAX_EPOCHS)
+    if RUN_S not in m or not done or not total or done >= total:
+        return None
+    before = round(total - done) - 1  # the last epoch the earlier attempts finished
+    ends = [h.timestamp for h in tracking.client().get_metric_history(run.info.run_id, "train/loss")
+            if h.step == before]
+    if not ends or not run.info.start_time or min(ends) <= run.info.start_time:
+        return None
+    return (min(ends) - run.info.start_time) / 1000.0
 
 
 def _metrics_cost(metrics: dict) -> float | None:
-    """:func:`run_cost` from a run's latest metric values (a store's run, or a record's)."""
+    """A run's cost from its latest metric values alone (a store's run, or a record's): a resumed
+    run's last attempt scaled to all epochs, :func:`run_cost`'s fallback."""
     seconds = metrics.get(RUN_S)
     return None if seconds is None else float(seconds) * _scale(metrics)
 
 
 def run_split(run) -> dict[str, float]:
     """part -> seconds of a finished run (scaled like its cost); NaN where the run has no record."""
-    m, scale = run.data.metrics, _scale(run.data.metrics)
+    m, cost = run.data.metrics, run_cost(run)
+    scale = cost / float(m[RUN_S]) if cost and m.get(RUN_S) else _scale(m)
     return {p: float(m[f"workload/time/{p}"]) * scale if f"workload/time/{p}" in m else float("nan") for p in SPLIT}
 
 

@@ -91,14 +91,36 @@ def test_a_doubled_run_not_measured_yet_costs_its_table1_rows_measurement_at_its
     assert costs.run_seconds(SimpleNamespace(**vars(_spec("a", experiment="convergence")), epochs=20), table) is None
 
 
-def test_a_resumed_run_costs_its_last_attempt_scaled_to_all_epochs():
-    def run(**metrics):
-        return SimpleNamespace(data=SimpleNamespace(metrics=metrics))
+def test_a_resumed_run_costs_its_last_attempt_plus_its_earlier_epochs(tmp_path, monkeypatch):
+    from mlflow.entities import Metric
 
-    assert costs.run_cost(run()) is None, "never measured (a run from before costs were recorded)"
-    assert costs.run_cost(run(**{costs.RUN_S: 50.0})) == 50.0, "a baseline: no epochs"
-    assert costs.run_cost(run(**{costs.RUN_S: 30.0, costs.EPOCHS_RUN: 3.0, costs.MAX_EPOCHS: 12.0})) == 120.0
-    assert costs.run_cost(run(**{costs.RUN_S: 30.0, costs.EPOCHS_RUN: 12.0, costs.MAX_EPOCHS: 12.0})) == 30.0
+    from benchmark.store import tracking
+
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'mlflow.db'}")
+    c = tracking.client()
+    exp = c.create_experiment("costs")
+    t0 = 1_800_000_000_000  # ms
+
+    def run(metrics: dict, losses=()):
+        run_id = c.create_run(exp, start_time=t0).info.run_id
+        c.log_batch(run_id, metrics=[Metric(k, v, t0, 0) for k, v in metrics.items()] +
+                    [Metric("train/loss", 1.0, t0 + ms, epoch) for epoch, ms in losses])
+        return c.get_run(run_id)
+
+    assert costs.run_cost(run({})) is None, "never measured (a run from before costs were recorded)"
+    assert costs.run_cost(run({costs.RUN_S: 50.0})) == 50.0, "a baseline: no epochs"
+    whole = {costs.RUN_S: 30.0, costs.EPOCHS_RUN: 12.0, costs.MAX_EPOCHS: 12.0}
+    assert costs.run_cost(run(whole, [(e, 2500 * (e + 1)) for e in range(12)])) == 30.0
+    # 10 epochs: 0-5 in a first attempt (10 s each), then a gap of an hour, then 6-9 in 50 s
+    resumed = {costs.RUN_S: 50.0, costs.EPOCHS_RUN: 4.0, costs.MAX_EPOCHS: 10.0,
+               "workload/time/train_steps": 40.0}
+    losses = [(e, 10_000 * (e + 1)) for e in range(6)] + [(e, 3_600_000 + 12_500 * (e - 5)) for e in range(6, 10)]
+    r = run(resumed, losses)
+    assert costs.earlier_attempts_s(r) == pytest.approx(60.0)
+    assert costs.run_cost(r) == pytest.approx(110.0), "the last attempt's 50 s and the first's 60, not the gap"
+    assert costs.run_split(r)["train_steps"] == pytest.approx(40.0 * 110.0 / 50.0), "its parts scale as its cost"
+    assert costs.run_cost(run(resumed)) == pytest.approx(125.0), "no epoch history: the last attempt scaled"
+    assert costs.earlier_attempts_s(run(whole)) is None, "not resumed"
 
 
 def test_the_matmul_probe_is_quick_and_plausible():
