@@ -193,21 +193,14 @@ def _train(spec: RunSpec, data_root: Path, devices: str | None, label: str = "",
     print(f"{_head(spec, label)} training {spec.row} seed {spec.seed}", flush=True)
     t0 = time.time()
     started = {RUN_T0_ENV: f"{t0:.3f}"}  # the fit's start-up part (benchmark/train/timing.py)
-    if sys.platform == "linux" and forkable(cmd):
-        proc = FitProcess(cmd, spec.python_path, env=started)  # a user's own backbone: its folders on the path
-    else:
-        env = dict(os.environ, **started)
-        if spec.python_path:
-            env["PYTHONPATH"] = os.pathsep.join([*spec.python_path, os.environ.get("PYTHONPATH", "")])
-        proc = subprocess.Popen([sys.executable, "-m", "benchmark.cli", *cmd], env=env, stderr=subprocess.PIPE,
-                                text=True, errors="replace",
-                                preexec_fn=_die_with_parent() if sys.platform == "linux" else None)  # noqa: PLW1509 - the child only calls prctl
-    if held is not None:
-        held.on_lost = functools.partial(_kill, proc.pid)
-        if held.lost.is_set():  # lost before the callback was in place
-            _kill(proc.pid)
-    last = ""
+    proc, last = None, ""
     try:
+        with _signals_held():  # a deadline or Ctrl-C while the child starts stops it once it is there
+            proc = _start_fit(cmd, spec, started)
+            if held is not None:
+                held.on_lost = functools.partial(_kill, proc.pid)
+                if held.lost.is_set():  # lost before the callback was in place
+                    _kill(proc.pid)
         for line in proc.stderr:  # the fit's own stderr, passed on; its last line says why it failed
             sys.stderr.write(line)
             last = line.strip() or last
@@ -215,7 +208,8 @@ def _train(spec: RunSpec, data_root: Path, devices: str | None, label: str = "",
     except KeyboardInterrupt:  # Ctrl-C or SIGTERM: free the run first, then stop the child
         if held is not None:
             held.release(False, "interrupted", interrupted=True)
-        _stop(proc, held)
+        if proc is not None:
+            _stop(proc, held, spec)
         raise
     if held is not None and held.lost.is_set():
         _taken_over(spec, t0)
@@ -228,6 +222,41 @@ def _train(spec: RunSpec, data_root: Path, devices: str | None, label: str = "",
 
 
 _LAST_ERROR: dict[str, str] = {}  # run key -> the last stderr line of its failed fit
+
+
+def _start_fit(cmd: list[str], spec: RunSpec, started: dict):
+    if sys.platform == "linux" and forkable(cmd):
+        return FitProcess(cmd, spec.python_path, env=started)  # a user's own backbone: its folders on the path
+    env = dict(os.environ, **started)
+    if spec.python_path:
+        env["PYTHONPATH"] = os.pathsep.join([*spec.python_path, os.environ.get("PYTHONPATH", "")])
+    return subprocess.Popen([sys.executable, "-m", "benchmark.cli", *cmd], env=env, stderr=subprocess.PIPE,
+                            text=True, errors="replace",
+                            preexec_fn=_die_with_parent() if sys.platform == "linux" else None)  # noqa: PLW1509 - the child only calls prctl
+
+
+@contextmanager
+def _signals_held():
+    """The signals that stop a runner (the deadline's SIGALRM, SIGINT, SIGTERM) wait while a fit
+    child starts, and the first that came is raised on the way out, once there is a child to
+    stop. Raised during the start, it would leave the forkserver to fork a child that nobody
+    stops: on a busy machine the forkserver's imports take seconds, and such a child trained on
+    until its runner exited, its MLflow run left RUNNING."""
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():  # handlers are the main thread's
+        yield
+        return
+    came: list[int] = []
+    held = (signal.SIGALRM, signal.SIGINT, signal.SIGTERM)
+    old = {s: signal.signal(s, lambda signum, frame: came.append(signum)) for s in held}
+    try:
+        yield
+    finally:
+        for s, handler in old.items():
+            signal.signal(s, handler)
+        if came:
+            signal.raise_signal(came[0])  # its own handler now: Deadline or KeyboardInterrupt
 
 
 def _after_finish(spec: RunSpec, seconds: float, startup: float | None = None) -> None:
@@ -250,9 +279,11 @@ def _taken_over(spec: RunSpec, t0: float) -> None:
           flush=True)
 
 
-def _stop(proc, held) -> None:
+def _stop(proc, held, spec: RunSpec) -> None:
     """An interrupted fit: SIGINT (Lightning shuts down and writes its files), SIGKILL after
-    ``STOP_S``; its MLflow run then ends KILLED, and the next ``run`` resumes it from last.ckpt."""
+    ``STOP_S``; its MLflow run then ends KILLED, and the next ``run`` resumes it from last.ckpt.
+    The run is the one its run folder names, and any of the run key still RUNNING: a fit killed
+    before it wrote its folder's run id (a busy machine) would leave its run RUNNING."""
     with contextlib.suppress(ProcessLookupError):
         os.kill(proc.pid, signal.SIGINT)
     try:
@@ -260,10 +291,12 @@ def _stop(proc, held) -> None:
     except subprocess.TimeoutExpired:
         _kill(proc.pid)
         proc.wait()
-    training = held.training_run() if held is not None else None
-    if training:
-        with contextlib.suppress(Exception):  # the store is gone too: the run stays as it was
-            tracking.client().set_terminated(training, "KILLED")
+    with contextlib.suppress(Exception):  # the store is gone too: the run stays as it was
+        training = {held.training_run() if held is not None else None}
+        training |= {r.info.run_id for r in tracking.find_runs(spec.experiment, "RUNNING",
+                                                                **{tracking.RUN_KEY: spec.run_key})}
+        for run_id in training - {None}:
+            tracking.client().set_terminated(run_id, "KILLED")
 
 
 STOP_S = 10.0

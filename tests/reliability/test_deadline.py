@@ -57,7 +57,9 @@ def test_a_runner_with_a_deadline_starts_only_what_fits_and_stops_at_it(smoke_cw
     assert "Traceback" not in err, err[-3000:]
     states = dict(zip(*status_frame(str(exp), "smoke")[["row", "state"]].T.values, strict=True))
     assert states == {"short": "finished", "long": "not started", "unmeasured": "interrupted"}, states
-    assert sorted(r["status"] for r in runs_in_store(db)) == ["FINISHED", "KILLED"], "nothing left RUNNING"
+    # the stopped fit's run ends KILLED; on a busy machine the deadline can come while the fit still
+    # starts, before it made a run: then there is none, and never one left RUNNING
+    assert sorted(r["status"] for r in runs_in_store(db)) in (["FINISHED", "KILLED"], ["FINISHED"]), "none RUNNING"
     [record] = (cwd / "results" / "smoke" / "records" / "deadline").rglob("*.json.gz")
     assert record.parent.name == "short", "the finished run's record, written at the deadline"
     after = pd.read_csv(cwd / "results" / "smoke" / "costs.csv").set_index("row")

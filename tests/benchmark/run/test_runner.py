@@ -1,10 +1,16 @@
-"""benchmark.run.runner.run_order: the order the runners take an experiment's runs in (the
+"""benchmark.run.runner: run_order, the order the runners take an experiment's runs in, and
+_signals_held, which keeps a stop signal from cutting a fit's start in two (the
 runner itself, with faults and a deadline, is tested end to end in tests/reliability/)."""
 from __future__ import annotations
 
+import os
+import signal
+import time
 from types import SimpleNamespace
 
-from benchmark.run.runner import run_order
+import pytest
+
+from benchmark.run.runner import Deadline, _alarm, _signals_held, run_order
 
 
 def _spec(row: str, after=()):
@@ -19,3 +25,18 @@ def test_prerequisites_first_then_the_longest_measured_then_the_unmeasured_in_th
                                                          "new_a", "new_b"]
     assert [s.row for s in run_order(specs, {})] == ["multitask", "short", "pred", "new_a", "long", "new_b", "middle"], \
         "no costs at all: the experiment's order, prerequisites first"
+
+
+def test_a_signal_while_a_fit_starts_is_raised_once_the_start_is_over():
+    done = []
+    with pytest.raises(KeyboardInterrupt), _signals_held():
+        os.kill(os.getpid(), signal.SIGINT)  # Ctrl-C during the start: the start still completes
+        done.append("started")
+    assert done == ["started"]
+    with pytest.raises(Deadline), _alarm(time.time() + 0.01), _signals_held():
+        time.sleep(0.2)  # the deadline's SIGALRM comes meanwhile, and its own handler raises it at the end
+        done.append("started again")
+    assert done == ["started", "started again"]
+    with _signals_held():
+        pass  # no signal: nothing raised
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler, "the handlers are given back"
