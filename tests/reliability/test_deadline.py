@@ -20,9 +20,20 @@ pytestmark = pytest.mark.slow
 AHEAD_S = 60  # "a minute ahead": the runner's start-up and the short baseline fit well inside it
 
 
+def _measured(cwd, experiment: str, seconds: dict[str, float]) -> None:
+    """results/smoke/costs.csv with these rows' costs, as if measured on this machine and data."""
+    from benchmark.store.dataset import data_ref
+
+    fingerprint = data_ref("smoke").identity()["fingerprint"]
+    costs = pd.DataFrame([{"experiment": experiment, "row": row, "runs": 1, "seconds": s, "device": "cpu",
+                           "matmul_gflops": float("nan"), "data": fingerprint}
+                          for row, s in seconds.items()], columns=COLUMNS)
+    (cwd / "results" / "smoke").mkdir(parents=True)
+    costs.to_csv(cwd / "results" / "smoke" / "costs.csv", index=False)
+
+
 def test_a_runner_with_a_deadline_starts_only_what_fits_and_stops_at_it(smoke_cwd, monkeypatch):
     from benchmark.run.status import status_frame
-    from benchmark.store.dataset import data_ref
 
     cwd = smoke_cwd
     rows = [{"row": "short", "method": "short", "baseline": "class_histogram_oracle", "params": {"n_estimators": 5}},
@@ -33,12 +44,7 @@ def test_a_runner_with_a_deadline_starts_only_what_fits_and_stops_at_it(smoke_cw
     uri = f"sqlite:///{db}"
     monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
     monkeypatch.chdir(cwd)
-    fingerprint = data_ref("smoke").identity()["fingerprint"]
-    costs = pd.DataFrame([{"experiment": "deadline", "row": row, "runs": 1, "seconds": s, "device": "cpu",
-                           "matmul_gflops": float("nan"), "data": fingerprint}
-                          for row, s in (("short", 5.0), ("long", 7200.0))], columns=COLUMNS)
-    (cwd / "results" / "smoke").mkdir(parents=True)
-    costs.to_csv(cwd / "results" / "smoke" / "costs.csv", index=False)
+    _measured(cwd, "deadline", {"short": 5.0, "long": 7200.0})
 
     at = dt.datetime.now() + dt.timedelta(seconds=AHEAD_S)
     t0 = time.monotonic()
@@ -80,14 +86,7 @@ def test_a_runner_ends_before_its_deadline_once_what_is_left_waits_on_a_run_that
     uri = f"sqlite:///{cwd / 'mlflow.db'}"
     monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
     monkeypatch.chdir(cwd)
-    from benchmark.store.dataset import data_ref
-
-    fingerprint = data_ref("smoke").identity()["fingerprint"]
-    costs = pd.DataFrame([{"experiment": "waits", "row": row, "runs": 1, "seconds": s, "device": "cpu",
-                           "matmul_gflops": float("nan"), "data": fingerprint}
-                          for row, s in (("short", 5.0), ("long", 7200.0), ("after_long", 5.0))], columns=COLUMNS)
-    (cwd / "results" / "smoke").mkdir(parents=True)
-    costs.to_csv(cwd / "results" / "smoke" / "costs.csv", index=False)
+    _measured(cwd, "waits", {"short": 5.0, "long": 7200.0, "after_long": 5.0})
 
     at = dt.datetime.now() + dt.timedelta(hours=1)  # far enough that a runner waiting for it times the test out
     runner = start_runner(exp, cwd, uri, args=("--until", at.isoformat(timespec="seconds")))
