@@ -136,9 +136,11 @@ def _metrics_cost(metrics: dict) -> float | None:
     return None if seconds is None else float(seconds) * _scale(metrics)
 
 
-def run_split(run) -> dict[str, float]:
-    """part -> seconds of a finished run (scaled like its cost); NaN where the run has no record."""
-    m, cost = run.data.metrics, run_cost(run)
+def run_split(run, cost: float | None = None) -> dict[str, float]:
+    """part -> seconds of a finished run (scaled like its cost, ``cost`` where the caller has it:
+    a resumed run's reads its metric history); NaN where the run has no record."""
+    m = run.data.metrics
+    cost = run_cost(run) if cost is None else cost
     scale = cost / float(m[RUN_S]) if cost and m.get(RUN_S) else _scale(m)
     return {p: float(m[f"workload/time/{p}"]) * scale if f"workload/time/{p}" in m else float("nan") for p in SPLIT}
 
@@ -155,7 +157,7 @@ def cost_frame(specs: list) -> pd.DataFrame:
                             {"seconds": [], "rate": [], "device": set(), "split": [], "startup": [],
                              "threads": set(), "cpu": set(), "epochs": []})
         r["seconds"].append(seconds)
-        r["split"].append(run_split(run))
+        r["split"].append(run_split(run, seconds))
         r["startup"].append(run.data.metrics.get(STARTUP, float("nan")))
         r["rate"].append(run.data.metrics.get(MATMUL, float("nan")))
         r["epochs"].append(run.data.metrics.get(MAX_EPOCHS, float("nan")))
