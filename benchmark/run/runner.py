@@ -436,9 +436,11 @@ def _run_pending(name: str, specs: list[RunSpec], pending: list[RunSpec], progre
     """Train every run of ``pending`` (run_experiment); with a deadline (``deadline``: its time and
     each run key's estimate), start none that would end after it (``left``: those left for it), nor
     one whose prerequisite is left (a runner would otherwise wait for it until the deadline). A
-    run without a measured cost starts only when no run with one fits."""
+    run without a measured cost starts only when no run with one fits, other than those another
+    runner trains (``elsewhere``: held at this runner's last try; waiting for them left a core idle)."""
     at, seconds = deadline
     first_run = True
+    elsewhere: set[str] = set()
     while pending:
         progressed = False
         for spec in list(pending):
@@ -460,13 +462,17 @@ def _run_pending(name: str, specs: list[RunSpec], pending: list[RunSpec], progre
                 left.append(spec)
                 progressed = True
                 continue
-            if fit is None and any(fits(seconds.get(s.run_key), at) is True for s in pending if s is not spec):
+            if fit is None and any(fits(seconds.get(s.run_key), at) is True
+                                   for s in pending if s is not spec and s.run_key not in elsewhere):
                 continue
             with claim(spec) as mine:
                 if not mine or finished_run(spec) is not None:
                     if mine:  # held, but another runner finished it just before
                         mine.skipped = True
+                    else:
+                        elsewhere.add(spec.run_key)
                     continue  # another runner trains it: look again on the next pass
+                elsewhere.discard(spec.run_key)
                 label, t0 = progress.label(), time.time()
                 startup, first_run = (process_age() if first_run else None), False  # the runner's own start-up
                 if spec.is_evaluation:
