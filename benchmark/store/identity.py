@@ -28,12 +28,18 @@ def flatten(d: dict, prefix: str = "") -> dict[str, str]:
     return out
 
 
+OUTPUTS = "results"  # tracked, but written by the suite itself (costs.csv as runners finish)
+
+
 def git_state(repo: Path | None = None) -> tuple[str, bool]:
+    """HEAD and whether tracked files differ from it, outside ``results/``: a runner rewrites
+    results/<profile>/costs.{csv,md} while it trains, and that must not mark the next runs dirty."""
     repo = repo or Path(__file__).resolve().parents[1]
     try:
         commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=repo, capture_output=True, text=True,
                                 timeout=10, check=False).stdout.strip()
-        dirty = bool(subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=repo,
+        dirty = bool(subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", ".",
+                                     f":(exclude){OUTPUTS}"], cwd=repo,
                                     capture_output=True, text=True, timeout=10, check=False).stdout.strip())
     except (OSError, subprocess.SubprocessError):
         return "unknown", False
