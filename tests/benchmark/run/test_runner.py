@@ -31,7 +31,19 @@ def test_prerequisites_first_then_the_longest_measured_then_the_unmeasured_in_th
         "no costs at all: the experiment's order, prerequisites first"
 
 
-def test_a_signal_while_a_fit_starts_is_raised_once_the_start_is_over():
+@pytest.fixture
+def default_stop_handlers():
+    """Python's own SIGINT handler and SIGTERM's default, whatever an earlier test of this process
+    left (a runner run in-process installs verbs._interrupt_once, which ends at SIG_IGN once used)."""
+    saved = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    yield
+    for s, handler in saved.items():
+        signal.signal(s, handler)
+
+
+def test_a_signal_while_a_fit_starts_is_raised_once_the_start_is_over(default_stop_handlers):
     done = []
     with pytest.raises(KeyboardInterrupt), _signals_held():
         os.kill(os.getpid(), signal.SIGINT)  # Ctrl-C during the start: the start still completes
