@@ -22,11 +22,20 @@ def _modules() -> dict[str, Path]:
     return out
 
 
+def _parse(path: Path) -> ast.Module:
+    try:
+        return ast.parse(path.read_text(), str(path))
+    except SystemError:  # CPython 3.11.7's "AST constructor recursion depth mismatch", seen once in
+        # .ci/run's pytest worker after other tests; the failed call resets the counter, and the next
+        # parse of the same file succeeds (test_the_dependency_rule did, right after)
+        return ast.parse(path.read_text(), str(path))
+
+
 def _imports(name: str, path: Path, known: set[str]) -> set[str]:
     """The modules of ours that ``name`` imports anywhere in its file."""
     is_pkg = path.name == "__init__.py"
     found = set()
-    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+    for node in ast.walk(_parse(path)):
         targets = []
         if isinstance(node, ast.Import):
             targets = [a.name for a in node.names]
