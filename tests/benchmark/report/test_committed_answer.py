@@ -13,17 +13,6 @@ QUICK = Path(__file__).resolve().parents[3] / "results" / "quick"
 CONVERGED_PP = 1.0  # the issue's rule, pinned before the doubling test ran
 
 
-def _accuracy(path: Path) -> float:
-    """% of the scans with a known type predicted right (what val_best/acc and acc count)."""
-    p = pd.read_csv(path)
-    p = p[p["target"] > 0]
-    return 100 * float((p["target"] == p["prediction"]).mean())
-
-
-def _seeds(folder: Path) -> dict[int, Path]:
-    return {int(f.name.removeprefix("seed").split(".")[0]): f for f in sorted(folder.glob("seed*.csv.gz"))}
-
-
 def test_table1s_numbers_are_its_test_and_validation_predictions():
     from benchmark.report.predictions import table1_from_files
 
@@ -38,19 +27,20 @@ def test_table1s_numbers_are_its_test_and_validation_predictions():
 
 
 def test_every_doubling_gain_is_the_doubled_runs_validation_minus_the_rows_own():
+    from benchmark.report.predictions import folder, read_rows, scores
+
     table = pd.read_csv(QUICK / "table1.csv").set_index("row")
-    doubled = QUICK / "predictions" / "val" / "convergence"
-    rows = sorted(d.name for d in doubled.iterdir() if d.is_dir())
+    doubled = read_rows(folder(QUICK, "convergence", "val"))
+    own = read_rows(folder(QUICK, "table1", "val"))
     trained = table.index[table["params_m"].notna()]
-    assert set(rows) == set(trained), "every trained row is doubled, and only those"
-    for row in rows:
-        twice, own = _seeds(doubled / row), _seeds(QUICK / "predictions" / "val" / row)
-        assert set(twice) <= set(own) and 0 in twice, row
-        gain = np.mean([_accuracy(twice[k]) - _accuracy(own[k]) for k in twice])
+    assert set(doubled) == set(trained), "every trained row is doubled, and only those"
+    for row, twice in doubled.items():
+        assert set(twice) <= set(own[row]) and 0 in twice, row
+        gain = np.mean([scores(twice[k])[0] - scores(own[row][k])[0] for k in twice])
         assert table.loc[row, "doubling_gain"] == pytest.approx(gain, abs=1e-3), row
         assert table.loc[row, "doubling_seeds"] == len(twice), row
         assert bool(table.loc[row, "converged"]) == (gain < CONVERGED_PP), row
-        assert (QUICK / "predictions" / "test" / "convergence" / row).is_dir(), row
+        assert folder(QUICK, "convergence", "test").joinpath(row).is_dir(), row
 
 
 def test_every_finding_is_recomputed_from_the_committed_predictions():
